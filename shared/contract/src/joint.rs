@@ -62,7 +62,11 @@ impl Joint {
     }
 
     pub const fn leg(self) -> Leg {
-        if (self as usize) < 3 { Leg::Right } else { Leg::Left }
+        if (self as usize) < 3 {
+            Leg::Right
+        } else {
+            Leg::Left
+        }
     }
 
     pub const fn kind(self) -> JointKind {
@@ -88,9 +92,9 @@ impl Joint {
     /// Parses [`Joint::name`] or the device abbreviation (`RH`, `lk`, ...).
     pub fn from_name(s: &str) -> Option<Joint> {
         let lower = s.to_ascii_lowercase();
-        Joint::ALL.into_iter().find(|j| {
-            j.name() == lower || j.abbreviation().eq_ignore_ascii_case(&lower)
-        })
+        Joint::ALL
+            .into_iter()
+            .find(|j| j.name() == lower || j.abbreviation().eq_ignore_ascii_case(&lower))
     }
 
     /// Device abbreviation: RH, RK, RA, LH, LK, LA.

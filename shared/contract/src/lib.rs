@@ -1,4 +1,10 @@
-//! The wire contract of tandem. Nothing else defines wire types.
+//! The wire contract of tandem: fixed-size samples, their topics, the codes
+//! they carry, the layout version, and the joint order and sign convention.
+//! Nothing else defines wire types.
+pub mod codes;
 pub mod joint;
+pub mod layout;
+pub mod sample;
+pub mod topic;
 
 pub use joint::{Joint, JointArray, JointKind, Leg, N_JOINTS};

@@ -1,8 +1,8 @@
 //! Pure control code of tandem (paper, Methods). No IPC, no allocation per step:
 //! every `step` here runs unchanged in the realtime services, in lockstep
 //! simulation and in unit tests.
-pub mod imu;
 pub mod impedance;
+pub mod imu;
 pub mod safety;
 pub mod selector;
 pub mod wecc;

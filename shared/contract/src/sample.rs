@@ -1,0 +1,384 @@
+//! The samples that travel between the services.
+//!
+//! Every sample is fixed-size, `#[repr(C)]`, plain old data and derives
+//! iceoryx2's `ZeroCopySend`, so it is written once into shared memory and
+//! read in place by every subscriber: no serialization, no allocation.
+//! Enumerations travel as `u8` codes (an invalid bit pattern in shared
+//! memory must be a detectable error, never undefined behaviour); their Rust
+//! enums and checked conversions are in [`crate::codes`].
+//!
+//! Units: rad, rad/s, Nm, s, ns (CLOCK_MONOTONIC), duty in percent of full
+//! PWM (±100). Sign: flexion and dorsiflexion positive (see [`crate::joint`]).
+//! Joint arrays are in [`crate::Joint`] order: RH, RK, RA, LH, LK, LA.
+//!
+//! The `#[type_name]` of each sample carries the layout version: iceoryx2
+//! compares it (with size and alignment) when a port is opened, so two builds
+//! of different layouts cannot exchange samples; see [`crate::layout`].
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::JointArray;
+use crate::N_JOINTS;
+
+/// Index of each stage's slot in [`Header::stamps_ns`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum Stage {
+    /// can-io published the cycle's `JointState`.
+    CanIoState = 0,
+    /// imu-ingest published the teacher sample the cycle used.
+    ImuIngest = 1,
+    /// trajectory published `Reference`.
+    Trajectory = 2,
+    /// impedance (or the plugged-in controller) published `InteractionTorque`.
+    Controller = 3,
+    /// wecc published `DriveCommand`.
+    Wecc = 4,
+    /// can-io took the `DriveCommand` and wrote it to the bus.
+    CanIoApply = 5,
+}
+
+/// Number of stamp slots in a [`Header`].
+pub const STAGE_COUNT: usize = 6;
+
+impl Stage {
+    pub const ALL: [Stage; STAGE_COUNT] = [
+        Stage::CanIoState,
+        Stage::ImuIngest,
+        Stage::Trajectory,
+        Stage::Controller,
+        Stage::Wecc,
+        Stage::CanIoApply,
+    ];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::CanIoState => "can_io_state",
+            Stage::ImuIngest => "imu_ingest",
+            Stage::Trajectory => "trajectory",
+            Stage::Controller => "controller",
+            Stage::Wecc => "wecc",
+            Stage::CanIoApply => "can_io_apply",
+        }
+    }
+}
+
+/// The header every sample starts with, so that latency is measured from
+/// the data itself.
+///
+/// A stage copies the header of the sample it reacted to, keeps `cycle` and
+/// `cycle_start_ns`, and writes its own slot of `stamps_ns` just before it
+/// publishes. A slot is 0 when the sample has not passed that stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.Header.v1")]
+pub struct Header {
+    /// [`crate::layout::LAYOUT_VERSION`] of the build that wrote the sample.
+    pub layout_version: u32,
+    /// Reserved; keeps the 8-byte fields aligned without implicit padding.
+    pub reserved: u32,
+    /// 100 Hz cycle number, counted by can-io from 0 at its start.
+    pub cycle: u64,
+    /// CLOCK_MONOTONIC time of the can-io tick that started the cycle, ns.
+    pub cycle_start_ns: u64,
+    /// CLOCK_MONOTONIC publish time of each stage, ns; index by [`Stage`].
+    pub stamps_ns: [u64; STAGE_COUNT],
+}
+
+impl Header {
+    /// The header of a new cycle, as can-io writes it.
+    pub const fn new(cycle: u64, cycle_start_ns: u64) -> Header {
+        Header {
+            layout_version: crate::layout::LAYOUT_VERSION,
+            reserved: 0,
+            cycle,
+            cycle_start_ns,
+            stamps_ns: [0; STAGE_COUNT],
+        }
+    }
+
+    /// Records that `stage` published at `now_ns`.
+    pub fn stamp(&mut self, stage: Stage, now_ns: u64) {
+        self.stamps_ns[stage as usize] = now_ns;
+    }
+
+    /// Time from the cycle start to `stage`'s publish, ns, if it has passed it.
+    pub fn since_cycle_start_ns(&self, stage: Stage) -> Option<u64> {
+        let t = self.stamps_ns[stage as usize];
+        (t != 0 && t >= self.cycle_start_ns).then(|| t - self.cycle_start_ns)
+    }
+
+    /// Time between two stages' publishes, ns, when both stamps exist and are ordered.
+    pub fn between_ns(&self, from: Stage, to: Stage) -> Option<u64> {
+        let a = self.stamps_ns[from as usize];
+        let b = self.stamps_ns[to as usize];
+        (a != 0 && b >= a).then(|| b - a)
+    }
+}
+
+impl Default for Header {
+    fn default() -> Self {
+        Header::new(0, 0)
+    }
+}
+
+/// Bit `i` set: joint `i` (in [`crate::Joint`] order) carries a valid value.
+pub type JointMask = u8;
+
+/// All six joints valid.
+pub const ALL_JOINTS: JointMask = (1 << N_JOINTS) - 1;
+
+/// The exoskeleton's measured state for one cycle (can-io → everything).
+///
+/// Published by can-io every 10th 1 kHz tick, decoded from the Exo-H3's
+/// high-resolution telemetry (IDs 50–59). Device quantization is kept:
+/// angles 0.1°, velocities 0.1°/s, torques 0.1 Nm.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.JointState.v1")]
+pub struct JointState {
+    pub header: Header,
+    /// Joint angle θ_act, rad; flexion / dorsiflexion positive.
+    pub theta_rad: JointArray,
+    /// Joint velocity, rad/s; positive toward flexion / dorsiflexion.
+    pub omega_rad_s: JointArray,
+    /// Joint torque from the strain gauges (the interaction with the
+    /// wearer's limb), Nm; positive toward flexion / dorsiflexion.
+    pub tau_joint_nm: JointArray,
+    /// Motor torque reported by the joint drivers, Nm; same sign.
+    pub tau_motor_nm: JointArray,
+    /// Heel pressure per foot, `[right, left]`, normalized 0..1 (the raw
+    /// byte's scaling is device configuration, applied in the codec).
+    pub heel_pressure: [f64; 2],
+    /// Toe pressure per foot, `[right, left]`, normalized 0..1.
+    pub toe_pressure: [f64; 2],
+    /// Battery voltage, V.
+    pub battery_v: f64,
+    /// CLOCK_MONOTONIC time the last telemetry frame of the set arrived, ns.
+    pub telemetry_ns: u64,
+    /// Bit `i`: joint `i`'s angle, velocity and torques are fresh and in range.
+    pub valid: JointMask,
+    /// Exo-H3 state byte as reported (ID 59 byte 0; 0 standing, 1–9 walking,
+    /// 19 all joints blocked, 21–26 joint failure …).
+    pub exo_state: u8,
+    /// The control type can-io has commanded (see [`crate::codes::ControlType`]).
+    pub control_type: u8,
+    /// Nonzero when can-io is in its safe state (motors stopped or disabled).
+    pub safe_state: u8,
+    pub reserved: [u8; 4],
+}
+
+/// The teacher's joint angles from the IMU suit (imu-ingest → trajectory).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.TeacherAngles.v1")]
+pub struct TeacherAngles {
+    pub header: Header,
+    /// Teacher joint angles after standing calibration, rad; same
+    /// convention as the exoskeleton (hip with the trunk assumed vertical).
+    pub theta_rad: JointArray,
+    /// CLOCK_MONOTONIC time the IMU sample was taken (hub timestamp), ns.
+    pub sample_ns: u64,
+    /// Sequence number of the IMU sample (200 Hz), for loss counting.
+    pub seq: u64,
+    /// Bit `i`: joint `i` was computed from IMUs that all delivered.
+    pub valid: JointMask,
+    /// Bit `s`: IMU `s` (thigh, shank, foot; right then left) delivered.
+    pub imu_present: u8,
+    pub reserved: [u8; 6],
+}
+
+/// The desired joint angles of the cycle (trajectory → controller).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.Reference.v1")]
+pub struct Reference {
+    pub header: Header,
+    /// θ_des after the ROM clamp, rad.
+    pub theta_des_rad: JointArray,
+    /// θ_act the reference was computed against (copied from the cycle's
+    /// `JointState`), rad, so a controller needs only this sample.
+    pub theta_act_rad: JointArray,
+    /// Interaction gain 0..1 the controller multiplies its torque with:
+    /// 0 renders transparency (τ_des = 0), ramps make switches bumpless.
+    pub gain: f64,
+    /// Crossfade progress 0..1 of the last source switch.
+    pub blend: f64,
+    /// Age of the teacher sample used, s (0 when not in IMU mode).
+    pub teacher_age_s: f64,
+    /// Requested source ([`crate::codes::ReferenceSource`]).
+    pub source: u8,
+    /// Source actually rendered (differs while the teacher is stale).
+    pub active: u8,
+    /// Bit `i`: joint `i`'s θ_des was clamped to the ROM.
+    pub clamped: JointMask,
+    /// Nonzero while the live teacher is stale (fading to transparent).
+    pub teacher_stale: u8,
+    pub reserved: [u8; 4],
+}
+
+/// The controller's desired interaction torque (controller → wecc).
+///
+/// This is the plug-in slot: any process that publishes this sample on
+/// [`crate::topic::INTERACTION_TORQUE`] is a controller; wecc bounds
+/// whatever it sends (rate ≤ 200 Nm/s by default, |τ| ≤ configured maximum).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.InteractionTorque.v1")]
+pub struct InteractionTorque {
+    pub header: Header,
+    /// τ_des, Nm; positive toward flexion / dorsiflexion.
+    pub tau_des_nm: JointArray,
+    /// θ_e = θ_des − θ_act the torque was computed from, rad (for analysis).
+    pub theta_e_rad: JointArray,
+    /// Controller identity, NUL-padded ASCII (e.g. `impedance`).
+    pub controller: [u8; 16],
+}
+
+/// The drive command of the cycle (wecc → can-io).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.DriveCommand.v1")]
+pub struct DriveCommand {
+    pub header: Header,
+    /// PWM duty per joint, percent of full scale (±100), friction
+    /// compensation NOT included (can-io adds it at 1 kHz).
+    pub duty_pct: JointArray,
+    /// τ_interaction after the wecc guard, Nm.
+    pub tau_interaction_nm: JointArray,
+    /// Gravity compensation torque, Nm.
+    pub tau_gravity_nm: JointArray,
+    /// Total torque the PD tracked, Nm.
+    pub tau_total_nm: JointArray,
+    /// Control type to command ([`crate::codes::ControlType`]; 6 open loop).
+    pub control_type: u8,
+    /// Stance state used for gravity ([`crate::codes::Stance`]).
+    pub stance: u8,
+    /// Bit `i`: joint `i`'s input torque was limited by the guard.
+    pub limited: JointMask,
+    pub reserved: [u8; 5],
+}
+
+/// Impedance parameters of one joint as they travel in an operator command.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.ImpedanceWire.v1")]
+pub struct ImpedanceWire {
+    /// Stiffness at low frequency, Nm/rad.
+    pub k_low_nm_per_rad: f64,
+    /// Stiffness at high frequency, Nm/rad.
+    pub k_high_nm_per_rad: f64,
+    /// Transition frequency, Hz (ω_c = 2π·f_cut).
+    pub f_cut_hz: f64,
+}
+
+/// An operator command (tandem CLI → services). Commands are numbered;
+/// a service acts on each `seq` once and reports it in its [`Status`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.OperatorCommand.v1")]
+pub struct OperatorCommand {
+    pub header: Header,
+    /// Strictly increasing per sender.
+    pub seq: u64,
+    /// What to do ([`crate::codes::CommandKind`]).
+    pub kind: u8,
+    /// Source for `SetMode` ([`crate::codes::ReferenceSource`]).
+    pub mode: u8,
+    /// Joints `SetImpedance` applies to.
+    pub joints: JointMask,
+    pub reserved: [u8; 5],
+    /// New impedance per joint (only joints in `joints` are read).
+    pub impedance: [ImpedanceWire; N_JOINTS],
+    /// Profile or controller name, NUL-padded ASCII.
+    pub name: [u8; 32],
+}
+
+/// A service's health and counters (every service → supervisor, status).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.Status.v1")]
+pub struct Status {
+    pub header: Header,
+    /// Which service ([`crate::codes::ServiceId`]).
+    pub service: u8,
+    /// Lifecycle state ([`crate::codes::ServiceState`]).
+    pub state: u8,
+    /// Current reference source or mode, service-specific code.
+    pub mode: u8,
+    pub reserved: [u8; 5],
+    /// Active faults, bit set of [`crate::codes::Fault`].
+    pub faults: u32,
+    /// Fault that caused the last safe state ([`crate::codes::Fault`] bit), 0 if none.
+    pub last_safe_reason: u32,
+    /// Cycles (or ticks) processed.
+    pub cycles: u64,
+    /// 100 Hz deadline misses (or 1 kHz missed ticks for can-io).
+    pub deadline_misses: u64,
+    /// Inputs rejected (non-finite, malformed, out of range).
+    pub rejected_inputs: u64,
+    /// Last operator command `seq` acted on.
+    pub last_command_seq: u64,
+    /// Latency of this service's stage from the cycle start, µs: p50, p99, p99.9, max.
+    pub latency_us: [f64; 4],
+}
+
+/// Zeroed samples, for tests and for services before their first input.
+pub mod tests_support {
+    use super::*;
+
+    pub const fn zero_joint_state() -> JointState {
+        JointState {
+            header: Header::new(0, 0),
+            theta_rad: [0.0; N_JOINTS],
+            omega_rad_s: [0.0; N_JOINTS],
+            tau_joint_nm: [0.0; N_JOINTS],
+            tau_motor_nm: [0.0; N_JOINTS],
+            heel_pressure: [0.0; 2],
+            toe_pressure: [0.0; 2],
+            battery_v: 0.0,
+            telemetry_ns: 0,
+            valid: 0,
+            exo_state: 0,
+            control_type: 0,
+            safe_state: 0,
+            reserved: [0; 4],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::size_of;
+
+    /// Sizes summed field by field from the declarations above: a sample
+    /// with implicit padding would differ, and a mirror of the layout in
+    /// another language (ctypes) would silently read garbage.
+    #[test]
+    fn samples_have_no_implicit_padding() {
+        const J: usize = 6 * 8;
+        const H: usize = 4 + 4 + 8 + 8 + STAGE_COUNT * 8;
+        assert_eq!(size_of::<Header>(), H);
+        assert_eq!(size_of::<JointState>(), H + 4 * J + 16 + 16 + 8 + 8 + 4 + 4);
+        assert_eq!(size_of::<TeacherAngles>(), H + J + 8 + 8 + 2 + 6);
+        assert_eq!(size_of::<Reference>(), H + 2 * J + 3 * 8 + 4 + 4);
+        assert_eq!(size_of::<InteractionTorque>(), H + 2 * J + 16);
+        assert_eq!(size_of::<DriveCommand>(), H + 4 * J + 3 + 5);
+        assert_eq!(size_of::<ImpedanceWire>(), 24);
+        assert_eq!(size_of::<OperatorCommand>(), H + 8 + 3 + 5 + 6 * 24 + 32);
+        assert_eq!(size_of::<Status>(), H + 3 + 5 + 4 + 4 + 4 * 8 + 4 * 8);
+    }
+
+    #[test]
+    fn header_latency_helpers_refuse_missing_or_reversed_stamps() {
+        let mut h = Header::new(3, 1_000);
+        assert_eq!(h.since_cycle_start_ns(Stage::Wecc), None);
+        h.stamp(Stage::Trajectory, 1_200);
+        h.stamp(Stage::Wecc, 1_700);
+        assert_eq!(h.since_cycle_start_ns(Stage::Wecc), Some(700));
+        assert_eq!(h.between_ns(Stage::Trajectory, Stage::Wecc), Some(500));
+        assert_eq!(h.between_ns(Stage::Wecc, Stage::Trajectory), None);
+        h.stamp(Stage::Controller, 900);
+        assert_eq!(h.since_cycle_start_ns(Stage::Controller), None);
+    }
+}
