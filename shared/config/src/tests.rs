@@ -1,0 +1,545 @@
+use super::*;
+
+/// The embedded default with `from` replaced by `to` (exactly once).
+fn edited(from: &str, to: &str) -> String {
+    assert_eq!(
+        EMBEDDED_DEFAULT.matches(from).count(),
+        1,
+        "test edit `{from}` must match the default config exactly once"
+    );
+    EMBEDDED_DEFAULT.replacen(from, to, 1)
+}
+
+fn refused(from: &str, to: &str) -> ConfigError {
+    Config::parse(&edited(from, to), "test.toml").expect_err("edited config must be refused")
+}
+
+/// Every refusal is one line that names where, what, and what to do.
+fn assert_one_line(e: &ConfigError) -> String {
+    let s = e.to_string();
+    assert!(!s.contains('\n'), "one line: {s}");
+    assert!(s.starts_with("test.toml"), "names the file: {s}");
+    s
+}
+
+#[test]
+fn embedded_default_is_valid_and_holds_the_papers_profiles() {
+    let c = Config::embedded();
+    for name in [
+        "Z_zero",
+        "Z_soft",
+        "Z_stiff",
+        "Z_constant",
+        "Z_designed",
+        "Z1",
+        "Z2",
+        "Z3",
+        "Z4",
+        "Z5",
+        "Z6",
+    ] {
+        assert!(c.profile(name).is_ok(), "{name}");
+    }
+    let stiff = c.profile("Z_stiff").unwrap();
+    assert_eq!(
+        (stiff.k_low, stiff.k_high, stiff.f_cut_hz),
+        (200.0, 100.0, 1.0)
+    );
+    let z6 = c.profile("Z6").unwrap();
+    assert_eq!((z6.k_low, z6.k_high), (150.0, 0.0));
+    assert_eq!(c.safety.max_torque_rate_nm_per_s, 200.0);
+}
+
+#[test]
+fn unknown_profile_lists_the_known_ones() {
+    let e = Config::embedded().profile("Z_wobbly").unwrap_err();
+    assert!(
+        e.contains("Z_wobbly") && e.contains("Z_stiff") && e.contains("[profiles]"),
+        "{e}"
+    );
+}
+
+#[test]
+fn unknown_key_is_refused_with_its_line_and_the_fix() {
+    let e = refused("ramp_s = 0.5", "ramp_s = 0.5\nramp_time = 2.0");
+    let s = assert_one_line(&e);
+    assert!(s.contains("unknown field `ramp_time`"), "{s}");
+    assert!(s.contains("fix the spelling or remove the key"), "{s}");
+    let line = EMBEDDED_DEFAULT
+        .lines()
+        .position(|l| l.starts_with("ramp_s"))
+        .unwrap()
+        + 2;
+    assert_eq!(e.line, Some(line), "{s}");
+}
+
+#[test]
+fn unknown_key_in_an_inline_table_is_refused() {
+    let s = assert_one_line(&refused(
+        "max_interaction_torque_nm = { hip = 40.0, knee = 40.0, ankle = 25.0 }",
+        "max_interaction_torque_nm = { hip = 40.0, knee = 40.0, ankle = 25.0, elbow = 1.0 }",
+    ));
+    assert!(s.contains("unknown field `elbow`"), "{s}");
+}
+
+#[test]
+fn unknown_top_level_table_is_refused() {
+    let s = assert_one_line(&refused("[selector]", "[sellector]\n[selector]"));
+    assert!(s.contains("sellector"), "{s}");
+}
+
+#[test]
+fn missing_key_is_refused_with_the_fix() {
+    let s = assert_one_line(&refused("gravity_enabled = true\n", ""));
+    assert!(
+        s.contains("missing field `gravity_enabled`") && s.contains("add it"),
+        "{s}"
+    );
+}
+
+#[test]
+fn wrong_type_is_refused() {
+    let s = assert_one_line(&refused("max_duty_pct = 80.0", "max_duty_pct = \"eighty\""));
+    assert!(s.contains("expected"), "{s}");
+}
+
+/// (edit from, edit to, key that must be named, value that must be named, fix phrase)
+const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
+    (
+        "thigh_length_m = 0.42",
+        "thigh_length_m = -0.42",
+        "exoskeleton.thigh_length_m",
+        "-0.42",
+        "within [0.2, 0.7] m",
+    ),
+    (
+        "shank_length_m = 0.42",
+        "shank_length_m = 2.0",
+        "exoskeleton.shank_length_m",
+        "= 2",
+        "within [0.2, 0.7] m",
+    ),
+    (
+        "backpack_mass_kg = 6.0",
+        "backpack_mass_kg = -1.0",
+        "exoskeleton.backpack_mass_kg",
+        "-1",
+        "within",
+    ),
+    (
+        "backpack_com_up_m = 0.15",
+        "backpack_com_up_m = 2.0",
+        "exoskeleton.backpack_com_up_m",
+        "= 2",
+        "within",
+    ),
+    (
+        "backpack_com_forward_m = -0.05",
+        "backpack_com_forward_m = 1.0",
+        "exoskeleton.backpack_com_forward_m",
+        "= 1",
+        "within",
+    ),
+    (
+        "thigh_mass_kg = 2.5",
+        "thigh_mass_kg = nan",
+        "exoskeleton.thigh_mass_kg",
+        "NaN",
+        "within",
+    ),
+    (
+        "shank_mass_kg = 2.2",
+        "shank_mass_kg = inf",
+        "exoskeleton.shank_mass_kg",
+        "inf",
+        "within",
+    ),
+    (
+        "foot_mass_kg = 0.9",
+        "foot_mass_kg = 9.0",
+        "exoskeleton.foot_mass_kg",
+        "= 9",
+        "within",
+    ),
+    (
+        "foot_com_forward_m = 0.06",
+        "foot_com_forward_m = 0.9",
+        "exoskeleton.foot_com_forward_m",
+        "0.9",
+        "within",
+    ),
+    (
+        "foot_com_down_m = 0.06",
+        "foot_com_down_m = 0.9",
+        "exoskeleton.foot_com_down_m",
+        "0.9",
+        "within",
+    ),
+    (
+        "hip_deg = [-30.0, 105.0]",
+        "hip_deg = [-30.0, 120.0]",
+        "rom.hip_deg",
+        "120",
+        "exceeds the device range",
+    ),
+    (
+        "knee_deg = [-5.0, 105.0]",
+        "knee_deg = [105.0, -5.0]",
+        "rom.knee_deg",
+        "[105, -5]",
+        "min < max",
+    ),
+    (
+        "ankle_deg = [-25.0, 25.0]",
+        "ankle_deg = [-25.0, 35.0]",
+        "patient.rom.ankle_deg",
+        "35",
+        "narrow it",
+    ),
+    (
+        "body_mass_kg = 75.0",
+        "body_mass_kg = 130.0",
+        "patient.body_mass_kg",
+        "130",
+        "within [40, 100] kg",
+    ),
+    (
+        "height_m = 1.75",
+        "height_m = 0.5",
+        "patient.height_m",
+        "0.5",
+        "within [1.1, 2.1] m",
+    ),
+    (
+        "max_torque_rate_nm_per_s = 200.0",
+        "max_torque_rate_nm_per_s = 0.0",
+        "safety.max_torque_rate_nm_per_s",
+        "= 0",
+        "the paper uses 200",
+    ),
+    (
+        "{ hip = 40.0, knee = 40.0, ankle = 25.0 }",
+        "{ hip = 40.0, knee = 60.0, ankle = 25.0 }",
+        "safety.max_interaction_torque_nm.knee",
+        "60",
+        "caps at 50 Nm",
+    ),
+    (
+        "max_duty_pct = 80.0",
+        "max_duty_pct = 120.0",
+        "safety.max_duty_pct",
+        "120",
+        "at most 100",
+    ),
+    (
+        "rom_margin_deg = 5.0",
+        "rom_margin_deg = -1.0",
+        "safety.rom_margin_deg",
+        "-1",
+        "within",
+    ),
+    (
+        "command_watchdog_cycles = 3",
+        "command_watchdog_cycles = 0",
+        "safety.command_watchdog_cycles",
+        "= 0",
+        "within [1, 50]",
+    ),
+    (
+        "telemetry_timeout_ms = 20.0",
+        "telemetry_timeout_ms = 0.5",
+        "safety.telemetry_timeout_ms",
+        "0.5",
+        "above 1",
+    ),
+    (
+        "ramp_s = 0.5",
+        "ramp_s = -0.5",
+        "impedance.ramp_s",
+        "-0.5",
+        "within [0, 10] s",
+    ),
+    (
+        "[profiles.Z_soft]\nk_low = 100.0",
+        "[profiles.Z_soft]\nk_low = -100.0",
+        "profiles.Z_soft.k_low",
+        "-100",
+        "Nm/rad",
+    ),
+    (
+        "[profiles.Z5]\nk_low = 150.0\nk_high = 15.0",
+        "[profiles.Z5]\nk_low = 150.0\nk_high = 5000.0",
+        "profiles.Z5.k_high",
+        "5000",
+        "Nm/rad",
+    ),
+    (
+        "[profiles.Z6]\nk_low = 150.0\nk_high = 0.0\nf_cut_hz = 1.0",
+        "[profiles.Z6]\nk_low = 150.0\nk_high = 0.0\nf_cut_hz = 60.0",
+        "profiles.Z6.f_cut_hz",
+        "60",
+        "Nyquist",
+    ),
+    (
+        "profile = \"Z_zero\"",
+        "profile = \"Z_nope\"",
+        "impedance.profile",
+        "Z_nope",
+        "choose one of",
+    ),
+    (
+        "source = \"transparent\"",
+        "source = \"teacher\"",
+        "selector.source",
+        "teacher",
+        "transparent, imu, playback",
+    ),
+    (
+        "fade_s = 1.0",
+        "fade_s = 20.0",
+        "selector.fade_s",
+        "20",
+        "within",
+    ),
+    (
+        "teacher_stale_after_s = 0.05",
+        "teacher_stale_after_s = 0.0",
+        "selector.teacher_stale_after_s",
+        "= 0",
+        "above 0",
+    ),
+    (
+        "teacher_recover_after_s = 0.2",
+        "teacher_recover_after_s = -1.0",
+        "selector.teacher_recover_after_s",
+        "-1",
+        "within",
+    ),
+    (
+        "on_threshold = 0.30",
+        "on_threshold = 1.5",
+        "wecc.stance.on_threshold",
+        "1.5",
+        "within [0, 1]",
+    ),
+    (
+        "off_threshold = 0.15",
+        "off_threshold = 0.35",
+        "wecc.stance.off_threshold",
+        "0.35",
+        "for hysteresis",
+    ),
+    (
+        "min_hold_cycles = 2",
+        "min_hold_cycles = 1000",
+        "wecc.stance.min_hold_cycles",
+        "1000",
+        "within [0, 100]",
+    ),
+    (
+        "kp_pct_per_nm = { hip = 1.0",
+        "kp_pct_per_nm = { hip = -1.0",
+        "wecc.pd.kp_pct_per_nm.hip",
+        "-1",
+        "%/Nm",
+    ),
+    (
+        "kd_pct_s_per_nm = { hip = 0.01, knee = 0.01, ankle = 0.01 }",
+        "kd_pct_s_per_nm = { hip = 0.01, knee = 0.01, ankle = 9.0 }",
+        "wecc.pd.kd_pct_s_per_nm.ankle",
+        "= 9",
+        "within",
+    ),
+    (
+        "kff_pct_per_nm = { hip = 0.9, knee = 0.9",
+        "kff_pct_per_nm = { hip = 0.9, knee = 99.0",
+        "wecc.pd.kff_pct_per_nm.knee",
+        "99",
+        "within",
+    ),
+    (
+        "derivative_cutoff_hz = 10.0",
+        "derivative_cutoff_hz = 0.0",
+        "wecc.pd.derivative_cutoff_hz",
+        "= 0",
+        "above 0",
+    ),
+    (
+        "viscous_pct_per_rad_s = { hip = 4.0",
+        "viscous_pct_per_rad_s = { hip = 400.0",
+        "wecc.friction.viscous_pct_per_rad_s.hip",
+        "400",
+        "within",
+    ),
+    (
+        "coulomb_pct = { hip = 2.0",
+        "coulomb_pct = { hip = -2.0",
+        "wecc.friction.coulomb_pct.hip",
+        "-2",
+        "within",
+    ),
+    (
+        "smoothing_rad_s = 0.05",
+        "smoothing_rad_s = 0.0",
+        "wecc.friction.smoothing_rad_s",
+        "= 0",
+        "above 0",
+    ),
+    (
+        "bitrate = 1000000",
+        "bitrate = 500000",
+        "can.bitrate",
+        "500000",
+        "1000000",
+    ),
+    (
+        "telemetry_rate_hz = 1000",
+        "telemetry_rate_hz = 5000",
+        "can.telemetry_rate_hz",
+        "5000",
+        "within [100, 1000]",
+    ),
+    (
+        "pressure_full_scale = 255",
+        "pressure_full_scale = 0",
+        "can.pressure_full_scale",
+        "= 0",
+        "full contact",
+    ),
+    (
+        "name = \"can1\"",
+        "name = \"\"",
+        "can.bus[1].name",
+        "\"\"",
+        "interface name",
+    ),
+    (
+        "ids = [51, 53, 55, 57, 84]",
+        "ids = [51, 53, 55, 57, 84, 4000]",
+        "can.bus[1].ids",
+        "4000",
+        "11-bit",
+    ),
+    (
+        "ids = [51, 53, 55, 57, 84]",
+        "ids = [51, 53, 55, 57, 84, 50]",
+        "can.bus[1].ids",
+        "50",
+        "one bus",
+    ),
+    (
+        "ids = [51, 53, 55, 57, 84]",
+        "ids = [51, 53, 55, 57]",
+        "can.bus",
+        "84",
+        "add it",
+    ),
+    (
+        "source = \"sim\"",
+        "source = \"bluetooth\"",
+        "imu.source",
+        "bluetooth",
+        "sim, replay, hub",
+    ),
+    (
+        "source = \"sim\"",
+        "source = \"replay\"",
+        "imu.replay_file",
+        "replay",
+        "recorded CSV",
+    ),
+    (
+        "rate_hz = 200.0",
+        "rate_hz = 0.0",
+        "imu.rate_hz",
+        "= 0",
+        "above 0",
+    ),
+    (
+        "calibration_samples = 200",
+        "calibration_samples = 1",
+        "imu.calibration_samples",
+        "= 1",
+        "within [10, 10000]",
+    ),
+    (
+        "calibration_max_spread_deg = 2.0",
+        "calibration_max_spread_deg = 45.0",
+        "imu.calibration_max_spread_deg",
+        "45",
+        "at most 20",
+    ),
+    (
+        "prefault_stack_kb = 512",
+        "prefault_stack_kb = 100000",
+        "realtime.prefault_stack_kb",
+        "100000",
+        "within",
+    ),
+    (
+        "[realtime.services.recorder]",
+        "[realtime.services.logger]",
+        "realtime.services.logger",
+        "is not a tandem process",
+        "can-io",
+    ),
+    (
+        "[realtime.services.wecc]\npriority = 86",
+        "[realtime.services.wecc]\npriority = 120",
+        "realtime.services.wecc.priority",
+        "120",
+        "within [0, 99]",
+    ),
+];
+
+#[test]
+fn every_out_of_range_value_is_refused_with_key_value_and_fix() {
+    for &(from, to, key, value, fix) in OUT_OF_RANGE {
+        let e = refused(from, to);
+        let s = assert_one_line(&e);
+        assert_eq!(e.key.as_deref(), Some(key), "{s}");
+        assert!(s.contains(&format!("`{key}`")), "names the key: {s}");
+        assert!(s.contains(value), "names the value `{value}`: {s}");
+        assert!(s.contains(fix), "names the fix `{fix}`: {s}");
+        assert!(e.line.is_some(), "points at a line: {s}");
+    }
+}
+
+#[test]
+fn the_error_points_at_the_edited_line() {
+    let text = edited("max_duty_pct = 80.0", "max_duty_pct = 120.0");
+    let e = Config::parse(&text, "test.toml").unwrap_err();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("max_duty_pct"))
+        .unwrap()
+        + 1;
+    assert_eq!(e.line, Some(line));
+}
+
+#[test]
+fn missing_file_names_the_path_and_the_fix() {
+    let e = Config::load(Path::new("/nonexistent/tandem.toml")).unwrap_err();
+    let s = e.to_string();
+    assert!(s.starts_with("/nonexistent/tandem.toml"), "{s}");
+    assert!(s.contains("--config"), "{s}");
+}
+
+#[test]
+fn effective_rom_is_the_intersection_in_rad() {
+    let c = Config::embedded();
+    let (lo, hi) = c.effective_rom_rad();
+    // device hip [-30, 105] ∩ patient [-25, 95]
+    assert!((lo[0] - (-25f64).to_radians()).abs() < 1e-12);
+    assert!((hi[3] - 95f64.to_radians()).abs() < 1e-12);
+    // device knee [-5, 105] ∩ patient [-5, 100]
+    assert!((hi[1] - 100f64.to_radians()).abs() < 1e-12);
+}
+
+#[test]
+fn each_frame_id_has_one_bus() {
+    let c = Config::embedded();
+    assert_eq!(c.bus_of(83), Some("can0"));
+    assert_eq!(c.bus_of(84), Some("can1"));
+    assert_eq!(c.bus_of(999), None);
+}
