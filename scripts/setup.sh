@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Installs what tandem needs on a fresh Debian machine; idempotent, quiet
+# when everything is present. Sourced by main.sh and test-all.sh.
+set -euo pipefail
+
+# Debian packages: fontconfig/freetype for the plots' text.
+TANDEM_APT_PACKAGES=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core)
+
+tandem_missing_apt() {
+    local missing=()
+    for p in "$@"; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+    done
+    echo "${missing[@]:-}"
+}
+
+tandem_apt_install() {
+    local missing
+    missing=$(tandem_missing_apt "$@")
+    [ -z "$missing" ] && return 0
+    local sudo=""
+    if [ "$(id -u)" != 0 ]; then
+        if command -v sudo >/dev/null; then sudo=sudo; else
+            echo "error: missing Debian packages: $missing; install them as root: apt-get install -y $missing" >&2
+            return 1
+        fi
+    fi
+    echo "setup: installing $missing" >&2
+    # shellcheck disable=SC2086
+    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null 2>&1 || {
+        $sudo apt-get update -qq >/dev/null
+        # shellcheck disable=SC2086
+        $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+    }
+}
+
+if ! command -v cargo >/dev/null; then
+    echo "error: cargo not found; install Rust from https://rustup.rs (rustup default stable)" >&2
+    exit 1
+fi
+
+tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"

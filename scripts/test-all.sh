@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Runs every check of tandem: formatting, lints, all tests (unit, property,
+# end-to-end), and builds the benchmarks. Installs what it needs first.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/setup.sh
+
+echo "== cargo fmt"
+cargo fmt --all -- --check
+echo "== cargo clippy"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+echo "== cargo test"
+cargo build --workspace --bins --locked
+cargo test --workspace --locked
+echo "== benchmarks build"
+cargo bench --workspace --locked --no-run
+echo "== all checks passed"
