@@ -73,6 +73,30 @@ wire_enum! {
     }
 }
 
+impl Stance {
+    /// Stance from the contact of each foot: bit 0 = right, bit 1 = left.
+    pub const fn from_contacts(right: bool, left: bool) -> Stance {
+        match (right, left) {
+            (false, false) => Stance::None,
+            (true, false) => Stance::Right,
+            (false, true) => Stance::Left,
+            (true, true) => Stance::Double,
+        }
+    }
+
+    /// Whether `leg`'s foot is on the ground.
+    pub const fn has_contact(self, leg: crate::Leg) -> bool {
+        self as u8 & (1 << leg as u8) != 0
+    }
+}
+
+impl Default for Stance {
+    /// No contact: both legs are treated as swing legs.
+    fn default() -> Self {
+        Stance::None
+    }
+}
+
 wire_enum! {
     /// Exo-H3 control type (CAN ID 71), device codes.
     ControlType {

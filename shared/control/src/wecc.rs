@@ -27,55 +27,8 @@ pub use stance::{
 
 use crate::{DT_CONTROL_S, Joint, JointArray, N_JOINTS};
 
-/// Which feet are on the ground. The `u8` values are stable (recordings and
-/// wire samples carry them): None = 0, Right = 1, Left = 2, Double = 3, i.e.
-/// bit 0 = right foot, bit 1 = left foot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-#[repr(u8)]
-pub enum Stance {
-    /// No foot in contact (exoskeleton lifted): both legs are swing legs.
-    #[default]
-    None = 0,
-    /// Right foot only.
-    Right = 1,
-    /// Left foot only.
-    Left = 2,
-    /// Both feet.
-    Double = 3,
-}
-
-impl Stance {
-    /// Stance from the contact of each foot.
-    pub const fn from_contacts(right: bool, left: bool) -> Stance {
-        match (right, left) {
-            (false, false) => Stance::None,
-            (true, false) => Stance::Right,
-            (false, true) => Stance::Left,
-            (true, true) => Stance::Double,
-        }
-    }
-
-    /// The stable code, see the type docs.
-    pub const fn code(self) -> u8 {
-        self as u8
-    }
-
-    /// Inverse of [`Stance::code`]; `None` for codes above 3.
-    pub const fn from_code(code: u8) -> Option<Stance> {
-        match code {
-            0 => Some(Stance::None),
-            1 => Some(Stance::Right),
-            2 => Some(Stance::Left),
-            3 => Some(Stance::Double),
-            _ => None,
-        }
-    }
-
-    /// Whether `leg`'s foot is on the ground.
-    pub const fn has_contact(self, leg: crate::Leg) -> bool {
-        self as u8 & (1 << leg as u8) != 0
-    }
-}
+/// Which feet are on the ground (the wire code lives in the contract).
+pub use tandem_contract::codes::Stance;
 
 /// A WECC parameter that cannot be used.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -372,9 +325,9 @@ mod tests {
         assert_eq!(Stance::Left.code(), 2);
         assert_eq!(Stance::Double.code(), 3);
         for code in 0..4 {
-            assert_eq!(Stance::from_code(code).unwrap().code(), code);
+            assert_eq!(Stance::from_u8(code).unwrap().code(), code);
         }
-        assert_eq!(Stance::from_code(4), None);
+        assert_eq!(Stance::from_u8(4), None);
         assert!(Stance::Right.has_contact(Leg::Right) && !Stance::Right.has_contact(Leg::Left));
         assert!(Stance::Double.has_contact(Leg::Left) && !Stance::None.has_contact(Leg::Left));
         assert_eq!(Stance::from_contacts(false, true), Stance::Left);

@@ -723,7 +723,7 @@ mod tests {
             code in 0u8..4,
             share in proptest::num::f64::ANY,
         ) {
-            let stance = Stance::from_code(code).unwrap();
+            let stance = Stance::from_u8(code).unwrap();
             let tau = gravity_torques(&GravityModel::default(), &theta, stance, share);
             prop_assert!(tau.iter().all(|t| t.is_finite()));
         }
