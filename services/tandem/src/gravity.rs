@@ -8,7 +8,12 @@ use tandem_control::wecc::gravity_torques;
 #[derive(Args)]
 pub struct GravityArgs {
     /// Joint angles in degrees, RH,RK,RA,LH,LK,LA (flexion / dorsiflexion positive).
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, num_args = 1)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        num_args = 1
+    )]
     angles: Vec<f64>,
     /// Stance state: left, right, double or none.
     #[arg(long)]

@@ -13,7 +13,11 @@ mod filter;
 mod gravity;
 
 #[derive(Parser)]
-#[command(name = "tandem", version, about = "Realtime teacher-student gait training on the Exo-H3")]
+#[command(
+    name = "tandem",
+    version,
+    about = "Realtime teacher-student gait training on the Exo-H3"
+)]
 struct Cli {
     /// Configuration file (default: the embedded deploy/config/tandem.toml).
     #[arg(long, global = true)]
@@ -60,15 +64,15 @@ struct BodeArgs {
     /// Transition frequency, Hz.
     #[arg(long, requires = "k_low")]
     f_cut: Option<f64>,
-    /// Lowest frequency, Hz.
-    #[arg(long, default_value_t = 0.01)]
-    f_min: f64,
-    /// Highest frequency, Hz (at most the 50 Hz Nyquist frequency).
-    #[arg(long, default_value_t = 49.0)]
-    f_max: f64,
-    /// Points per curve, log-spaced.
-    #[arg(long, default_value_t = 400)]
-    points: usize,
+    /// Lowest frequency, Hz (default 0.01).
+    #[arg(long)]
+    f_min: Option<f64>,
+    /// Highest frequency, Hz (default 95 % of the 50 Hz Nyquist frequency).
+    #[arg(long)]
+    f_max: Option<f64>,
+    /// Points per curve, log-spaced (default 400).
+    #[arg(long)]
+    points: Option<usize>,
     /// Write the CSV here instead of stdout.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -95,15 +99,22 @@ fn impedance_params(k_low: f64, k_high: f64, f_cut: f64) -> Result<ImpedancePara
 }
 
 fn run_bode(cli_config: &Option<PathBuf>, a: &BodeArgs) -> Result<(), String> {
-    if !(a.f_min > 0.0 && a.f_min < a.f_max && a.f_max <= 0.5 / DT_CONTROL_S) {
-        return Err(format!(
-            "--f-min {} / --f-max {}: need 0 < f-min < f-max <= 50 Hz (Nyquist of the 100 Hz loop)",
-            a.f_min, a.f_max
-        ));
-    }
-    if a.points < 2 {
-        return Err("--points must be at least 2".into());
-    }
+    let freqs = if a.f_min.is_none() && a.f_max.is_none() && a.points.is_none() {
+        bode::default_frequencies(DT_CONTROL_S)
+    } else {
+        let f_min = a.f_min.unwrap_or(bode::DEFAULT_F_MIN_HZ);
+        let f_max = a.f_max.unwrap_or(0.95 * 0.5 / DT_CONTROL_S);
+        let points = a.points.unwrap_or(bode::DEFAULT_POINTS);
+        if !(f_min > 0.0 && f_min < f_max && f_max <= 0.5 / DT_CONTROL_S) {
+            return Err(format!(
+                "--f-min {f_min} / --f-max {f_max}: need 0 < f-min < f-max <= 50 Hz (Nyquist of the 100 Hz loop)"
+            ));
+        }
+        if points < 2 {
+            return Err(format!("--points {points}: need at least 2"));
+        }
+        bode::log_frequencies(f_min, f_max, points)
+    };
     let mut curves = Vec::new();
     if let Some(k_low) = a.k_low {
         let f_cut = a.f_cut.expect("clap requires --f-cut with --k-low");
@@ -132,7 +143,6 @@ fn run_bode(cli_config: &Option<PathBuf>, a: &BodeArgs) -> Result<(), String> {
             });
         }
     }
-    let freqs = bode::log_frequencies(a.f_min, a.f_max, a.points);
     let rows = bode::bode_rows(&curves, &freqs, DT_CONTROL_S);
     match &a.csv {
         Some(path) => {
