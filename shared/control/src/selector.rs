@@ -75,51 +75,8 @@ fn wrap_phase(phase: f64) -> f64 {
     if r >= 1.0 { 0.0 } else { r }
 }
 
-/// Where θ_des comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum ReferenceSource {
-    /// τ_des = 0: gain 0 and θ_des = θ_act (paper, "transparent control").
-    Transparent = 0,
-    /// Live teacher joint angles from the IMU suit.
-    Imu = 1,
-    /// The pre-recorded virtual teacher ([`VirtualTeacher`]).
-    Playback = 2,
-}
-
-impl ReferenceSource {
-    pub const ALL: [ReferenceSource; 3] = [
-        ReferenceSource::Transparent,
-        ReferenceSource::Imu,
-        ReferenceSource::Playback,
-    ];
-
-    /// Inverse of `as u8` (wire and recording encoding).
-    pub const fn from_u8(v: u8) -> Option<ReferenceSource> {
-        match v {
-            0 => Some(ReferenceSource::Transparent),
-            1 => Some(ReferenceSource::Imu),
-            2 => Some(ReferenceSource::Playback),
-            _ => None,
-        }
-    }
-
-    /// Name used in configs, CLIs and recordings.
-    pub const fn name(self) -> &'static str {
-        match self {
-            ReferenceSource::Transparent => "transparent",
-            ReferenceSource::Imu => "imu",
-            ReferenceSource::Playback => "playback",
-        }
-    }
-
-    /// Parses [`ReferenceSource::name`], ignoring ASCII case.
-    pub fn from_name(s: &str) -> Option<ReferenceSource> {
-        ReferenceSource::ALL
-            .into_iter()
-            .find(|r| r.name().eq_ignore_ascii_case(s))
-    }
-}
+/// Where θ_des comes from (the wire code lives in the contract).
+pub use tandem_contract::codes::ReferenceSource;
 
 /// Bad parameter or request; Display names the problem and the fix in one line.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -931,20 +888,6 @@ mod tests {
         assert!(max_step <= RAMP_MAX_SLOPE / n as f64 + EPS);
         assert!(max_step > 0.99 * RAMP_MAX_SLOPE / n as f64);
         assert_eq!(raised_cosine(f64::NAN), 0.0);
-    }
-
-    #[test]
-    fn source_names_and_codes_round_trip() {
-        for s in ReferenceSource::ALL {
-            assert_eq!(ReferenceSource::from_u8(s as u8), Some(s));
-            assert_eq!(ReferenceSource::from_name(s.name()), Some(s));
-        }
-        assert_eq!(
-            ReferenceSource::from_name("IMU"),
-            Some(ReferenceSource::Imu)
-        );
-        assert_eq!(ReferenceSource::from_name("teacher"), None);
-        assert_eq!(ReferenceSource::from_u8(3), None);
     }
 
     #[test]
