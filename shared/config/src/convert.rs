@@ -1,6 +1,13 @@
 //! Conversions from the file's sections to the parameter types of the
 //! control library (SI units).
+use tandem_contract::codes::ReferenceSource;
 use tandem_contract::{Joint, N_JOINTS};
+use tandem_control::impedance::ImpedanceParams;
+use tandem_control::safety::RomLimits;
+use tandem_control::selector::SelectorParams;
+use tandem_control::stages::{
+    ImpedanceStage, TrajectoryParams, TrajectoryStage, WeccStage, WeccStageError,
+};
 use tandem_control::wecc::{
     FrictionParams, GravityModel, StanceParams, TorquePdParams, WeccParams,
 };
@@ -68,6 +75,61 @@ impl Config {
     }
 }
 
+impl Config {
+    /// A named profile as the control library's parameters (same on all joints).
+    pub fn impedance_params(&self, profile: &str) -> Result<ImpedanceParams, String> {
+        let p = self.profile(profile)?;
+        let params = ImpedanceParams {
+            k_low_nm_per_rad: p.k_low,
+            k_high_nm_per_rad: p.k_high,
+            f_cut_hz: p.f_cut_hz,
+        };
+        params
+            .validate()
+            .map_err(|e| format!("profile `{profile}`: {e}"))?;
+        Ok(params)
+    }
+
+    /// The ROM rendered: device ∩ patient, rad.
+    pub fn rom_limits(&self) -> RomLimits {
+        let (lo, hi) = self.effective_rom_rad();
+        RomLimits::new(lo, hi).expect("validated: patient ROM lies inside the device ROM")
+    }
+
+    pub fn trajectory_params(&self) -> TrajectoryParams {
+        let s = &self.selector;
+        TrajectoryParams {
+            selector: SelectorParams {
+                fade_s: s.fade_s,
+                teacher_stale_after_s: s.teacher_stale_after_s,
+                teacher_recover_after_s: s.teacher_recover_after_s,
+            },
+            rom: self.rom_limits(),
+            source: ReferenceSource::from_name(&s.source).expect("validated source name"),
+        }
+    }
+
+    /// The trajectory stage at its configured start (no virtual teacher loaded).
+    pub fn trajectory_stage(&self) -> Result<TrajectoryStage, String> {
+        TrajectoryStage::new(self.trajectory_params(), None).map_err(|e| e.to_string())
+    }
+
+    /// The impedance stage rendering `profile` on every joint.
+    pub fn impedance_stage(&self, profile: &str) -> Result<ImpedanceStage, String> {
+        let p = self.impedance_params(profile)?;
+        ImpedanceStage::new([p; N_JOINTS], self.impedance.ramp_s).map_err(|e| e.to_string())
+    }
+
+    /// The wecc stage: guard limits from [safety], WECC from [exoskeleton] and [wecc].
+    pub fn wecc_stage(&self) -> Result<WeccStage, WeccStageError> {
+        WeccStage::new(
+            self.wecc_params(),
+            self.safety.max_interaction_torque_nm.to_joints(),
+            self.safety.max_torque_rate_nm_per_s,
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -86,5 +148,17 @@ mod tests {
             c.wecc.pd.kp_pct_per_nm.ankle
         );
         assert_eq!(w.max_duty_pct, c.safety.max_duty_pct);
+    }
+
+    #[test]
+    fn every_profile_and_stage_builds_from_the_embedded_config() {
+        let c = Config::embedded();
+        for name in c.profile_names() {
+            c.impedance_stage(name).unwrap();
+        }
+        c.trajectory_stage().unwrap();
+        c.wecc_stage().unwrap();
+        let e = c.impedance_stage("nope").err().unwrap();
+        assert!(e.contains("unknown impedance profile `nope`"), "{e}");
     }
 }

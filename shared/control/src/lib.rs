@@ -5,6 +5,7 @@ pub mod impedance;
 pub mod imu;
 pub mod safety;
 pub mod selector;
+pub mod stages;
 pub mod wecc;
 
 pub use tandem_contract::{Joint, JointArray, JointKind, Leg, N_JOINTS};
