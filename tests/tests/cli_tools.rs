@@ -1,0 +1,156 @@
+//! The lab tools of the `tandem` binary, run as a user runs them.
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use tandem_e2e::{TempDir, bin_path};
+
+fn tandem(args: &[&str]) -> std::process::Output {
+    Command::new(bin_path("tandem"))
+        .args(args)
+        .output()
+        .expect("run tandem")
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn bode_on_the_papers_profiles_writes_csv_and_png() {
+    let dir = TempDir::new("bode");
+    let csv = dir.0.join("bode.csv");
+    let png = dir.0.join("fig3.png");
+    let o = tandem(&[
+        "bode",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("profile,freq_hz,mag,phase_deg"));
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    for z in ["Z1", "Z2", "Z3", "Z4", "Z5", "Z6"] {
+        let curve: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r[0] == z)
+            .map(|r| (r[1].parse().unwrap(), r[2].parse().unwrap()))
+            .collect();
+        assert!(curve.len() >= 100, "{z} has {} points", curve.len());
+        // Every profile has k_low = 150 Nm/rad: the low-frequency end.
+        assert!((curve[0].1 - 150.0).abs() < 0.5, "{z} at {} Hz: {}", curve[0].0, curve[0].1);
+    }
+    // Z1 is constant stiffness; Z6 a low-pass, far below k_low near Nyquist.
+    let last = |z: &str| -> f64 {
+        rows.iter().filter(|r| r[0] == z).last().unwrap()[2].parse().unwrap()
+    };
+    assert!((last("Z1") - 150.0).abs() < 1e-6);
+    assert!(last("Z6") < 15.0);
+    let png_bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&png_bytes[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn bode_with_explicit_parameters_and_bad_ones() {
+    let o = tandem(&["bode", "--k-low", "100", "--k-high", "50", "--f-cut", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    assert!(out.starts_with("profile,freq_hz,mag,phase_deg\n"));
+    assert!(out.lines().count() > 100);
+
+    let o = tandem(&["bode", "--k-low", "100", "--k-high", "50", "--f-cut", "80"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("f_cut") && e.contains("80"), "{e}");
+
+    let o = tandem(&["bode", "--profile", "Z_nope"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("unknown impedance profile `Z_nope`"));
+}
+
+fn filter(args: &[&str], input: &str) -> std::process::Output {
+    let mut child = Command::new(bin_path("tandem"))
+        .arg("filter")
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
+    let mut input = String::from("t,theta_e\n");
+    for k in 0..50 {
+        input.push_str(&format!("{},{}\n", k as f64 * 0.01, 0.1));
+    }
+    let o = filter(&["--k-low", "100", "--k-high", "100", "--f-cut", "1"], &input);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    let mut lines = out.lines();
+    assert_eq!(lines.next(), Some("t,theta_e,tau"));
+    let taus: Vec<f64> = lines
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(taus.len(), 50);
+    for t in taus {
+        assert!((t - 10.0).abs() < 1e-9, "k = 100 Nm/rad, θ_e = 0.1 rad: {t}");
+    }
+
+    let o = filter(
+        &["--k-low", "100", "--k-high", "50", "--f-cut", "1"],
+        "t,theta_e\n0,0.1\n0.01,abc\n",
+    );
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("line 3"), "{e}");
+}
+
+#[test]
+fn gravity_prints_one_json_line_and_refuses_bad_input() {
+    let o = tandem(&["gravity", "--angles", "30,0,0,0,0,0", "--stance", "left"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(out.lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["stance"], "left");
+    // The right leg swings with its hip flexed 30°: holding it needs flexion torque.
+    assert!(v["tau_gravity_nm"]["right_hip"].as_f64().unwrap() > 1.0, "{out}");
+
+    let o = tandem(&["gravity", "--angles", "30,0,0", "--stance", "left"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("6 comma-separated"));
+    let o = tandem(&["gravity", "--angles", "0,0,0,0,0,0", "--stance", "hopping"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("left, right, double or none"));
+}
+
+#[test]
+fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
+    let dir = TempDir::new("cfg");
+    let path = dir.0.join("bad.toml");
+    let text = include_str!("../../deploy/config/tandem.toml")
+        .replacen("max_duty_pct = 80.0", "max_duty_pct = 180.0", 1);
+    std::fs::write(&path, text).unwrap();
+    let o = tandem(&[
+        "--config",
+        path.to_str().unwrap(),
+        "gravity",
+        "--angles",
+        "0,0,0,0,0,0",
+        "--stance",
+        "double",
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("`safety.max_duty_pct` = 180"), "{e}");
+    assert!(e.contains("at most 100"), "{e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "{e}");
+}
