@@ -42,11 +42,18 @@ fn bode_on_the_papers_profiles_writes_csv_and_png() {
             .collect();
         assert!(curve.len() >= 100, "{z} has {} points", curve.len());
         // Every profile has k_low = 150 Nm/rad: the low-frequency end.
-        assert!((curve[0].1 - 150.0).abs() < 0.5, "{z} at {} Hz: {}", curve[0].0, curve[0].1);
+        assert!(
+            (curve[0].1 - 150.0).abs() < 0.5,
+            "{z} at {} Hz: {}",
+            curve[0].0,
+            curve[0].1
+        );
     }
     // Z1 is constant stiffness; Z6 a low-pass, far below k_low near Nyquist.
     let last = |z: &str| -> f64 {
-        rows.iter().filter(|r| r[0] == z).last().unwrap()[2].parse().unwrap()
+        rows.iter().rfind(|r| r[0] == z).unwrap()[2]
+            .parse()
+            .unwrap()
     };
     assert!((last("Z1") - 150.0).abs() < 1e-6);
     assert!(last("Z6") < 15.0);
@@ -81,7 +88,12 @@ fn filter(args: &[&str], input: &str) -> std::process::Output {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
     child.wait_with_output().unwrap()
 }
 
@@ -91,7 +103,10 @@ fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
     for k in 0..50 {
         input.push_str(&format!("{},{}\n", k as f64 * 0.01, 0.1));
     }
-    let o = filter(&["--k-low", "100", "--k-high", "100", "--f-cut", "1"], &input);
+    let o = filter(
+        &["--k-low", "100", "--k-high", "100", "--f-cut", "1"],
+        &input,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8(o.stdout).unwrap();
     let mut lines = out.lines();
@@ -101,7 +116,10 @@ fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
         .collect();
     assert_eq!(taus.len(), 50);
     for t in taus {
-        assert!((t - 10.0).abs() < 1e-9, "k = 100 Nm/rad, θ_e = 0.1 rad: {t}");
+        assert!(
+            (t - 10.0).abs() < 1e-9,
+            "k = 100 Nm/rad, θ_e = 0.1 rad: {t}"
+        );
     }
 
     let o = filter(
@@ -122,7 +140,10 @@ fn gravity_prints_one_json_line_and_refuses_bad_input() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["stance"], "left");
     // The right leg swings with its hip flexed 30°: holding it needs flexion torque.
-    assert!(v["tau_gravity_nm"]["right_hip"].as_f64().unwrap() > 1.0, "{out}");
+    assert!(
+        v["tau_gravity_nm"]["right_hip"].as_f64().unwrap() > 1.0,
+        "{out}"
+    );
 
     let o = tandem(&["gravity", "--angles", "30,0,0", "--stance", "left"]);
     assert!(!o.status.success());
@@ -136,8 +157,11 @@ fn gravity_prints_one_json_line_and_refuses_bad_input() {
 fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
     let dir = TempDir::new("cfg");
     let path = dir.0.join("bad.toml");
-    let text = include_str!("../../deploy/config/tandem.toml")
-        .replacen("max_duty_pct = 80.0", "max_duty_pct = 180.0", 1);
+    let text = include_str!("../../deploy/config/tandem.toml").replacen(
+        "max_duty_pct = 80.0",
+        "max_duty_pct = 180.0",
+        1,
+    );
     std::fs::write(&path, text).unwrap();
     let o = tandem(&[
         "--config",

@@ -30,7 +30,7 @@ fn input(k: u64, shift: f64) -> [f64; N_JOINTS] {
     for (i, v) in a.iter_mut().enumerate() {
         *v = 0.5 * (6.0 * t + shift + i as f64).sin();
     }
-    if k % 97 == 0 {
+    if k.is_multiple_of(97) {
         a[(k as usize) % N_JOINTS] = f64::NAN;
     }
     a
@@ -76,7 +76,7 @@ fn impedance_safety_and_selector_steps_do_not_allocate() {
             let tau = z.step(&input(k, 0.0), &input(k, 0.4));
             let bounded = guard.step(&tau);
             let (clamped, _) = rom.step(&input(k, 1.0));
-            let teacher = (k % 50 != 0).then(|| TeacherSample {
+            let teacher = (!k.is_multiple_of(50)).then(|| TeacherSample {
                 theta_rad: input(k, 0.2),
                 stamp_s: k as f64 * DT_CONTROL_S,
                 valid_mask: 0x3f,
@@ -87,7 +87,7 @@ fn impedance_safety_and_selector_steps_do_not_allocate() {
                 teacher,
             });
             let q = [[1.0, 0.0, 0.01 * (k % 10) as f64, 0.0]; 6];
-            let (angles, _) = imu.step(&q, if k % 33 == 0 { 0x1f } else { 0x3f });
+            let (angles, _) = imu.step(&q, if k.is_multiple_of(33) { 0x1f } else { 0x3f });
             acc += bounded[0] + clamped[1] + out.theta_des_rad[2] + angles[3];
         }
         std::hint::black_box(acc)
@@ -165,9 +165,9 @@ fn the_chain_stages_do_not_allocate() {
             state.theta_rad = input(k, 0.4);
             teacher.theta_rad = input(k, 0.0);
             teacher.sample_ns = now;
-            let r = trajectory.step(now, &state, (k % 40 != 0).then_some(&teacher));
+            let r = trajectory.step(now, &state, (!k.is_multiple_of(40)).then_some(&teacher));
             let t: InteractionTorque = impedance.step(&r);
-            let d = if k % 25 == 0 {
+            let d = if k.is_multiple_of(25) {
                 wecc.step_without_controller(&state)
             } else {
                 wecc.step(&state, &t)
