@@ -1,0 +1,404 @@
+//! can-io's step function: the 1 kHz clock master's whole behaviour, pure.
+//!
+//! Each tick it takes the telemetry frames that arrived, and every 10th tick
+//! starts a 100 Hz cycle by publishing the cycle's [`JointState`]. Every
+//! tick it encodes the latest [`DriveCommand`] to the duty frames 83/84,
+//! adding friction compensation from the freshest joint velocity (the
+//! paper: controller-independent, a direct input to the motor driver). It
+//! is the last line of safety (architecture, "Safety", layer 3): duty
+//! saturation, a hard ROM stop, a command watchdog and a telemetry
+//! watchdog, each putting the motors into the safe state within one tick
+//! and saying why.
+//!
+//! Safe state: control type 5 ("stopped": the MC holds the current angle),
+//! never a limp leg under a patient's weight, and no duty frames.
+//! Transient faults (command or telemetry timeout) recover by themselves
+//! when fresh data returns; latched faults (e-stop, ROM exceeded) need an
+//! operator `resume`.
+use tandem_contract::codes::{ControlType, fault};
+use tandem_contract::sample::{DriveCommand, Header, JointState};
+use tandem_contract::{Leg, N_JOINTS};
+use tandem_control::safety::RomLimits;
+use tandem_control::wecc::{FrictionParams, friction_duty, saturate_duty};
+use tandem_h3::{
+    CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut, encode_communication_mode,
+    encode_control_type, encode_duty,
+};
+
+/// Frames can-io may send in one tick (mode, control type, two duty frames).
+pub const MAX_TX_PER_TICK: usize = 4;
+
+/// Configuration of the can-io step (from the config's [safety], [wecc.friction], [can]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CanIoParams {
+    /// Friction compensation per joint, duty % against joint speed.
+    pub friction: [FrictionParams; N_JOINTS],
+    /// Duty saturation after friction is added, %.
+    pub max_duty_pct: f64,
+    /// The rendered ROM (device ∩ patient), rad.
+    pub rom: RomLimits,
+    /// Hard stop when a measured angle leaves `rom` by more than this, rad.
+    pub rom_margin_rad: f64,
+    /// Safe state after this many 100 Hz cycles without a fresh command.
+    pub command_watchdog_cycles: u32,
+    /// Safe state when no complete telemetry set arrived for this long, s.
+    pub telemetry_timeout_s: f64,
+    /// Raw pressure byte that reads as full contact.
+    pub pressure_full_scale: u8,
+    /// 1 kHz ticks per 100 Hz cycle.
+    pub ticks_per_cycle: u32,
+}
+
+/// can-io's lifecycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Waiting for telemetry and the first command; motors held.
+    Starting,
+    /// Rendering the chain's commands in open loop.
+    Active,
+    /// Motors held; `faults` says why.
+    Safe,
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutput {
+    /// Frames to write to the bus(es), in order.
+    pub frames: [CanFrame; MAX_TX_PER_TICK],
+    pub n_frames: usize,
+    /// The cycle's state, when this tick starts a 100 Hz cycle.
+    pub state: Option<JointState>,
+    /// A tick later than scheduled by a whole tick or more was skipped
+    /// (never burst-replayed); this many ticks were missed before this one.
+    pub missed_ticks: u64,
+}
+
+impl TickOutput {
+    pub fn frames(&self) -> &[CanFrame] {
+        &self.frames[..self.n_frames]
+    }
+}
+
+/// Counters, for status and the audit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CanIoCounters {
+    pub ticks: u64,
+    pub cycles: u64,
+    pub missed_ticks: u64,
+    pub commands: u64,
+    /// Commands refused: older than the one held, wrong control type.
+    pub rejected_commands: u64,
+    /// Non-finite duty values replaced by 0.
+    pub rejected_values: u64,
+    pub safe_entries: u64,
+    pub telemetry_sets: u64,
+}
+
+/// The can-io state machine. Allocation-free after construction.
+pub struct CanIo {
+    p: CanIoParams,
+    assembler: TelemetryAssembler,
+    telemetry: Option<TelemetrySet>,
+    telemetry_ns: u64,
+    command: Option<DriveCommand>,
+    phase: Phase,
+    /// Faults that clear by themselves.
+    transient: u32,
+    /// Faults that need `resume`.
+    latched: u32,
+    last_safe_reason: u32,
+    /// Control type last commanded to the MC.
+    control_sent: Option<ControlType>,
+    mode_sent_ns: Option<u64>,
+    tick: u64,
+    next_cycle: u64,
+    start_ns: Option<u64>,
+    pub counters: CanIoCounters,
+}
+
+const NS_PER_S: f64 = 1e9;
+
+impl CanIo {
+    pub fn new(p: CanIoParams) -> CanIo {
+        CanIo {
+            p,
+            assembler: TelemetryAssembler::new(),
+            telemetry: None,
+            telemetry_ns: 0,
+            command: None,
+            phase: Phase::Starting,
+            transient: 0,
+            latched: 0,
+            last_safe_reason: 0,
+            control_sent: None,
+            mode_sent_ns: None,
+            tick: 0,
+            next_cycle: 0,
+            start_ns: None,
+            counters: CanIoCounters::default(),
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Active fault bits ([`tandem_contract::codes::fault`]).
+    pub fn faults(&self) -> u32 {
+        self.transient | self.latched
+    }
+
+    /// The fault that caused the last entry into the safe state.
+    pub fn last_safe_reason(&self) -> u32 {
+        self.last_safe_reason
+    }
+
+    pub fn telemetry_counters(&self) -> tandem_h3::TelemetryCounters {
+        self.assembler.counters
+    }
+
+    /// A frame from the bus (any ID; foreign and malformed frames are counted).
+    pub fn on_frame(&mut self, frame: &CanFrame, now_ns: u64) {
+        if let Some(set) = self.assembler.push(frame) {
+            self.counters.telemetry_sets += 1;
+            self.telemetry = Some(set);
+            self.telemetry_ns = now_ns;
+        }
+    }
+
+    /// The chain's command of a cycle. An older cycle than the one held, or
+    /// a control type other than open loop, is refused and counted.
+    pub fn on_command(&mut self, cmd: &DriveCommand) {
+        let newer = self
+            .command
+            .is_none_or(|held| cmd.header.cycle >= held.header.cycle);
+        if !newer || cmd.control_type != ControlType::OpenLoop.code() {
+            self.counters.rejected_commands += 1;
+            return;
+        }
+        self.counters.commands += 1;
+        self.command = Some(*cmd);
+    }
+
+    /// Operator e-stop: safe state now, latched until [`CanIo::resume`].
+    pub fn estop(&mut self) {
+        self.latched |= fault::ESTOP;
+    }
+
+    /// Clears latched faults (e-stop, ROM exceeded). Refused (returns the
+    /// faults still active) while a measured angle is still outside the ROM.
+    pub fn resume(&mut self) -> Result<(), u32> {
+        if self.rom_exceeded() {
+            return Err(fault::ROM_EXCEEDED);
+        }
+        self.latched = 0;
+        Ok(())
+    }
+
+    fn rom_exceeded(&self) -> bool {
+        let Some(t) = &self.telemetry else {
+            return false;
+        };
+        let m = self.p.rom_margin_rad;
+        (0..N_JOINTS).any(|i| {
+            let th = t.theta_rad[i];
+            !(th >= self.p.rom.min_rad[i] - m && th <= self.p.rom.max_rad[i] + m)
+        })
+    }
+
+    /// One 1 kHz tick at CLOCK_MONOTONIC `now_ns` (scheduled tick time).
+    pub fn tick(&mut self, now_ns: u64) -> TickOutput {
+        let mut out = TickOutput {
+            frames: [CanFrame::default(); MAX_TX_PER_TICK],
+            n_frames: 0,
+            state: None,
+            missed_ticks: 0,
+        };
+        let start = *self.start_ns.get_or_insert(now_ns);
+        let tick_ns = 1_000_000_000 / (100 * self.p.ticks_per_cycle as u64);
+        let due = (now_ns.saturating_sub(start)) / tick_ns;
+        if due > self.tick {
+            out.missed_ticks = due - self.tick;
+            self.counters.missed_ticks += out.missed_ticks;
+            self.tick = due;
+        }
+        self.counters.ticks += 1;
+
+        // Telemetry watchdog; the first sets get the same grace from start.
+        let since = now_ns.saturating_sub(if self.telemetry.is_some() {
+            self.telemetry_ns
+        } else {
+            start
+        });
+        let telemetry_late = since as f64 / NS_PER_S > self.p.telemetry_timeout_s;
+        self.set_transient(fault::TELEMETRY_TIMEOUT, telemetry_late);
+        if self.rom_exceeded() {
+            self.latched |= fault::ROM_EXCEEDED;
+        }
+        if let Some(t) = &self.telemetry {
+            let failed = (21..=26).contains(&t.exo_state);
+            self.set_transient(fault::DEVICE_FAULT, failed);
+        }
+
+        let cycle_start = self.tick.is_multiple_of(self.p.ticks_per_cycle as u64);
+        let cycle = self.next_cycle;
+        if cycle_start {
+            // Command watchdog: the command must be for one of the last cycles.
+            let stale = match &self.command {
+                Some(c) => {
+                    cycle.saturating_sub(c.header.cycle) > self.p.command_watchdog_cycles as u64
+                }
+                None => false,
+            };
+            self.set_transient(
+                fault::COMMAND_TIMEOUT,
+                stale && self.phase != Phase::Starting,
+            );
+        }
+
+        let faults = self.faults();
+        let next_phase = if faults != 0 {
+            Phase::Safe
+        } else if self.command.is_some() {
+            Phase::Active
+        } else {
+            Phase::Starting
+        };
+        if next_phase == Phase::Safe && self.phase != Phase::Safe {
+            self.counters.safe_entries += 1;
+            self.last_safe_reason = lowest_bit(faults);
+        }
+        self.phase = next_phase;
+
+        // (Re)send the communication mode at start and while telemetry is
+        // missing, every 20 ms, as the vendor driver does to recover the link.
+        let resend = self
+            .mode_sent_ns
+            .is_none_or(|t| telemetry_late && now_ns.saturating_sub(t) >= 20_000_000);
+        if resend {
+            self.push(
+                &mut out,
+                encode_communication_mode(CommMode::HighResolution, TriggerOut::Low),
+            );
+            self.mode_sent_ns = Some(now_ns);
+        }
+
+        match self.phase {
+            Phase::Active => {
+                if self.control_sent != Some(ControlType::OpenLoop) {
+                    self.push(
+                        &mut out,
+                        encode_control_type([ControlType::OpenLoop; N_JOINTS]),
+                    );
+                    self.control_sent = Some(ControlType::OpenLoop);
+                }
+                let duty = self.duty();
+                self.push(
+                    &mut out,
+                    encode_duty(Leg::Right, [duty[0], duty[1], duty[2]]),
+                );
+                self.push(
+                    &mut out,
+                    encode_duty(Leg::Left, [duty[3], duty[4], duty[5]]),
+                );
+            }
+            Phase::Starting | Phase::Safe => {
+                // Re-sent every cycle so that a lost frame cannot leave the motors driven.
+                if self.control_sent != Some(ControlType::Stopped) || cycle_start {
+                    self.push(
+                        &mut out,
+                        encode_control_type([ControlType::Stopped; N_JOINTS]),
+                    );
+                    self.control_sent = Some(ControlType::Stopped);
+                }
+            }
+        }
+
+        if cycle_start {
+            out.state = Some(self.joint_state(cycle, now_ns));
+            self.next_cycle += 1;
+            self.counters.cycles += 1;
+        }
+        self.tick += 1;
+        out
+    }
+
+    fn set_transient(&mut self, bit: u32, on: bool) {
+        if on {
+            self.transient |= bit;
+        } else {
+            self.transient &= !bit;
+        }
+    }
+
+    fn push(&self, out: &mut TickOutput, f: CanFrame) {
+        if out.n_frames < MAX_TX_PER_TICK {
+            out.frames[out.n_frames] = f;
+            out.n_frames += 1;
+        }
+    }
+
+    /// Command duty plus friction compensation from the freshest velocity, saturated.
+    fn duty(&mut self) -> [f64; N_JOINTS] {
+        let mut duty = [0.0; N_JOINTS];
+        let (Some(cmd), Some(t)) = (&self.command, &self.telemetry) else {
+            return duty;
+        };
+        let mut rejected = 0;
+        for i in 0..N_JOINTS {
+            let c = if cmd.duty_pct[i].is_finite() {
+                cmd.duty_pct[i]
+            } else {
+                rejected += 1;
+                0.0
+            };
+            let f = friction_duty(&self.p.friction[i], t.omega_rad_s[i]);
+            duty[i] = saturate_duty(c + f, self.p.max_duty_pct);
+        }
+        self.counters.rejected_values += rejected;
+        duty
+    }
+
+    fn joint_state(&self, cycle: u64, now_ns: u64) -> JointState {
+        let mut s = JointState {
+            header: Header::new(cycle, now_ns),
+            theta_rad: [0.0; N_JOINTS],
+            omega_rad_s: [0.0; N_JOINTS],
+            tau_joint_nm: [0.0; N_JOINTS],
+            tau_motor_nm: [0.0; N_JOINTS],
+            heel_pressure: [0.0; 2],
+            toe_pressure: [0.0; 2],
+            battery_v: 0.0,
+            telemetry_ns: self.telemetry_ns,
+            valid: 0,
+            exo_state: 0,
+            control_type: self.control_sent.unwrap_or(ControlType::Stopped).code(),
+            safe_state: (self.phase != Phase::Active) as u8,
+            reserved: [0; 4],
+        };
+        if let Some(t) = &self.telemetry {
+            let full = f64::from(self.p.pressure_full_scale);
+            s.theta_rad = t.theta_rad;
+            s.omega_rad_s = t.omega_rad_s;
+            s.tau_joint_nm = t.tau_joint_nm;
+            s.tau_motor_nm = t.tau_motor_nm;
+            s.heel_pressure = t.heel_raw.map(|b| (f64::from(b) / full).min(1.0));
+            s.toe_pressure = t.toe_raw.map(|b| (f64::from(b) / full).min(1.0));
+            s.battery_v = t.battery_v;
+            s.exo_state = t.exo_state;
+            s.valid = if self.transient & fault::TELEMETRY_TIMEOUT == 0 {
+                t.fresh_mask
+            } else {
+                0
+            };
+        }
+        s
+    }
+}
+
+fn lowest_bit(x: u32) -> u32 {
+    x & x.wrapping_neg()
+}
+
+#[cfg(test)]
+mod tests;

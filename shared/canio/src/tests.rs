@@ -1,0 +1,344 @@
+use super::*;
+use proptest::prelude::*;
+use tandem_h3::{
+    Command, ExoStatus, FootBattery, LegQuantity, decode_command, encode_foot_battery,
+    encode_leg_values, encode_status,
+};
+
+const MS: u64 = 1_000_000;
+
+fn params() -> CanIoParams {
+    CanIoParams {
+        friction: [FrictionParams {
+            viscous_pct_per_rad_s: 4.0,
+            coulomb_pct: 0.0,
+            smoothing_rad_s: 0.05,
+        }; N_JOINTS],
+        max_duty_pct: 80.0,
+        rom: RomLimits::exo_h3(),
+        rom_margin_rad: 5f64.to_radians(),
+        command_watchdog_cycles: 3,
+        telemetry_timeout_s: 0.020,
+        pressure_full_scale: 200,
+        ticks_per_cycle: 10,
+    }
+}
+
+/// The frames of one telemetry set for angles (deg) and velocities (deg/s).
+fn telemetry(theta_deg: [f64; 6], omega_deg_s: [f64; 6], exo_state: u8) -> Vec<CanFrame> {
+    let r = |a: [f64; 6]| [a[0], a[1], a[2]];
+    let l = |a: [f64; 6]| [a[3], a[4], a[5]];
+    vec![
+        encode_leg_values(LegQuantity::Angle, Leg::Right, r(theta_deg)),
+        encode_leg_values(LegQuantity::Angle, Leg::Left, l(theta_deg)),
+        encode_leg_values(LegQuantity::Velocity, Leg::Right, r(omega_deg_s)),
+        encode_leg_values(LegQuantity::Velocity, Leg::Left, l(omega_deg_s)),
+        encode_leg_values(LegQuantity::JointTorque, Leg::Right, [1.0, 2.0, 3.0]),
+        encode_leg_values(LegQuantity::JointTorque, Leg::Left, [4.0, 5.0, 6.0]),
+        encode_leg_values(LegQuantity::MotorTorque, Leg::Right, [0.0; 3]),
+        encode_leg_values(LegQuantity::MotorTorque, Leg::Left, [0.0; 3]),
+        encode_foot_battery(&FootBattery {
+            heel_raw: [200, 0],
+            toe_raw: [100, 50],
+            battery_v: 24.0,
+            trigger_in: 0,
+        }),
+        encode_status(&ExoStatus {
+            exo_state,
+            app_cmd: 0,
+            trigger_counter: 0,
+            run_min: 0,
+            run_s: 0,
+            run_cs: 0,
+        }),
+    ]
+}
+
+fn feed(c: &mut CanIo, frames: &[CanFrame], now: u64) {
+    for f in frames {
+        c.on_frame(f, now);
+    }
+}
+
+fn command(cycle: u64, duty: f64) -> DriveCommand {
+    DriveCommand {
+        header: Header::new(cycle, 0),
+        duty_pct: [duty; 6],
+        tau_interaction_nm: [0.0; 6],
+        tau_gravity_nm: [0.0; 6],
+        tau_total_nm: [0.0; 6],
+        control_type: ControlType::OpenLoop.code(),
+        stance: 0,
+        limited: 0,
+        reserved: [0; 5],
+    }
+}
+
+fn commands(out: &TickOutput) -> Vec<Command> {
+    out.frames()
+        .iter()
+        .map(|f| decode_command(f).unwrap())
+        .collect()
+}
+
+fn duties(out: &TickOutput) -> Option<[f64; 6]> {
+    let mut d = [f64::NAN; 6];
+    let mut seen = 0;
+    for c in commands(out) {
+        if let Command::Duty { leg, duty_pct } = c {
+            let o = leg as usize * 3;
+            d[o..o + 3].copy_from_slice(&duty_pct);
+            seen += 1;
+        }
+    }
+    (seen == 2).then_some(d)
+}
+
+/// Runs the loop as the service does: telemetry every tick, the chain's
+/// command of each cycle one tick after its state.
+fn run(c: &mut CanIo, from_tick: u64, ticks: u64, omega_deg_s: f64, duty: f64) -> Vec<TickOutput> {
+    let mut outs = Vec::new();
+    for k in from_tick..from_tick + ticks {
+        let now = k * MS;
+        feed(c, &telemetry([10.0; 6], [omega_deg_s; 6], 0), now);
+        let out = c.tick(now);
+        if let Some(s) = out.state {
+            c.on_command(&command(s.header.cycle, duty));
+        }
+        outs.push(out);
+    }
+    outs
+}
+
+#[test]
+fn starts_by_asking_for_telemetry_and_holding_the_motors() {
+    let mut c = CanIo::new(params());
+    let out = c.tick(0);
+    let cmds = commands(&out);
+    assert!(matches!(
+        cmds[0],
+        Command::CommunicationMode {
+            mode: CommMode::HighResolution,
+            ..
+        }
+    ));
+    assert!(matches!(cmds[1], Command::ControlType(t) if t == [ControlType::Stopped; 6]));
+    assert_eq!(c.phase(), Phase::Starting);
+    let s = out.state.expect("tick 0 starts cycle 0");
+    assert_eq!((s.header.cycle, s.safe_state, s.valid), (0, 1, 0));
+}
+
+#[test]
+fn publishes_a_state_every_tenth_tick_in_si_units() {
+    let mut c = CanIo::new(params());
+    let outs = run(&mut c, 0, 35, 0.0, 0.0);
+    let cycles: Vec<(usize, u64)> = outs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, o)| o.state.map(|s| (k, s.header.cycle)))
+        .collect();
+    assert_eq!(cycles, vec![(0, 0), (10, 1), (20, 2), (30, 3)]);
+    let s = outs[30].state.unwrap();
+    assert!((s.theta_rad[4] - 10f64.to_radians()).abs() < 1e-12);
+    assert_eq!(s.tau_joint_nm, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    assert_eq!(s.heel_pressure, [1.0, 0.0], "raw 200 of full scale 200");
+    assert_eq!(s.toe_pressure, [0.5, 0.25]);
+    assert_eq!(s.valid, 0x3f);
+    assert_eq!(s.header.cycle_start_ns, 30 * MS);
+}
+
+#[test]
+fn renders_the_command_plus_friction_every_tick_saturated() {
+    let mut c = CanIo::new(params());
+    // 57.3 °/s = 1 rad/s → 4 % friction compensation.
+    let omega = 1f64.to_degrees();
+    let outs = run(&mut c, 0, 30, omega, 10.0);
+    assert_eq!(c.phase(), Phase::Active);
+    let first_active = outs.iter().position(|o| duties(o).is_some()).unwrap();
+    assert!(
+        commands(&outs[first_active])
+            .iter()
+            .any(|c| matches!(c, Command::ControlType(t) if *t == [ControlType::OpenLoop; 6])),
+        "open loop is commanded before the first duty"
+    );
+    for o in &outs[first_active..] {
+        let d = duties(o).expect("duty frames on every active tick");
+        for v in d {
+            assert!((v - 14.0).abs() < 0.03, "10 % + 4 %: {v}");
+        }
+    }
+    let outs = run(&mut c, 30, 20, omega, 500.0);
+    for v in duties(outs.last().unwrap()).unwrap() {
+        assert!((v - 80.0).abs() < 0.03, "saturated at max_duty_pct: {v}");
+    }
+}
+
+#[test]
+fn command_watchdog_reaches_the_safe_state_and_recovers() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 30, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+    // The chain stops: telemetry continues, no command.
+    let mut safe_tick = None;
+    for k in 30..100 {
+        feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), k * MS);
+        let out = c.tick(k * MS);
+        if c.phase() == Phase::Safe {
+            assert!(duties(&out).is_none(), "no duty frames in the safe state");
+            assert!(
+                commands(&out).iter().any(
+                    |c| matches!(c, Command::ControlType(t) if *t == [ControlType::Stopped; 6])
+                )
+            );
+            safe_tick = Some(k);
+            break;
+        }
+    }
+    // Last command was for cycle 2; cycle 6 is the first with more than 3 missing.
+    assert_eq!(safe_tick, Some(60));
+    assert_eq!(c.last_safe_reason(), fault::COMMAND_TIMEOUT);
+    // The chain returns.
+    run(&mut c, 61, 30, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+    assert_eq!(c.faults(), 0);
+}
+
+#[test]
+fn telemetry_silence_reaches_the_safe_state_and_the_link_is_reopened() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 30, 0.0, 5.0);
+    let mut mode_resends = 0;
+    let mut safe_at = None;
+    for k in 30..100 {
+        let out = c.tick(k * MS);
+        if let Some(s) = out.state {
+            c.on_command(&command(s.header.cycle, 5.0));
+        }
+        if safe_at.is_none() && c.phase() == Phase::Safe {
+            safe_at = Some(k);
+        }
+        mode_resends += commands(&out)
+            .iter()
+            .filter(|c| matches!(c, Command::CommunicationMode { .. }))
+            .count();
+    }
+    // Last set at tick 29; silent for more than 20 ms at tick 50.
+    assert_eq!(safe_at, Some(50));
+    assert_eq!(c.last_safe_reason(), fault::TELEMETRY_TIMEOUT);
+    assert!(
+        mode_resends >= 2,
+        "re-sends mode 3 every 20 ms: {mode_resends}"
+    );
+    run(&mut c, 100, 20, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
+fn rom_excursion_latches_until_resume_and_resume_waits_for_the_rom() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 20, 0.0, 5.0);
+    // Knee at 115° > 105° + 5° margin.
+    feed(
+        &mut c,
+        &telemetry([0.0, 115.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6], 0),
+        20 * MS,
+    );
+    let out = c.tick(20 * MS);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert!(duties(&out).is_none());
+    assert_eq!(c.last_safe_reason(), fault::ROM_EXCEEDED);
+    assert_eq!(c.resume(), Err(fault::ROM_EXCEEDED));
+    run(&mut c, 21, 20, 0.0, 5.0);
+    assert_eq!(
+        c.phase(),
+        Phase::Safe,
+        "latched while the angle is back in range"
+    );
+    assert_eq!(c.resume(), Ok(()));
+    run(&mut c, 41, 20, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
+fn estop_acts_on_the_next_tick_and_needs_resume() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 25, 0.0, 5.0);
+    c.estop();
+    let outs = run(&mut c, 25, 1, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert!(duties(&outs[0]).is_none());
+    assert_eq!(c.last_safe_reason(), fault::ESTOP);
+    run(&mut c, 26, 30, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Safe);
+    c.resume().unwrap();
+    run(&mut c, 56, 2, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
+fn device_joint_failure_is_a_fault() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 20, 0.0, 5.0);
+    feed(&mut c, &telemetry([0.0; 6], [0.0; 6], 23), 20 * MS);
+    c.tick(20 * MS);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert_eq!(c.last_safe_reason(), fault::DEVICE_FAULT);
+}
+
+#[test]
+fn bad_commands_are_refused_or_cleaned() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 20, 0.0, 5.0);
+    let before = c.counters.rejected_commands;
+    c.on_command(&command(0, 50.0)); // older than the held cycle 1
+    let mut wrong = command(5, 1.0);
+    wrong.control_type = ControlType::Torque.code();
+    c.on_command(&wrong);
+    assert_eq!(c.counters.rejected_commands, before + 2);
+    let mut nan = command(2, 1.0);
+    nan.duty_pct[3] = f64::NAN;
+    c.on_command(&nan);
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 20 * MS);
+    let d = duties(&c.tick(20 * MS)).unwrap();
+    assert_eq!(d[3], 0.0);
+    assert!((d[0] - 1.0).abs() < 0.03);
+    assert!(c.counters.rejected_values >= 1);
+}
+
+#[test]
+fn late_ticks_are_counted_not_replayed() {
+    let mut c = CanIo::new(params());
+    c.tick(0);
+    c.tick(MS);
+    let out = c.tick(7 * MS);
+    assert_eq!(out.missed_ticks, 5);
+    assert_eq!(c.counters.missed_ticks, 5);
+    // Tick 10 still starts cycle 1: the cycle grid follows absolute time.
+    assert!(c.tick(8 * MS).state.is_none());
+    c.tick(9 * MS);
+    assert_eq!(c.tick(10 * MS).state.unwrap().header.cycle, 1);
+}
+
+proptest! {
+    #[test]
+    fn any_frames_and_commands_never_panic_or_exceed_the_duty_limit(
+        frames in proptest::collection::vec((0u16..2048, 0u8..=8, any::<[u8; 8]>()), 0..200),
+        duty in proptest::num::f64::ANY,
+    ) {
+        let mut c = CanIo::new(params());
+        for (k, (id, dlc, data)) in frames.into_iter().enumerate() {
+            let now = k as u64 * MS;
+            let f = CanFrame { id, dlc, data };
+            c.on_frame(&f, now);
+            let out = c.tick(now);
+            if let Some(s) = out.state {
+                c.on_command(&command(s.header.cycle, duty));
+            }
+            if let Some(d) = duties(&out) {
+                for v in d {
+                    prop_assert!(v.abs() <= 80.0 + 0.03);
+                }
+            }
+        }
+    }
+}
