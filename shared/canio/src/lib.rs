@@ -345,7 +345,7 @@ impl CanIo {
             return duty;
         };
         let mut rejected = 0;
-        for i in 0..N_JOINTS {
+        for (i, d) in duty.iter_mut().enumerate() {
             let c = if cmd.duty_pct[i].is_finite() {
                 cmd.duty_pct[i]
             } else {
@@ -353,7 +353,7 @@ impl CanIo {
                 0.0
             };
             let f = friction_duty(&self.p.friction[i], t.omega_rad_s[i]);
-            duty[i] = saturate_duty(c + f, self.p.max_duty_pct);
+            *d = saturate_duty(c + f, self.p.max_duty_pct);
         }
         self.counters.rejected_values += rejected;
         duty
