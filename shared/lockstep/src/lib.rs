@@ -1,0 +1,432 @@
+//! Lockstep: the whole control chain — IMU ingest, trajectory selector,
+//! impedance, WECC, can-io's codec and friction compensation — running in
+//! one process against the simulator on virtual time.
+//!
+//! Same step functions as the realtime services, same CAN frames through an
+//! in-memory bus, same 1 kHz / 200 Hz / 100 Hz rates; only the clock is
+//! virtual, so a run is deterministic for a seed and as fast as the CPU.
+//! Per 1 ms step, in order: the emulated main controller takes the PC's
+//! frames, the plant integrates under its drive, the controller streams
+//! telemetry; the teacher's suit delivers a 200 Hz sample when due; can-io
+//! takes the telemetry, ticks, and every 10th tick starts a 100 Hz cycle
+//! whose command it applies at the next tick (as in the realtime chain).
+use tandem_canio::{CanIo, CanIoParams, Phase};
+use tandem_config::Config;
+use tandem_contract::codes::ReferenceSource;
+use tandem_contract::sample::{ALL_JOINTS, Header, JointState, TeacherAngles};
+use tandem_contract::{JointArray, Leg, N_JOINTS};
+use tandem_control::imu::{CalibrationBuilder, ImuToJoints};
+use tandem_control::selector::VirtualTeacher;
+use tandem_control::stages::{ImpedanceStage, TrajectoryStage, WeccStage};
+use tandem_h3::{CanBus, CanFrame, MemoryBus, memory_bus_pair};
+use tandem_sim::mc::{DriveMode, MainController, McParams, PlantReadout, TELEMETRY_FRAMES};
+use tandem_sim::plant::{JointDriveInput, Plant, PlantParams};
+use tandem_sim::student::StudentParams;
+use tandem_sim::teacher::{GaitMode, Teacher, TeacherParams};
+
+pub mod csv;
+pub mod virtual_teacher;
+
+/// The paper's protocols (Methods, "Experimental Protocols").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Experiment {
+    /// τ_des = 0 while the student walks (validation of transparency).
+    Transparency,
+    /// A virtual teacher (average transparent gait) played back.
+    Playback,
+    /// The live teacher in the IMU suit, normal gait (coupling strength).
+    Coupling,
+    /// The teacher walks asymmetrically (left leg larger range).
+    Asymmetric,
+    /// The teacher steps over random obstacles.
+    Obstacles,
+}
+
+impl Experiment {
+    pub const ALL: [Experiment; 5] = [
+        Experiment::Transparency,
+        Experiment::Playback,
+        Experiment::Coupling,
+        Experiment::Asymmetric,
+        Experiment::Obstacles,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Experiment::Transparency => "transparency",
+            Experiment::Playback => "playback",
+            Experiment::Coupling => "coupling",
+            Experiment::Asymmetric => "asymmetric",
+            Experiment::Obstacles => "obstacles",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Experiment> {
+        Experiment::ALL.into_iter().find(|e| e.name() == s)
+    }
+
+    /// The source the selector renders once the run is engaged.
+    pub fn source(self) -> ReferenceSource {
+        match self {
+            Experiment::Transparency => ReferenceSource::Transparent,
+            Experiment::Playback => ReferenceSource::Playback,
+            _ => ReferenceSource::Imu,
+        }
+    }
+
+    fn gait_mode(self) -> GaitMode {
+        match self {
+            Experiment::Asymmetric => GaitMode::Asymmetric,
+            Experiment::Obstacles => GaitMode::Obstacles,
+            _ => GaitMode::Normal,
+        }
+    }
+}
+
+/// One run.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub experiment: Experiment,
+    /// Treadmill speed of student and teacher, km/h.
+    pub speed_kmh: f64,
+    /// Impedance profile name from the config.
+    pub profile: String,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    pub seed: u64,
+    /// Required for playback.
+    pub virtual_teacher: Option<VirtualTeacher>,
+}
+
+/// 1 kHz step of the simulation and of can-io, ns.
+pub const TICK_NS: u64 = 1_000_000;
+const TICK_S: f64 = 1e-3;
+
+/// Everything the run produces at 100 Hz (one row per control cycle).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub t_s: f64,
+    pub cycle: u64,
+    /// Exoskeleton joint angle as measured (θ_act), rad.
+    pub theta_act_rad: JointArray,
+    pub omega_rad_s: JointArray,
+    /// Strain-gauge joint torque as measured, Nm.
+    pub tau_joint_nm: JointArray,
+    /// Interaction torque between cuff and limb in the simulation (truth), Nm.
+    pub tau_cuff_nm: JointArray,
+    pub theta_des_rad: JointArray,
+    pub theta_e_rad: JointArray,
+    /// Controller output τ_des, Nm.
+    pub tau_des_nm: JointArray,
+    /// τ_des after the wecc guard, Nm.
+    pub tau_interaction_nm: JointArray,
+    pub tau_gravity_nm: JointArray,
+    pub duty_pct: JointArray,
+    pub gain: f64,
+    pub source: u8,
+    pub active: u8,
+    pub stance: u8,
+    pub heel: [f64; 2],
+    pub toe: [f64; 2],
+    /// Teacher angles as ingested from the IMU suit (calibrated), rad.
+    pub teacher_imu_rad: JointArray,
+    /// Teacher's true joint angles, rad.
+    pub teacher_true_rad: JointArray,
+    /// Student's own limb angles (truth), rad.
+    pub student_rad: JointArray,
+    /// Student's intended (own-pattern) angles, rad.
+    pub student_intended_rad: JointArray,
+    /// Foot heights above ground, m, [right, left].
+    pub student_foot_m: [f64; 2],
+    pub teacher_foot_m: [f64; 2],
+    pub student_phase: [f64; 2],
+    pub teacher_phase: [f64; 2],
+    /// Bit 0 right, bit 1 left: heel strike since the last row.
+    pub student_heel_strike: u8,
+    pub teacher_heel_strike: u8,
+    pub teacher_obstacle: u8,
+    /// can-io safe state (motors held).
+    pub safe: u8,
+}
+
+/// The world: simulator on one side of the bus, the control chain on the other.
+pub struct World {
+    experiment: Experiment,
+    // simulator
+    mc: MainController,
+    plant: Plant,
+    teacher: Teacher,
+    sim_bus: MemoryBus,
+    // control chain
+    pc_bus: MemoryBus,
+    canio: CanIo,
+    imu: ImuToJoints,
+    calibration: Option<CalibrationBuilder>,
+    calibration_max_spread_rad: f64,
+    teacher_angles: Option<TeacherAngles>,
+    trajectory: TrajectoryStage,
+    impedance: ImpedanceStage,
+    wecc: WeccStage,
+    engage_s: f64,
+    engaged: bool,
+    tick: u64,
+    heel_strikes: [u8; 2],
+    pub counters: WorldCounters,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WorldCounters {
+    pub imu_frames: u64,
+    pub cycles: u64,
+    pub bus_full: u64,
+    /// The standing calibration was refused (the teacher moved); the
+    /// mounting offsets stay in the teacher's angles.
+    pub calibration_failed: bool,
+}
+
+/// can-io's parameters from the config.
+pub fn canio_params(config: &Config) -> CanIoParams {
+    CanIoParams {
+        friction: config.friction_params(),
+        max_duty_pct: config.safety.max_duty_pct,
+        rom: config.rom_limits(),
+        rom_margin_rad: config.safety.rom_margin_deg.to_radians(),
+        command_watchdog_cycles: config.safety.command_watchdog_cycles,
+        telemetry_timeout_s: config.safety.telemetry_timeout_ms * 1e-3,
+        pressure_full_scale: config.can.pressure_full_scale,
+        ticks_per_cycle: 10,
+    }
+}
+
+impl World {
+    pub fn new(config: &Config, s: &Scenario) -> Result<World, String> {
+        if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
+            return Err(format!("--duration {}: give a positive number of seconds", s.duration_s));
+        }
+        let student = StudentParams {
+            body_mass_kg: config.patient.body_mass_kg,
+            height_m: config.patient.height_m,
+            speed_kmh: s.speed_kmh,
+            ..StudentParams::default()
+        };
+        let plant = Plant::new(PlantParams::default(), student, s.seed).map_err(|e| e.to_string())?;
+        let teacher = Teacher::new(TeacherParams {
+            speed_kmh: s.speed_kmh,
+            mode: s.experiment.gait_mode(),
+            seed: s.seed ^ 0x7eac_4e12,
+            imu_rate_hz: config.imu.rate_hz,
+            ..TeacherParams::default()
+        })
+        .map_err(|e| e.to_string())?;
+        let mc = MainController::new(McParams {
+            pressure_full_scale: config.can.pressure_full_scale,
+            telemetry_rate_hz: config.can.telemetry_rate_hz,
+            ..McParams::default()
+        })
+        .map_err(|e| e.to_string())?;
+        let (sim_bus, pc_bus) = memory_bus_pair(64);
+
+        let mut trajectory = config.trajectory_stage()?;
+        trajectory.request(ReferenceSource::Transparent).map_err(|e| e.to_string())?;
+        if s.experiment == Experiment::Playback {
+            let vt = s.virtual_teacher.clone().ok_or(
+                "playback needs a virtual teacher: pass --virtual-teacher FILE (make one with `tandem virtual-teacher`)",
+            )?;
+            trajectory.selector_mut().set_virtual_teacher(vt);
+        }
+        let teacher_standing = teacher.params().standing_s;
+        Ok(World {
+            experiment: s.experiment,
+            mc,
+            plant,
+            teacher,
+            sim_bus,
+            pc_bus,
+            canio: CanIo::new(canio_params(config)),
+            imu: ImuToJoints::default(),
+            calibration: Some(CalibrationBuilder::new(config.imu.calibration_samples as usize)),
+            calibration_max_spread_rad: config.imu.calibration_max_spread_deg.to_radians(),
+            teacher_angles: None,
+            trajectory,
+            impedance: config.impedance_stage(&s.profile)?,
+            wecc: config.wecc_stage().map_err(|e| e.to_string())?,
+            // Calibrate while the teacher stands, engage once it walks.
+            engage_s: teacher_standing + 1.0,
+            engaged: false,
+            tick: 0,
+            heel_strikes: [0; 2],
+            counters: WorldCounters::default(),
+        })
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.tick as f64 * TICK_S
+    }
+
+    pub fn canio(&self) -> &CanIo {
+        &self.canio
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    pub fn teacher(&self) -> &Teacher {
+        &self.teacher
+    }
+
+    /// One 1 ms step; a row when this step started a 100 Hz cycle.
+    pub fn step(&mut self) -> Option<Row> {
+        let now_ns = self.tick * TICK_NS;
+        let now_s = self.time_s();
+
+        // Simulator: the MC takes the PC's frames, the plant moves, telemetry streams.
+        while let Some(f) = self.sim_bus.recv() {
+            self.mc.on_frame(&f, now_s);
+        }
+        let drive = self.mc.drive(now_s);
+        let input = drive.mode.map(|m| match m {
+            DriveMode::Free => JointDriveInput::Free,
+            DriveMode::Hold => JointDriveInput::Hold,
+            DriveMode::Duty(d) => JointDriveInput::Duty(d),
+        });
+        self.plant.step(TICK_S, &input);
+        for leg in Leg::ALL {
+            if self.plant.student().heel_strike(leg) {
+                self.heel_strikes[0] |= 1 << leg as u8;
+            }
+        }
+        let r = self.plant.readout();
+        let readout = PlantReadout {
+            theta_rad: r.theta_rad,
+            omega_rad_s: r.omega_rad_s,
+            tau_joint_nm: r.tau_joint_nm,
+            tau_motor_nm: r.tau_motor_nm,
+            heel: r.heel,
+            toe: r.toe,
+            battery_v: r.battery_v,
+        };
+        let mut frames = [CanFrame::default(); TELEMETRY_FRAMES];
+        let n = self.mc.telemetry(now_s, &readout, &mut frames);
+        for f in &frames[..n] {
+            if self.sim_bus.send(f).is_err() {
+                self.counters.bus_full += 1;
+            }
+        }
+
+        // The teacher's suit at 200 Hz, ingested as imu-ingest does.
+        if let Some(frame) = self.teacher.step(now_s) {
+            self.counters.imu_frames += 1;
+            let (theta, valid) = self.imu.step(&frame.quat, frame.present_mask);
+            if self.calibration.is_some() {
+                if self.teacher.walking() {
+                    // Standing is over: the offsets of the mounts are known.
+                    let builder = self.calibration.take().expect("checked");
+                    match builder.finish([0.0; N_JOINTS], self.calibration_max_spread_rad) {
+                        Ok(c) => self.imu.set_calibration(c),
+                        Err(_) => self.counters.calibration_failed = true,
+                    }
+                } else if valid == ALL_JOINTS {
+                    let raw = self.imu.raw_rad();
+                    if let Some(b) = self.calibration.as_mut() {
+                        let _ = b.add(&raw);
+                    }
+                }
+            }
+            let t = TeacherAngles {
+                header: Header::new(0, now_ns),
+                theta_rad: theta,
+                sample_ns: now_ns,
+                seq: frame.seq,
+                valid,
+                imu_present: frame.present_mask,
+                reserved: [0; 6],
+            };
+            self.teacher_angles = Some(t);
+        }
+        for leg in Leg::ALL {
+            if self.teacher.heel_strike(leg) {
+                self.heel_strikes[1] |= 1 << leg as u8;
+            }
+        }
+
+        // can-io: telemetry in, tick, frames out; a cycle runs the chain.
+        while let Some(f) = self.pc_bus.recv() {
+            self.canio.on_frame(&f, now_ns);
+        }
+        let out = self.canio.tick(now_ns);
+        for f in out.frames() {
+            if self.pc_bus.send(f).is_err() {
+                self.counters.bus_full += 1;
+            }
+        }
+        let row = out.state.map(|state| self.cycle(now_ns, &state));
+        self.tick += 1;
+        row
+    }
+
+    fn cycle(&mut self, now_ns: u64, state: &JointState) -> Row {
+        self.counters.cycles += 1;
+        let now_s = now_ns as f64 * 1e-9;
+        if !self.engaged && now_s >= self.engage_s {
+            self.engaged = true;
+            let _ = self.trajectory.request(self.experiment.source());
+        }
+        let reference = self.trajectory.step(now_ns, state, self.teacher_angles.as_ref());
+        let torque = self.impedance.step(&reference);
+        let command = self.wecc.step(state, &torque);
+        self.canio.on_command(&command);
+
+        let student = self.plant.student();
+        let teacher_true = self.teacher.true_joint_angles();
+        let row = Row {
+            t_s: now_s,
+            cycle: state.header.cycle,
+            theta_act_rad: state.theta_rad,
+            omega_rad_s: state.omega_rad_s,
+            tau_joint_nm: state.tau_joint_nm,
+            tau_cuff_nm: self.plant.tau_interaction_nm(),
+            theta_des_rad: reference.theta_des_rad,
+            theta_e_rad: torque.theta_e_rad,
+            tau_des_nm: torque.tau_des_nm,
+            tau_interaction_nm: command.tau_interaction_nm,
+            tau_gravity_nm: command.tau_gravity_nm,
+            duty_pct: command.duty_pct,
+            gain: reference.gain,
+            source: reference.source,
+            active: reference.active,
+            stance: command.stance,
+            heel: state.heel_pressure,
+            toe: state.toe_pressure,
+            teacher_imu_rad: self.teacher_angles.map(|t| t.theta_rad).unwrap_or([0.0; N_JOINTS]),
+            teacher_true_rad: teacher_true,
+            student_rad: student.theta_rad(),
+            student_intended_rad: student.intended_rad(),
+            student_foot_m: [student.foot_height_m(Leg::Right), student.foot_height_m(Leg::Left)],
+            teacher_foot_m: [
+                self.teacher.foot_height_m(Leg::Right),
+                self.teacher.foot_height_m(Leg::Left),
+            ],
+            student_phase: [student.phase(Leg::Right), student.phase(Leg::Left)],
+            teacher_phase: [self.teacher.phase(Leg::Right), self.teacher.phase(Leg::Left)],
+            student_heel_strike: self.heel_strikes[0],
+            teacher_heel_strike: self.heel_strikes[1],
+            teacher_obstacle: self.teacher.in_obstacle_stride() as u8,
+            safe: (self.canio.phase() == Phase::Safe) as u8,
+        };
+        self.heel_strikes = [0; 2];
+        row
+    }
+}
+
+/// Runs a scenario to its end, handing every row to `sink`.
+pub fn run(config: &Config, s: &Scenario, mut sink: impl FnMut(&Row)) -> Result<World, String> {
+    let mut world = World::new(config, s)?;
+    let ticks = (s.duration_s / TICK_S).round() as u64;
+    for _ in 0..ticks {
+        if let Some(row) = world.step() {
+            sink(&row);
+        }
+    }
+    Ok(world)
+}
