@@ -1,1 +1,915 @@
-//! (in progress)
+//! The student: a person walking on a treadmill inside the exoskeleton.
+//!
+//! # Model
+//!
+//! * **Segments** from body mass and height (Winter/Dempster, reference
+//!   page): thigh, shank, foot mass 0.100 / 0.0465 / 0.0145 of body mass,
+//!   length 0.245 / 0.246 / 0.152 of height, centre of mass 0.433 / 0.433 /
+//!   0.50 from the proximal end; radii of gyration about the centre of mass
+//!   0.323 / 0.302 / 0.475 of the segment length (Winter's table). The foot's
+//!   proximal end is the heel; the ankle sits 0.25 foot lengths ahead of the
+//!   heel and 0.039·height above the sole.
+//! * **Kinematics**: the sagittal conventions of
+//!   `tandem_control::wecc::gravity` (x forward, z up; a segment's absolute
+//!   angle from the downward vertical, distal end forward positive; the trunk
+//!   vertical, as the paper assumes for the hip angle): φ_thigh = hip,
+//!   φ_shank = hip − knee, foot pitch above horizontal ψ = φ_shank + ankle.
+//! * **Limb dynamics**, per joint: `I·α = τ_muscle − τ_g(θ) + τ_int`, with a
+//!   constant joint inertia (the straight-leg inertia of everything distal to
+//!   the joint; the off-diagonal coupling of the serial chain is neglected,
+//!   which keeps the model per joint and still conservative) and the exact
+//!   gravity of the hanging chain (`τ_g = ∂V/∂θ`, the torque that holds the
+//!   pose). A leg in stance is carried by the ground: its segments' weight is
+//!   not applied to its joints.
+//! * **Muscles**: an internal model plus an impedance around the intended
+//!   trajectory, `τ_muscle = ff·(I·θ̈_int + τ_g(θ)) + K·(θ_int − θ) +
+//!   B·(ω_int − ω)` (ff = [`StudentParams::muscle_feedforward`]).
+//! * **Intended gait**: the normative cycle ([`GaitCycle::normative`],
+//!   Fukuchi et al. 2018, CC BY 4.0) smoothed to [`HARMONICS`] Fourier
+//!   harmonics (so that θ̇ and θ̈ exist), scaled per joint around its mean by a
+//!   personal amplitude, shifted by a personal offset, at the stride time of
+//!   the treadmill speed ([`gait::stride_time_s`]) times a personal cadence
+//!   factor, with stride-to-stride variability; the left leg half a cycle
+//!   behind the right.
+//! * **Entrainment** (Kuramoto-like): the phase φ (cycles) advances at the
+//!   own stride frequency plus a pull from the interaction torque projected on
+//!   the gait direction: `dφ/dt = f_own + r·clamp(δφ*, ±0.1)`, where
+//!   `δφ* = Σ_j τ_int_j·∂θ_int_j/∂φ / (Σ_j K_j·(∂θ_int_j/∂φ)² + D₀)` is the
+//!   phase shift the muscles would need to absorb the torque along the path
+//!   (least squares) and r = [`StudentParams::phase_pull_per_s`]. Torque that
+//!   pushes along the gait speeds the phase up; a guide ahead in phase
+//!   therefore pulls the student towards it, more the stiffer the coupling.
+//! * **Adaptation**: per joint an offset and an amplitude correction follow
+//!   the deviation the guidance asks for (τ_int/K projected on a constant and
+//!   on the joint's own cycle shape) with a slow first-order lag, so a
+//!   persistent asymmetry of the guide is partly taken up into the intended
+//!   pattern.
+//! * **Ground contact** from the phase: a leg is in stance for the first
+//!   [`StudentParams::stance_fraction`] of its cycle; the heel loads first,
+//!   the toe takes over, both unload at toe-off.
+//!
+//! Units: rad, rad/s, Nm, kg, m, s; flexion and dorsiflexion positive, joint
+//! order of [`Joint`].
+// Per-joint physics reads best indexed by joint: θ[i], ω[i], τ[i] side by side.
+#![allow(clippy::needless_range_loop)]
+
+use core::f64::consts::TAU;
+use core::fmt;
+
+use tandem_contract::{Joint, JointArray, Leg, N_JOINTS};
+
+use crate::gait::{self, GaitCycle};
+use crate::rng::Rng;
+
+/// Harmonics kept of the normative cycle.
+pub const HARMONICS: usize = 10;
+
+/// Gravitational acceleration, m/s².
+pub const G_M_S2: f64 = 9.81;
+
+/// A parameter that cannot be used: which field, its value, and what to set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamError {
+    pub field: &'static str,
+    pub value: f64,
+    pub expected: &'static str,
+}
+
+impl fmt::Display for ParamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "sim: {} is {}; set it to {}",
+            self.field, self.value, self.expected
+        )
+    }
+}
+
+impl std::error::Error for ParamError {}
+
+/// Checks `value` is finite and within [lo, hi].
+pub(crate) fn check_range(
+    field: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    expected: &'static str,
+) -> Result<(), ParamError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(ParamError {
+            field,
+            value,
+            expected,
+        })
+    }
+}
+
+/// Who the student is and how they walk. Per-kind arrays are (hip, knee,
+/// ankle), the same for both legs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StudentParams {
+    /// Body mass, kg, in [30, 150] (the Exo-H3 is rated for 40–100 kg).
+    pub body_mass_kg: f64,
+    /// Height, m, in [1.1, 2.1] (the Exo-H3 fits 1.10–2.10 m).
+    pub height_m: f64,
+    /// Treadmill speed, km/h, in [0.1, 3].
+    pub speed_kmh: f64,
+    /// Muscle stiffness around the intended trajectory, Nm/rad, ≥ 0.
+    pub stiffness_nm_per_rad: [f64; 3],
+    /// Muscle damping around the intended velocity, Nm·s/rad, ≥ 0.
+    pub damping_nm_s_per_rad: [f64; 3],
+    /// Gain of the internal model (intended inertia and own gravity), in
+    /// [0, 1]: 1 a healthy walker, 0 a passive limb.
+    pub muscle_feedforward: f64,
+    /// Between-person SD of the amplitude scale per joint (fraction), [0, 0.5].
+    pub amplitude_sd: f64,
+    /// Between-person SD of the angle offset per joint, rad, [0, 0.2].
+    pub offset_sd_rad: f64,
+    /// Between-person SD of the cadence factor (fraction), [0, 0.3].
+    pub cadence_sd: f64,
+    /// Stride-to-stride SD of the stride frequency (fraction), [0, 0.2].
+    pub stride_sd: f64,
+    /// Stride-to-stride SD of the amplitude per joint (fraction), [0, 0.2].
+    pub stride_amplitude_sd: f64,
+    /// Fraction of the cycle a foot is on the ground, in [0.4, 0.8].
+    pub stance_fraction: f64,
+    /// Rate at which the phase absorbs the interaction torque's along-path
+    /// shift δφ*, 1/s, ≥ 0 (0: no entrainment). An estimate, not a fit: 1/s
+    /// takes up a push within about half a stride, a walker told to follow
+    /// the guidance.
+    pub phase_pull_per_s: f64,
+    /// Time constant of the pattern adaptation, s, > 0.
+    pub adaptation_time_s: f64,
+    /// Fraction of the guidance's persistent correction taken up into the
+    /// intended pattern, [0, 1] (0: no adaptation).
+    pub adaptation_fraction: f64,
+    /// Whether the feet reach the treadmill. False: the wearer is lifted
+    /// (exoskeleton on a frame), no leg is ever in stance.
+    pub ground_contact: bool,
+}
+
+impl Default for StudentParams {
+    /// A healthy adult, 75 kg, 1.75 m, at 1.1 km/h. Muscle impedance in
+    /// the range of relaxed-to-moderate joint stiffness during walking (hip
+    /// 40, knee 30, ankle 20 Nm/rad); the personal spreads are of the order
+    /// of the between-subject SDs of the gait data.
+    fn default() -> Self {
+        StudentParams {
+            body_mass_kg: 75.0,
+            height_m: 1.75,
+            speed_kmh: 1.1,
+            stiffness_nm_per_rad: [40.0, 30.0, 20.0],
+            damping_nm_s_per_rad: [3.0, 1.5, 0.5],
+            muscle_feedforward: 1.0,
+            amplitude_sd: 0.08,
+            offset_sd_rad: 0.035,
+            cadence_sd: 0.04,
+            stride_sd: 0.02,
+            stride_amplitude_sd: 0.03,
+            stance_fraction: 0.6,
+            phase_pull_per_s: 1.0,
+            adaptation_time_s: 20.0,
+            adaptation_fraction: 0.5,
+            ground_contact: true,
+        }
+    }
+}
+
+impl StudentParams {
+    /// Checks every field; the error names the field, its value and the fix.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check_range(
+            "student.body_mass_kg",
+            self.body_mass_kg,
+            30.0,
+            150.0,
+            "a mass in kg within 30..150 (the Exo-H3 is rated for 40-100 kg)",
+        )?;
+        check_range(
+            "student.height_m",
+            self.height_m,
+            1.1,
+            2.1,
+            "a height in m within 1.1..2.1 (the Exo-H3 fits 110-210 cm)",
+        )?;
+        check_range(
+            "student.speed_kmh",
+            self.speed_kmh,
+            0.1,
+            3.0,
+            "a treadmill speed in km/h within 0.1..3",
+        )?;
+        const K: [&str; 3] = [
+            "student.stiffness_nm_per_rad.hip",
+            "student.stiffness_nm_per_rad.knee",
+            "student.stiffness_nm_per_rad.ankle",
+        ];
+        const B: [&str; 3] = [
+            "student.damping_nm_s_per_rad.hip",
+            "student.damping_nm_s_per_rad.knee",
+            "student.damping_nm_s_per_rad.ankle",
+        ];
+        for k in 0..3 {
+            check_range(
+                K[k],
+                self.stiffness_nm_per_rad[k],
+                0.0,
+                2000.0,
+                "a stiffness in Nm/rad within 0..2000",
+            )?;
+            check_range(
+                B[k],
+                self.damping_nm_s_per_rad[k],
+                0.0,
+                50.0,
+                "a damping in Nm*s/rad within 0..50",
+            )?;
+        }
+        check_range(
+            "student.muscle_feedforward",
+            self.muscle_feedforward,
+            0.0,
+            1.0,
+            "a gain within 0..1",
+        )?;
+        check_range(
+            "student.amplitude_sd",
+            self.amplitude_sd,
+            0.0,
+            0.5,
+            "a fraction within 0..0.5",
+        )?;
+        check_range(
+            "student.offset_sd_rad",
+            self.offset_sd_rad,
+            0.0,
+            0.2,
+            "an angle in rad within 0..0.2",
+        )?;
+        check_range(
+            "student.cadence_sd",
+            self.cadence_sd,
+            0.0,
+            0.3,
+            "a fraction within 0..0.3",
+        )?;
+        check_range(
+            "student.stride_sd",
+            self.stride_sd,
+            0.0,
+            0.2,
+            "a fraction within 0..0.2",
+        )?;
+        check_range(
+            "student.stride_amplitude_sd",
+            self.stride_amplitude_sd,
+            0.0,
+            0.2,
+            "a fraction within 0..0.2",
+        )?;
+        check_range(
+            "student.stance_fraction",
+            self.stance_fraction,
+            0.4,
+            0.8,
+            "a fraction of the cycle within 0.4..0.8 (about 0.6 in walking)",
+        )?;
+        check_range(
+            "student.phase_pull_per_s",
+            self.phase_pull_per_s,
+            0.0,
+            20.0,
+            "a rate in 1/s within 0..20",
+        )?;
+        check_range(
+            "student.adaptation_time_s",
+            self.adaptation_time_s,
+            0.1,
+            1000.0,
+            "a time constant in s within 0.1..1000",
+        )?;
+        check_range(
+            "student.adaptation_fraction",
+            self.adaptation_fraction,
+            0.0,
+            1.0,
+            "a fraction within 0..1",
+        )?;
+        Ok(())
+    }
+}
+
+/// One leg's segments, from [`StudentParams`] (Winter/Dempster fractions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segments {
+    /// Thigh, shank, foot mass, kg.
+    pub mass_kg: [f64; 3],
+    /// Thigh, shank, foot length, m (foot: heel to toe).
+    pub length_m: [f64; 3],
+    /// Thigh and shank centre of mass from the proximal joint, m; foot
+    /// centre of mass forward of the ankle along the foot, m.
+    pub com_m: [f64; 3],
+    /// Foot centre of mass below the ankle, m.
+    pub foot_com_down_m: f64,
+    /// Ankle axis above the sole, m.
+    pub ankle_height_m: f64,
+    /// Heel behind the ankle along the sole, m.
+    pub heel_back_m: f64,
+    /// Moment of inertia of each segment about its centre of mass, kg·m².
+    pub inertia_com_kg_m2: [f64; 3],
+}
+
+impl Segments {
+    pub fn from_body(body_mass_kg: f64, height_m: f64) -> Segments {
+        let mass_kg = [0.100, 0.0465, 0.0145].map(|f| f * body_mass_kg);
+        let length_m = [0.245, 0.246, 0.152].map(|f| f * height_m);
+        let heel_back_m = 0.25 * length_m[2];
+        let ankle_height_m = 0.039 * height_m;
+        let com_m = [
+            0.433 * length_m[0],
+            0.433 * length_m[1],
+            0.50 * length_m[2] - heel_back_m,
+        ];
+        let gyration = [0.323, 0.302, 0.475];
+        let inertia_com_kg_m2 = [0, 1, 2].map(|k| mass_kg[k] * (gyration[k] * length_m[k]).powi(2));
+        Segments {
+            mass_kg,
+            length_m,
+            com_m,
+            foot_com_down_m: 0.5 * ankle_height_m,
+            ankle_height_m,
+            heel_back_m,
+            inertia_com_kg_m2,
+        }
+    }
+
+    /// Per-joint inertia (hip, knee, ankle), kg·m²: everything distal to the
+    /// joint with the leg straight and the foot at neutral.
+    pub fn joint_inertia_kg_m2(&self) -> [f64; 3] {
+        let [mt, ms, mf] = self.mass_kg;
+        let [lt, ls, _] = self.length_m;
+        let [it, is, ifo] = self.inertia_com_kg_m2;
+        let foot_r2 = self.com_m[2].powi(2) + self.foot_com_down_m.powi(2);
+        let ankle = ifo + mf * foot_r2;
+        let knee = is + ms * self.com_m[1].powi(2) + ifo + mf * (ls.powi(2) + foot_r2);
+        let hip = it
+            + mt * self.com_m[0].powi(2)
+            + is
+            + ms * (lt + self.com_m[1]).powi(2)
+            + ifo
+            + mf * ((lt + ls).powi(2) + foot_r2);
+        [hip, knee, ankle]
+    }
+
+    /// Point masses of the hanging leg for [`swing_potential`].
+    pub fn point_masses(&self) -> [PointMass; 3] {
+        [
+            PointMass {
+                mass_kg: self.mass_kg[0],
+                on: Segment::Thigh,
+                along_m: self.com_m[0],
+                down_m: 0.0,
+            },
+            PointMass {
+                mass_kg: self.mass_kg[1],
+                on: Segment::Shank,
+                along_m: self.com_m[1],
+                down_m: 0.0,
+            },
+            PointMass {
+                mass_kg: self.mass_kg[2],
+                on: Segment::Foot,
+                along_m: self.com_m[2],
+                down_m: self.foot_com_down_m,
+            },
+        ]
+    }
+}
+
+/// Which segment of a leg a point is fixed to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Segment {
+    Thigh,
+    Shank,
+    Foot,
+}
+
+/// A point mass on a leg segment. Thigh/shank: `along_m` from the proximal
+/// joint along the segment. Foot: `along_m` forward of the ankle along the
+/// foot and `down_m` below it, perpendicular to the foot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointMass {
+    pub mass_kg: f64,
+    pub on: Segment,
+    pub along_m: f64,
+    pub down_m: f64,
+}
+
+/// Position (x forward, z up, m) of a point of a leg hanging from a fixed
+/// hip at the origin with the trunk vertical; `q` = (hip, knee, ankle) rad,
+/// `lengths` = (thigh, shank) m.
+pub fn swing_point(q: [f64; 3], lengths: [f64; 2], p: &PointMass) -> [f64; 2] {
+    let phi_t = q[0];
+    let phi_s = q[0] - q[1];
+    let psi = phi_s + q[2];
+    let (st, ct) = phi_t.sin_cos();
+    let (ss, cs) = phi_s.sin_cos();
+    let (sp, cp) = psi.sin_cos();
+    match p.on {
+        Segment::Thigh => [p.along_m * st, -p.along_m * ct],
+        Segment::Shank => [
+            lengths[0] * st + p.along_m * ss,
+            -lengths[0] * ct - p.along_m * cs,
+        ],
+        Segment::Foot => [
+            lengths[0] * st + lengths[1] * ss + p.along_m * cp + p.down_m * sp,
+            -lengths[0] * ct - lengths[1] * cs + p.along_m * sp - p.down_m * cp,
+        ],
+    }
+}
+
+/// Gravity potential (J, zero at the hip height) of point masses on a leg
+/// hanging from the trunk, and its gradient ∂V/∂q (Nm): the joint torques
+/// that hold the pose, positive towards flexion/dorsiflexion.
+pub fn swing_potential(q: [f64; 3], lengths: [f64; 2], masses: &[PointMass]) -> (f64, [f64; 3]) {
+    let phi_t = q[0];
+    let phi_s = q[0] - q[1];
+    let psi = phi_s + q[2];
+    let (st, ct) = phi_t.sin_cos();
+    let (ss, cs) = phi_s.sin_cos();
+    let (sp, cp) = psi.sin_cos();
+    let mut v = 0.0;
+    // dV/dφ_thigh, dV/dφ_shank, dV/dψ.
+    let (mut dt, mut ds, mut dp) = (0.0, 0.0, 0.0);
+    for p in masses {
+        let w = p.mass_kg * G_M_S2;
+        match p.on {
+            Segment::Thigh => {
+                v -= w * p.along_m * ct;
+                dt += w * p.along_m * st;
+            }
+            Segment::Shank => {
+                v -= w * (lengths[0] * ct + p.along_m * cs);
+                dt += w * lengths[0] * st;
+                ds += w * p.along_m * ss;
+            }
+            Segment::Foot => {
+                v += w * (-lengths[0] * ct - lengths[1] * cs + p.along_m * sp - p.down_m * cp);
+                dt += w * lengths[0] * st;
+                ds += w * lengths[1] * ss;
+                dp += w * (p.along_m * cp + p.down_m * sp);
+            }
+        }
+    }
+    // φ_t = h, φ_s = h − k, ψ = h − k + a.
+    (v, [dt + ds + dp, -ds - dp, dp])
+}
+
+/// The normative cycle as a Fourier series per joint kind, so that the
+/// intended trajectory has smooth first and second derivatives.
+#[derive(Debug, Clone, PartialEq)]
+struct Cycle {
+    mean: [f64; 3],
+    cos: [[f64; HARMONICS]; 3],
+    sin: [[f64; HARMONICS]; 3],
+    /// Mean square of (θ − mean) over the cycle, rad².
+    shape_power: [f64; 3],
+}
+
+impl Cycle {
+    fn from_gait(g: &GaitCycle) -> Cycle {
+        const M: usize = 400;
+        let mut c = Cycle {
+            mean: [0.0; 3],
+            cos: [[0.0; HARMONICS]; 3],
+            sin: [[0.0; HARMONICS]; 3],
+            shape_power: [0.0; 3],
+        };
+        for i in 0..M {
+            let p = i as f64 / M as f64;
+            let s = g.sample(p);
+            for k in 0..3 {
+                c.mean[k] += s[k] / M as f64;
+                for h in 0..HARMONICS {
+                    let (sn, cs) = (TAU * (h + 1) as f64 * p).sin_cos();
+                    c.cos[k][h] += 2.0 * s[k] * cs / M as f64;
+                    c.sin[k][h] += 2.0 * s[k] * sn / M as f64;
+                }
+            }
+        }
+        for k in 0..3 {
+            c.shape_power[k] = (0..HARMONICS)
+                .map(|h| 0.5 * (c.cos[k][h].powi(2) + c.sin[k][h].powi(2)))
+                .sum();
+        }
+        c
+    }
+
+    /// (θ − mean, dθ/dφ, d²θ/dφ²) of kind `k` at phase `p` (cycles): rad,
+    /// rad/cycle, rad/cycle².
+    fn eval(&self, k: usize, p: f64) -> [f64; 3] {
+        let mut out = [0.0; 3];
+        for h in 0..HARMONICS {
+            let w = TAU * (h + 1) as f64;
+            let (sn, cs) = (w * p).sin_cos();
+            let (a, b) = (self.cos[k][h], self.sin[k][h]);
+            out[0] += a * cs + b * sn;
+            out[1] += w * (-a * sn + b * cs);
+            out[2] += -w * w * (a * cs + b * sn);
+        }
+        out
+    }
+}
+
+/// The simulated student. Construction allocates nothing on the heap
+/// either; [`Student::step`] never allocates.
+#[derive(Debug, Clone)]
+pub struct Student {
+    params: StudentParams,
+    seg: Segments,
+    inertia: [f64; 3],
+    masses: [PointMass; 3],
+    cycle: Cycle,
+    /// Personal amplitude scale and offset per joint (rad).
+    amp_personal: JointArray,
+    offset_personal: JointArray,
+    /// Amplitude factor per joint, easing towards this stride's draw.
+    amp_stride: JointArray,
+    amp_stride_target: JointArray,
+    /// Adapted offset (rad) and amplitude correction (fraction) per joint.
+    offset_adapt: JointArray,
+    amp_adapt: JointArray,
+    f_own_hz: f64,
+    stride_factor: f64,
+    /// Right-leg phase, cycles, unwrapped (counts strides).
+    phase: f64,
+    theta: JointArray,
+    omega: JointArray,
+    theta_int: JointArray,
+    omega_int: JointArray,
+    alpha_int: JointArray,
+    dtheta_dphase: JointArray,
+    heel_strike: [bool; 2],
+    last_tau_int: JointArray,
+    rng: Rng,
+    rejected: u64,
+    time_s: f64,
+}
+
+impl Student {
+    /// A student drawn from `seed`: personal amplitude, offsets and cadence,
+    /// starting at the right heel strike on their intended pose.
+    pub fn new(params: StudentParams, seed: u64) -> Result<Student, ParamError> {
+        params.validate()?;
+        let seg = Segments::from_body(params.body_mass_kg, params.height_m);
+        let mut personal = Rng::stream(seed, 0x5_7d);
+        let mut amp_personal = [1.0; N_JOINTS];
+        let mut offset_personal = [0.0; N_JOINTS];
+        // One draw per joint kind shared by both legs, plus a small
+        // left-right difference: people are nearly, not exactly, symmetric.
+        for k in 0..3 {
+            let a = 1.0 + params.amplitude_sd * personal.normal();
+            let o = params.offset_sd_rad * personal.normal();
+            for leg in 0..2 {
+                amp_personal[leg * 3 + k] =
+                    (a + 0.25 * params.amplitude_sd * personal.normal()).clamp(0.5, 1.5);
+                offset_personal[leg * 3 + k] = o + 0.25 * params.offset_sd_rad * personal.normal();
+            }
+        }
+        let cadence = (1.0 + params.cadence_sd * personal.normal()).clamp(0.7, 1.3);
+        let stride_s = gait::stride_time_s(gait::kmh_to_m_s(params.speed_kmh));
+        let mut s = Student {
+            params,
+            seg,
+            inertia: seg.joint_inertia_kg_m2(),
+            masses: seg.point_masses(),
+            cycle: Cycle::from_gait(&GaitCycle::normative()),
+            amp_personal,
+            offset_personal,
+            amp_stride: [1.0; N_JOINTS],
+            amp_stride_target: [1.0; N_JOINTS],
+            offset_adapt: [0.0; N_JOINTS],
+            amp_adapt: [0.0; N_JOINTS],
+            f_own_hz: cadence / stride_s,
+            stride_factor: 1.0,
+            phase: 0.0,
+            theta: [0.0; N_JOINTS],
+            omega: [0.0; N_JOINTS],
+            theta_int: [0.0; N_JOINTS],
+            omega_int: [0.0; N_JOINTS],
+            alpha_int: [0.0; N_JOINTS],
+            dtheta_dphase: [0.0; N_JOINTS],
+            heel_strike: [false; 2],
+            last_tau_int: [0.0; N_JOINTS],
+            rng: Rng::stream(seed, 0x5_7e),
+            rejected: 0,
+            time_s: 0.0,
+        };
+        s.new_stride();
+        s.amp_stride = s.amp_stride_target;
+        s.update_intended();
+        s.theta = s.theta_int;
+        s.omega = s.omega_int;
+        Ok(s)
+    }
+
+    fn new_stride(&mut self) {
+        let p = &self.params;
+        self.stride_factor = (1.0 + p.stride_sd * self.rng.normal()).clamp(0.7, 1.3);
+        for a in &mut self.amp_stride_target {
+            *a = (1.0 + p.stride_amplitude_sd * self.rng.normal()).clamp(0.7, 1.3);
+        }
+    }
+
+    /// Intended angle, velocity, acceleration and path tangent per joint at
+    /// the current phase and phase rate.
+    fn update_intended(&mut self) {
+        let rate = self.phase_rate_own_hz();
+        for j in Joint::ALL {
+            let i = j.index();
+            let k = j.kind() as usize;
+            let [d, d1, d2] = self.cycle.eval(k, self.leg_phase(j.leg()));
+            let amp = self.amp_personal[i] * self.amp_stride[i] * (1.0 + self.amp_adapt[i]);
+            self.theta_int[i] =
+                self.cycle.mean[k] + amp * d + self.offset_personal[i] + self.offset_adapt[i];
+            self.dtheta_dphase[i] = amp * d1;
+            self.omega_int[i] = amp * d1 * rate;
+            self.alpha_int[i] = amp * d2 * rate * rate;
+        }
+    }
+
+    fn phase_rate_own_hz(&self) -> f64 {
+        self.f_own_hz * self.stride_factor
+    }
+
+    /// One step of `dt_s` under the interaction torque `tau_int_nm` the
+    /// exoskeleton applies to each joint (Nm, positive towards flexion).
+    /// A non-finite torque counts as 0 and is counted in
+    /// [`Student::rejected_inputs`]; a non-finite or non-positive `dt_s`
+    /// leaves the state unchanged and is counted too.
+    pub fn step(&mut self, dt_s: f64, tau_int_nm: &JointArray) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            self.rejected += 1;
+            return;
+        }
+        let mut tau = *tau_int_nm;
+        for t in &mut tau {
+            if !t.is_finite() {
+                *t = 0.0;
+                self.rejected += 1;
+            }
+        }
+        self.last_tau_int = tau;
+        let p = self.params;
+
+        // Entrainment: the least-squares phase shift that would absorb the
+        // interaction torque along the intended path.
+        let mut num = 0.0;
+        let mut den = 0.0;
+        for j in 0..N_JOINTS {
+            let k = p.stiffness_nm_per_rad[j % 3].max(1.0);
+            num += tau[j] * self.dtheta_dphase[j];
+            den += k * self.dtheta_dphase[j].powi(2);
+        }
+        // D₀: keeps δφ* bounded where the path is momentarily still.
+        let d0 = 10.0 * p.stiffness_nm_per_rad[0].max(1.0);
+        let shift = (num / (den + d0)).clamp(-0.1, 0.1);
+        let rate = self.phase_rate_own_hz() + p.phase_pull_per_s * shift;
+        let before = [self.leg_phase(Leg::Right), self.leg_phase(Leg::Left)];
+        let prev_stride = self.phase.floor();
+        self.phase += rate.max(0.0) * dt_s;
+        if self.phase.floor() > prev_stride {
+            self.new_stride();
+        }
+        let after = [self.leg_phase(Leg::Right), self.leg_phase(Leg::Left)];
+        // Ease into the new stride's amplitude (0.3 s) so that the intended
+        // trajectory stays continuous at the stride boundary.
+        let ease = (dt_s / 0.3).min(1.0);
+        for i in 0..N_JOINTS {
+            self.amp_stride[i] += ease * (self.amp_stride_target[i] - self.amp_stride[i]);
+        }
+        self.heel_strike = [after[0] < before[0], after[1] < before[1]];
+
+        // Adaptation towards what the guidance persistently asks for.
+        if p.adaptation_fraction > 0.0 {
+            let a = dt_s / p.adaptation_time_s;
+            for j in Joint::ALL {
+                let i = j.index();
+                let k = j.kind() as usize;
+                let kk = p.stiffness_nm_per_rad[k].max(1.0);
+                let dev = tau[i] / kk;
+                let shape = self.cycle.eval(k, self.leg_phase(j.leg()))[0];
+                let target_off = p.adaptation_fraction * dev;
+                let target_amp =
+                    p.adaptation_fraction * dev * shape / self.cycle.shape_power[k].max(1e-6);
+                self.offset_adapt[i] = (self.offset_adapt[i]
+                    + a * (target_off - self.offset_adapt[i]))
+                    .clamp(-0.3, 0.3);
+                self.amp_adapt[i] =
+                    (self.amp_adapt[i] + a * (target_amp - self.amp_adapt[i])).clamp(-0.5, 0.5);
+            }
+        }
+        self.update_intended();
+
+        // Limb dynamics, semi-implicit Euler.
+        let g_hold = self.gravity_hold_nm();
+        for i in 0..N_JOINTS {
+            let k = i % 3;
+            let ff = p.muscle_feedforward * (self.inertia[k] * self.alpha_int[i] + g_hold[i]);
+            let muscle = ff
+                + p.stiffness_nm_per_rad[k] * (self.theta_int[i] - self.theta[i])
+                + p.damping_nm_s_per_rad[k] * (self.omega_int[i] - self.omega[i]);
+            let alpha = (muscle - g_hold[i] + tau[i]) / self.inertia[k];
+            self.omega[i] += alpha * dt_s;
+            self.theta[i] += self.omega[i] * dt_s;
+        }
+        self.time_s += dt_s;
+    }
+
+    /// Gravity holding torque of each joint at the actual pose, Nm (zero
+    /// for a leg in stance: the ground carries it).
+    pub fn gravity_hold_nm(&self) -> JointArray {
+        let mut out = [0.0; N_JOINTS];
+        for leg in [Leg::Right, Leg::Left] {
+            if self.in_stance(leg) {
+                continue;
+            }
+            let (_, g) = swing_potential(self.leg_angles(leg), self.lengths(), &self.masses);
+            out[leg as usize * 3..leg as usize * 3 + 3].copy_from_slice(&g);
+        }
+        out
+    }
+
+    fn lengths(&self) -> [f64; 2] {
+        [self.seg.length_m[0], self.seg.length_m[1]]
+    }
+
+    fn leg_angles(&self, leg: Leg) -> [f64; 3] {
+        let b = leg as usize * 3;
+        [self.theta[b], self.theta[b + 1], self.theta[b + 2]]
+    }
+
+    /// Phase of `leg` in [0, 1): 0 at its heel strike. The left leg is half
+    /// a cycle behind the right.
+    pub fn phase(&self, leg: Leg) -> f64 {
+        self.leg_phase(leg)
+    }
+
+    fn leg_phase(&self, leg: Leg) -> f64 {
+        match leg {
+            Leg::Right => self.phase.rem_euclid(1.0),
+            Leg::Left => (self.phase + 0.5).rem_euclid(1.0),
+        }
+    }
+
+    /// Strides of the right leg completed since the start (unwrapped phase).
+    pub fn phase_unwrapped(&self) -> f64 {
+        self.phase
+    }
+
+    /// Whether `leg` struck the ground during the last step.
+    pub fn heel_strike(&self, leg: Leg) -> bool {
+        self.heel_strike[leg as usize]
+    }
+
+    /// Whether `leg`'s foot is on the treadmill.
+    pub fn in_stance(&self, leg: Leg) -> bool {
+        self.params.ground_contact && self.leg_phase(leg) < self.params.stance_fraction
+    }
+
+    /// Noise-free normalized heel and toe load of `leg`'s foot, each in
+    /// [0, 1]: heel strike at 0 %, heel then toe loading, toe-off at the end
+    /// of stance. Smooth (smoothstep) edges, so a pressure threshold crosses
+    /// once.
+    pub fn foot_load(&self, leg: Leg) -> (f64, f64) {
+        if !self.in_stance(leg) {
+            return (0.0, 0.0);
+        }
+        let s = self.leg_phase(leg) / self.params.stance_fraction;
+        let heel = smoothstep(0.0, 0.05, s) * (1.0 - smoothstep(0.45, 0.75, s));
+        let toe = smoothstep(0.10, 0.30, s) * (1.0 - smoothstep(0.90, 1.0, s));
+        (heel, toe)
+    }
+
+    /// Intended joint angles, rad.
+    pub fn intended_rad(&self) -> JointArray {
+        self.theta_int
+    }
+
+    /// Intended joint velocities, rad/s.
+    pub fn intended_rate_rad_s(&self) -> JointArray {
+        self.omega_int
+    }
+
+    /// ∂θ_int/∂φ per joint, rad per cycle: the direction of the gait.
+    pub fn path_tangent_rad_per_cycle(&self) -> JointArray {
+        self.dtheta_dphase
+    }
+
+    /// Actual joint angles of the student's limbs, rad.
+    pub fn theta_rad(&self) -> JointArray {
+        self.theta
+    }
+
+    /// Actual joint velocities, rad/s.
+    pub fn omega_rad_s(&self) -> JointArray {
+        self.omega
+    }
+
+    /// Per-kind joint inertia (hip, knee, ankle), kg·m².
+    pub fn inertia_kg_m2(&self) -> [f64; 3] {
+        self.inertia
+    }
+
+    /// The segments of one leg.
+    pub fn segments(&self) -> &Segments {
+        &self.seg
+    }
+
+    pub fn params(&self) -> &StudentParams {
+        &self.params
+    }
+
+    /// The own stride frequency (personal cadence, without the stride
+    /// variability or the pull), Hz.
+    pub fn own_stride_hz(&self) -> f64 {
+        self.f_own_hz
+    }
+
+    /// Simulated time since construction, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The interaction torque of the last step, Nm.
+    pub fn last_interaction_nm(&self) -> JointArray {
+        self.last_tau_int
+    }
+
+    /// Inputs rejected as non-finite since construction.
+    pub fn rejected_inputs(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Sets the limb state (rad, rad/s), e.g. for a passive-limb test.
+    pub fn set_state(&mut self, theta_rad: &JointArray, omega_rad_s: &JointArray) {
+        self.theta = *theta_rad;
+        self.omega = *omega_rad_s;
+    }
+
+    /// Height of the lowest point (heel or toe) of `leg`'s foot above the
+    /// treadmill, m, from the forward kinematics of the actual student
+    /// angles with the hip fixed: the ground is the lowest sole point of the
+    /// feet in stance (of both feet when neither is), and a foot never goes
+    /// below it (the fixed-hip kinematics ignores the pelvis drop, so a
+    /// plantarflexed toe at toe-off would otherwise dip under the belt).
+    pub fn foot_height_m(&self, leg: Leg) -> f64 {
+        let z = [self.sole_low_z(Leg::Right), self.sole_low_z(Leg::Left)];
+        let stance = [self.in_stance(Leg::Right), self.in_stance(Leg::Left)];
+        let ground = match stance {
+            [true, true] | [false, false] => z[0].min(z[1]),
+            [true, false] => z[0],
+            [false, true] => z[1],
+        };
+        (z[leg as usize] - ground).max(0.0)
+    }
+
+    fn sole_low_z(&self, leg: Leg) -> f64 {
+        let q = self.leg_angles(leg);
+        let s = &self.seg;
+        let point = |along| PointMass {
+            mass_kg: 0.0,
+            on: Segment::Foot,
+            along_m: along,
+            down_m: s.ankle_height_m,
+        };
+        let heel = swing_point(q, self.lengths(), &point(-s.heel_back_m));
+        let toe = swing_point(q, self.lengths(), &point(s.length_m[2] - s.heel_back_m));
+        heel[1].min(toe[1])
+    }
+
+    /// Kinetic energy of the limbs plus the gravity potential of the legs
+    /// not in stance, J (meaningful with `ground_contact` off).
+    pub fn mechanical_energy_j(&self) -> f64 {
+        let mut e = 0.0;
+        for i in 0..N_JOINTS {
+            e += 0.5 * self.inertia[i % 3] * self.omega[i].powi(2);
+        }
+        for leg in [Leg::Right, Leg::Left] {
+            if !self.in_stance(leg) {
+                e += swing_potential(self.leg_angles(leg), self.lengths(), &self.masses).0;
+            }
+        }
+        e
+    }
+}
+
+fn smoothstep(a: f64, b: f64, x: f64) -> f64 {
+    let t = ((x - a) / (b - a)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[cfg(test)]
+mod tests;

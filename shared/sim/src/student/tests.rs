@@ -1,0 +1,283 @@
+// Per-joint physics reads best indexed by joint: θ[i], ω[i], τ[i] side by side.
+#![allow(clippy::needless_range_loop)]
+
+use super::*;
+
+const DT: f64 = 0.001;
+
+fn plain(speed_kmh: f64) -> StudentParams {
+    StudentParams {
+        speed_kmh,
+        amplitude_sd: 0.0,
+        offset_sd_rad: 0.0,
+        cadence_sd: 0.0,
+        stride_sd: 0.0,
+        stride_amplitude_sd: 0.0,
+        adaptation_fraction: 0.0,
+        ..StudentParams::default()
+    }
+}
+
+#[test]
+fn heel_strikes_come_at_the_stride_time_for_the_speed() {
+    for kmh in [0.5, 1.1, 1.5] {
+        let mut s = Student::new(plain(kmh), 1).unwrap();
+        let mut strikes = [Vec::new(), Vec::new()];
+        for n in 1..=12_000 {
+            s.step(DT, &[0.0; N_JOINTS]);
+            for leg in [Leg::Right, Leg::Left] {
+                if s.heel_strike(leg) {
+                    strikes[leg as usize].push(n as f64 * DT);
+                }
+            }
+        }
+        let stride = gait::stride_time_s(gait::kmh_to_m_s(kmh));
+        let r = &strikes[0];
+        assert!(r.len() >= 2, "{kmh}: {r:?}");
+        for w in r.windows(2) {
+            assert!(
+                (w[1] - w[0] - stride).abs() < 2.0 * DT,
+                "{kmh}: {w:?} vs {stride}"
+            );
+        }
+        // The left leg strikes half a stride after the right.
+        let l = strikes[1].iter().find(|&&t| t > r[0]).unwrap();
+        assert!((l - r[0] - stride / 2.0).abs() < 2.0 * DT);
+    }
+}
+
+#[test]
+fn same_seed_same_student_other_seed_other_student() {
+    let run = |seed| {
+        let mut s = Student::new(StudentParams::default(), seed).unwrap();
+        for _ in 0..5_000 {
+            s.step(DT, &[0.5; N_JOINTS]);
+        }
+        (s.theta_rad(), s.phase_unwrapped(), s.own_stride_hz())
+    };
+    let a = run(7);
+    assert_eq!(format!("{a:?}"), format!("{:?}", run(7)));
+    let b = run(8);
+    assert_ne!(a.2, b.2);
+    assert_ne!(a.0, b.0);
+}
+
+#[test]
+fn free_walking_follows_the_intended_pattern() {
+    let mut s = Student::new(StudentParams::default(), 3).unwrap();
+    let mut worst = 0.0f64;
+    let mut clearance = 0.0f64;
+    for _ in 0..10_000 {
+        s.step(DT, &[0.0; N_JOINTS]);
+        let (a, b) = (s.theta_rad(), s.intended_rad());
+        for i in 0..N_JOINTS {
+            worst = worst.max((a[i] - b[i]).abs());
+        }
+        if !s.in_stance(Leg::Right) {
+            clearance = clearance.max(s.foot_height_m(Leg::Right));
+        } else if !s.in_stance(Leg::Left) {
+            // In single stance the stance foot is the ground.
+            assert_eq!(s.foot_height_m(Leg::Right), 0.0);
+            assert!(s.foot_height_m(Leg::Left) >= 0.0);
+        }
+    }
+    assert!(worst < 0.02, "tracking error {worst} rad");
+    assert!(
+        clearance > 0.02 && clearance < 0.3,
+        "swing clearance {clearance} m"
+    );
+}
+
+#[test]
+fn torque_along_the_gait_advances_the_phase() {
+    let phase_after = |gain: f64| {
+        let mut s = Student::new(plain(1.1), 2).unwrap();
+        for _ in 0..10_000 {
+            let tau = s.path_tangent_rad_per_cycle().map(|d| gain * d);
+            s.step(DT, &tau);
+        }
+        s.phase_unwrapped()
+    };
+    let (back, none, ahead) = (phase_after(-2.0), phase_after(0.0), phase_after(2.0));
+    assert!(
+        ahead > none + 0.01 && back < none - 0.01,
+        "{back} {none} {ahead}"
+    );
+}
+
+/// Phase lag of the student behind a guide walking 4 % faster, pulled by a
+/// joint spring of `k` Nm/rad towards the guide's normative pose; returns the
+/// lag at 30 s and at 90 s, cycles.
+fn lag_behind_guide(k: f64) -> (f64, f64) {
+    let g = GaitCycle::normative();
+    let mut s = Student::new(plain(1.1), 4).unwrap();
+    let f_guide = 1.04 * s.own_stride_hz();
+    let mut lag = (0.0, 0.0);
+    for n in 1..=90_000 {
+        let t = n as f64 * DT;
+        let phi = f_guide * t;
+        let th = s.theta_rad();
+        let mut tau = [0.0; N_JOINTS];
+        for leg in [Leg::Right, Leg::Left] {
+            let p = if leg == Leg::Right { phi } else { phi + 0.5 };
+            let r = g.sample(p);
+            for kind in 0..3 {
+                let i = leg as usize * 3 + kind;
+                tau[i] = k * (r[kind] - th[i]);
+            }
+        }
+        s.step(DT, &tau);
+        if n == 30_000 {
+            lag.0 = phi - s.phase_unwrapped();
+        }
+        lag.1 = phi - s.phase_unwrapped();
+    }
+    lag
+}
+
+#[test]
+fn a_periodic_pull_at_another_cadence_locks_the_phase() {
+    let free = lag_behind_guide(0.0);
+    let coupled = lag_behind_guide(150.0);
+    // Uncoupled the lag grows by the 4 % cadence difference; coupled it
+    // settles to a small constant.
+    assert!(free.1 - free.0 > 0.8, "{free:?}");
+    assert!((coupled.1 - coupled.0).abs() < 0.05, "{coupled:?}");
+    assert!(coupled.1.abs() < 0.2, "{coupled:?}");
+}
+
+#[test]
+fn a_persistent_push_is_partly_taken_up_into_the_pattern() {
+    let p = StudentParams {
+        adaptation_time_s: 5.0,
+        adaptation_fraction: 0.5,
+        ..plain(1.1)
+    };
+    let mut s = Student::new(p, 5).unwrap();
+    let mut free = Student::new(p, 5).unwrap();
+    let mut tau = [0.0; N_JOINTS];
+    tau[Joint::LeftHip.index()] = 8.0; // a flexing push on the left hip only
+    let (mut mean_l, mut mean_r, mut mean_free) = (0.0, 0.0, 0.0);
+    for n in 0..60_000 {
+        s.step(DT, &tau);
+        free.step(DT, &[0.0; N_JOINTS]);
+        if n >= 30_000 {
+            mean_l += s.intended_rad()[Joint::LeftHip.index()];
+            mean_r += s.intended_rad()[Joint::RightHip.index()];
+            mean_free += free.intended_rad()[Joint::LeftHip.index()];
+        }
+    }
+    let shift = (mean_l - mean_free) / 30_000.0;
+    let other = (mean_r - mean_free) / 30_000.0;
+    let asked = 8.0 / p.stiffness_nm_per_rad[0];
+    assert!(shift > 0.2 * asked && shift < asked, "{shift} of {asked}");
+    assert!(other.abs() < 0.2 * shift, "right hip moved too: {other}");
+}
+
+#[test]
+fn foot_loads_go_heel_then_toe_and_vanish_in_swing() {
+    let mut s = Student::new(plain(1.1), 6).unwrap();
+    let (mut heel_peak_at, mut toe_peak_at, mut best) = (0.0, 0.0, (0.0f64, 0.0f64));
+    for _ in 0..2_600 {
+        s.step(DT, &[0.0; N_JOINTS]);
+        let (h, t) = s.foot_load(Leg::Right);
+        let p = s.phase(Leg::Right);
+        if !s.in_stance(Leg::Right) {
+            assert_eq!((h, t), (0.0, 0.0));
+        }
+        if h > best.0 {
+            best.0 = h;
+            heel_peak_at = p;
+        }
+        if t > best.1 {
+            best.1 = t;
+            toe_peak_at = p;
+        }
+    }
+    assert!(
+        heel_peak_at < toe_peak_at && toe_peak_at < 0.6,
+        "{heel_peak_at} {toe_peak_at}"
+    );
+    // Lifted: no stance at all.
+    let mut up = Student::new(
+        StudentParams {
+            ground_contact: false,
+            ..plain(1.1)
+        },
+        6,
+    )
+    .unwrap();
+    for _ in 0..3_000 {
+        up.step(DT, &[0.0; N_JOINTS]);
+        assert!(!up.in_stance(Leg::Right) && !up.in_stance(Leg::Left));
+    }
+}
+
+#[test]
+fn bad_params_and_inputs_are_refused() {
+    for (p, field) in [
+        (
+            StudentParams {
+                body_mass_kg: -70.0,
+                ..Default::default()
+            },
+            "body_mass_kg",
+        ),
+        (
+            StudentParams {
+                height_m: 2.5,
+                ..Default::default()
+            },
+            "height_m",
+        ),
+        (
+            StudentParams {
+                speed_kmh: 5.0,
+                ..Default::default()
+            },
+            "speed_kmh",
+        ),
+        (
+            StudentParams {
+                speed_kmh: f64::NAN,
+                ..Default::default()
+            },
+            "speed_kmh",
+        ),
+    ] {
+        let e = Student::new(p, 1).unwrap_err().to_string();
+        assert!(
+            e.contains(field) && e.contains("set it to") && !e.contains('\n'),
+            "{e}"
+        );
+    }
+    let mut s = Student::new(StudentParams::default(), 1).unwrap();
+    let mut tau = [0.0; N_JOINTS];
+    tau[3] = f64::NAN;
+    s.step(DT, &tau);
+    s.step(-1.0, &[0.0; N_JOINTS]);
+    assert_eq!(s.rejected_inputs(), 2);
+    assert!(s.theta_rad().iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn swing_gravity_is_the_gradient_of_the_potential() {
+    let seg = Segments::from_body(70.0, 1.7);
+    let m = seg.point_masses();
+    let l = [seg.length_m[0], seg.length_m[1]];
+    for q in [[0.3, 0.5, -0.2], [-0.4, 1.0, 0.3], [1.2, 0.1, 0.0]] {
+        let (_, grad) = swing_potential(q, l, &m);
+        for k in 0..3 {
+            let h = 1e-6;
+            let (mut a, mut b) = (q, q);
+            a[k] -= h;
+            b[k] += h;
+            let fd = (swing_potential(b, l, &m).0 - swing_potential(a, l, &m).0) / (2.0 * h);
+            assert!(
+                (fd - grad[k]).abs() < 1e-4,
+                "{q:?} {k}: {fd} vs {}",
+                grad[k]
+            );
+        }
+    }
+}
