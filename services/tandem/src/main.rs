@@ -9,6 +9,7 @@ use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::ImpedanceParams;
 
 mod bode;
+mod experiment;
 mod filter;
 mod gravity;
 
@@ -34,6 +35,10 @@ enum Command {
     Filter(ImpedanceArgs),
     /// The gravity torques the WECC would add, one line of JSON.
     Gravity(gravity::GravityArgs),
+    /// Runs one of the paper's protocols in lockstep simulation; writes a CSV of every signal.
+    Experiment(experiment::ExperimentArgs),
+    /// Makes a virtual teacher (average gait cycle) from a transparent run's CSV.
+    VirtualTeacher(experiment::VirtualTeacherArgs),
 }
 
 #[derive(Args)]
@@ -178,6 +183,8 @@ fn main() -> ExitCode {
         Command::Bode(a) => run_bode(&cli.config, a),
         Command::Filter(a) => run_filter(a),
         Command::Gravity(a) => load_config(&cli.config).and_then(|c| gravity::run(&c, a)),
+        Command::Experiment(a) => load_config(&cli.config).and_then(|c| experiment::run(&c, a)),
+        Command::VirtualTeacher(a) => experiment::make_virtual_teacher(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -46,7 +46,11 @@ pub fn header() -> String {
     let mut names = Vec::new();
     for &(name, width) in COLUMNS {
         match width {
-            6 => names.extend(Joint::ALL.iter().map(|j| format!("{name}_{}", j.abbreviation()))),
+            6 => names.extend(
+                Joint::ALL
+                    .iter()
+                    .map(|j| format!("{name}_{}", j.abbreviation())),
+            ),
             2 => {
                 names.push(format!("{name}_r"));
                 names.push(format!("{name}_l"));

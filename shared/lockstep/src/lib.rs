@@ -201,7 +201,10 @@ pub fn canio_params(config: &Config) -> CanIoParams {
 impl World {
     pub fn new(config: &Config, s: &Scenario) -> Result<World, String> {
         if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
-            return Err(format!("--duration {}: give a positive number of seconds", s.duration_s));
+            return Err(format!(
+                "--duration {}: give a positive number of seconds",
+                s.duration_s
+            ));
         }
         let student = StudentParams {
             body_mass_kg: config.patient.body_mass_kg,
@@ -209,7 +212,8 @@ impl World {
             speed_kmh: s.speed_kmh,
             ..StudentParams::default()
         };
-        let plant = Plant::new(PlantParams::default(), student, s.seed).map_err(|e| e.to_string())?;
+        let plant =
+            Plant::new(PlantParams::default(), student, s.seed).map_err(|e| e.to_string())?;
         let teacher = Teacher::new(TeacherParams {
             speed_kmh: s.speed_kmh,
             mode: s.experiment.gait_mode(),
@@ -220,14 +224,16 @@ impl World {
         .map_err(|e| e.to_string())?;
         let mc = MainController::new(McParams {
             pressure_full_scale: config.can.pressure_full_scale,
-            telemetry_rate_hz: config.can.telemetry_rate_hz,
+            telemetry_rate_hz: f64::from(config.can.telemetry_rate_hz),
             ..McParams::default()
         })
         .map_err(|e| e.to_string())?;
         let (sim_bus, pc_bus) = memory_bus_pair(64);
 
         let mut trajectory = config.trajectory_stage()?;
-        trajectory.request(ReferenceSource::Transparent).map_err(|e| e.to_string())?;
+        trajectory
+            .request(ReferenceSource::Transparent)
+            .map_err(|e| e.to_string())?;
         if s.experiment == Experiment::Playback {
             let vt = s.virtual_teacher.clone().ok_or(
                 "playback needs a virtual teacher: pass --virtual-teacher FILE (make one with `tandem virtual-teacher`)",
@@ -244,7 +250,9 @@ impl World {
             pc_bus,
             canio: CanIo::new(canio_params(config)),
             imu: ImuToJoints::default(),
-            calibration: Some(CalibrationBuilder::new(config.imu.calibration_samples as usize)),
+            calibration: Some(CalibrationBuilder::new(
+                config.imu.calibration_samples as usize,
+            )),
             calibration_max_spread_rad: config.imu.calibration_max_spread_deg.to_radians(),
             teacher_angles: None,
             trajectory,
@@ -372,7 +380,9 @@ impl World {
             self.engaged = true;
             let _ = self.trajectory.request(self.experiment.source());
         }
-        let reference = self.trajectory.step(now_ns, state, self.teacher_angles.as_ref());
+        let reference = self
+            .trajectory
+            .step(now_ns, state, self.teacher_angles.as_ref());
         let torque = self.impedance.step(&reference);
         let command = self.wecc.step(state, &torque);
         self.canio.on_command(&command);
@@ -398,17 +408,26 @@ impl World {
             stance: command.stance,
             heel: state.heel_pressure,
             toe: state.toe_pressure,
-            teacher_imu_rad: self.teacher_angles.map(|t| t.theta_rad).unwrap_or([0.0; N_JOINTS]),
+            teacher_imu_rad: self
+                .teacher_angles
+                .map(|t| t.theta_rad)
+                .unwrap_or([0.0; N_JOINTS]),
             teacher_true_rad: teacher_true,
             student_rad: student.theta_rad(),
             student_intended_rad: student.intended_rad(),
-            student_foot_m: [student.foot_height_m(Leg::Right), student.foot_height_m(Leg::Left)],
+            student_foot_m: [
+                student.foot_height_m(Leg::Right),
+                student.foot_height_m(Leg::Left),
+            ],
             teacher_foot_m: [
                 self.teacher.foot_height_m(Leg::Right),
                 self.teacher.foot_height_m(Leg::Left),
             ],
             student_phase: [student.phase(Leg::Right), student.phase(Leg::Left)],
-            teacher_phase: [self.teacher.phase(Leg::Right), self.teacher.phase(Leg::Left)],
+            teacher_phase: [
+                self.teacher.phase(Leg::Right),
+                self.teacher.phase(Leg::Left),
+            ],
             student_heel_strike: self.heel_strikes[0],
             teacher_heel_strike: self.heel_strikes[1],
             teacher_obstacle: self.teacher.in_obstacle_stride() as u8,

@@ -77,7 +77,11 @@ pub fn normalize(signal: &[f64], a: usize, b: usize) -> [f64; CYCLE_POINTS] {
 /// the first `skip_s` seconds (standing and settling).
 pub fn from_table(t: &Table, skip_s: f64) -> Result<VirtualTeacher, String> {
     let time = t.col("t_s")?;
-    let dt = if time.len() > 1 { time[1] - time[0] } else { 0.01 };
+    let dt = if time.len() > 1 {
+        time[1] - time[0]
+    } else {
+        0.01
+    };
     let first = time.iter().position(|&x| x >= skip_s).unwrap_or(time.len());
     let mut cycle = [[0.0; CYCLE_POINTS]; N_JOINTS];
     let mut stride_sum = 0.0;
@@ -153,7 +157,11 @@ pub fn read(text: &str) -> Result<VirtualTeacher, String> {
                 match k.trim() {
                     "stride_s" => stride = Some(v),
                     "left_phase_offset" => offset = v,
-                    other => return Err(format!("line {n}: unknown setting `{other}`; expected stride_s or left_phase_offset")),
+                    other => {
+                        return Err(format!(
+                            "line {n}: unknown setting `{other}`; expected stride_s or left_phase_offset"
+                        ));
+                    }
                 }
             }
             continue;
@@ -163,7 +171,9 @@ pub fn read(text: &str) -> Result<VirtualTeacher, String> {
         }
         if !header_seen {
             if !line.starts_with("gait_pct") {
-                return Err(format!("line {n}: expected the header `gait_pct,RH_rad,...,LA_rad`"));
+                return Err(format!(
+                    "line {n}: expected the header `gait_pct,RH_rad,...,LA_rad`"
+                ));
             }
             header_seen = true;
             continue;
@@ -184,7 +194,9 @@ pub fn read(text: &str) -> Result<VirtualTeacher, String> {
         rows += 1;
     }
     if rows != CYCLE_POINTS {
-        return Err(format!("{rows} rows of gait cycle, expected 101 (0..100 %)"));
+        return Err(format!(
+            "{rows} rows of gait cycle, expected 101 (0..100 %)"
+        ));
     }
     let stride = stride.ok_or("missing `# stride_s=...` line; add the stride time in s")?;
     VirtualTeacher::new(cycle, stride)
@@ -205,7 +217,10 @@ mod tests {
 
     #[test]
     fn strides_drop_outliers() {
-        assert_eq!(strides(&[0, 100, 200, 230, 330, 430]), vec![(0, 100), (100, 200), (230, 330), (330, 430)]);
+        assert_eq!(
+            strides(&[0, 100, 200, 230, 330, 430]),
+            vec![(0, 100), (100, 200), (230, 330), (330, 430)]
+        );
     }
 
     #[test]
@@ -225,7 +240,10 @@ mod tests {
                 *v = 0.01 * j as f64 + 0.001 * k as f64;
             }
         }
-        let vt = VirtualTeacher::new(cycle, 2.5).unwrap().with_left_phase_offset(0.5).unwrap();
+        let vt = VirtualTeacher::new(cycle, 2.5)
+            .unwrap()
+            .with_left_phase_offset(0.5)
+            .unwrap();
         let mut buf = Vec::new();
         write(&vt, &mut buf).unwrap();
         let text = String::from_utf8(buf).unwrap();
