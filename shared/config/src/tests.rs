@@ -1,7 +1,16 @@
 use super::*;
 
-/// The embedded default with `from` replaced by `to` (exactly once).
+/// The embedded default with `from` replaced by `to` (exactly once). A
+/// `from` of `@key` stands for the whole line that starts with `key`, so
+/// that tuning a default does not break the test of its range.
 fn edited(from: &str, to: &str) -> String {
+    if let Some(key) = from.strip_prefix('@') {
+        let line = EMBEDDED_DEFAULT
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} ")))
+            .unwrap_or_else(|| panic!("no line starts with `{key}`"));
+        return edited(line, to);
+    }
     assert_eq!(
         EMBEDDED_DEFAULT.matches(from).count(),
         1,
@@ -337,22 +346,22 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "within [0, 100]",
     ),
     (
-        "kp_pct_per_nm = { hip = 1.0",
-        "kp_pct_per_nm = { hip = -1.0",
+        "@kp_pct_per_nm",
+        "kp_pct_per_nm = { hip = -1.0, knee = 1.0, ankle = 1.0 }",
         "wecc.pd.kp_pct_per_nm.hip",
         "-1",
         "%/Nm",
     ),
     (
-        "kd_pct_s_per_nm = { hip = 0.01, knee = 0.01, ankle = 0.01 }",
+        "@kd_pct_s_per_nm",
         "kd_pct_s_per_nm = { hip = 0.01, knee = 0.01, ankle = 9.0 }",
         "wecc.pd.kd_pct_s_per_nm.ankle",
         "= 9",
         "within",
     ),
     (
-        "kff_pct_per_nm = { hip = 0.9, knee = 0.9",
-        "kff_pct_per_nm = { hip = 0.9, knee = 99.0",
+        "@kff_pct_per_nm",
+        "kff_pct_per_nm = { hip = 0.9, knee = 99.0, ankle = 0.9 }",
         "wecc.pd.kff_pct_per_nm.knee",
         "99",
         "within",
@@ -365,15 +374,15 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "above 0",
     ),
     (
-        "viscous_pct_per_rad_s = { hip = 4.0",
-        "viscous_pct_per_rad_s = { hip = 400.0",
+        "@viscous_pct_per_rad_s",
+        "viscous_pct_per_rad_s = { hip = 400.0, knee = 1.0, ankle = 1.0 }",
         "wecc.friction.viscous_pct_per_rad_s.hip",
         "400",
         "within",
     ),
     (
-        "coulomb_pct = { hip = 2.0",
-        "coulomb_pct = { hip = -2.0",
+        "@coulomb_pct",
+        "coulomb_pct = { hip = -2.0, knee = 1.0, ankle = 1.0 }",
         "wecc.friction.coulomb_pct.hip",
         "-2",
         "within",
