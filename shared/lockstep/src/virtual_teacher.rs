@@ -255,7 +255,7 @@ mod tests {
         let e = read(&text.replace("# stride_s=2.5\n", "")).unwrap_err();
         assert!(e.contains("stride_s"), "{e}");
         let e = read(&text.replacen("\n50,", "\n50,x", 1)).unwrap_err();
-        assert!(e.contains("line 54"), "{e}");
+        assert!(e.contains("line 55"), "{e}");
         let short: String = text.lines().take(60).map(|l| format!("{l}\n")).collect();
         assert!(read(&short).unwrap_err().contains("expected 101"));
     }
