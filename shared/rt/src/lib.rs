@@ -1,2 +1,8 @@
-//! Realtime helpers shared by the services and their tests.
+//! Realtime helpers shared by the services and their tests: the monotonic
+//! clock and absolute-time sleep, the realtime setup of a process
+//! (SCHED_FIFO, CPU pinning, locked and prefaulted memory), latency
+//! histograms that never allocate in the loop, and allocation counting.
 pub mod alloc_count;
+pub mod clock;
+pub mod latency;
+pub mod setup;

@@ -1,0 +1,127 @@
+//! CLOCK_MONOTONIC, the one clock of every tandem process (sample headers
+//! carry it, so latency is measured across processes from the data).
+
+/// Now, CLOCK_MONOTONIC, ns.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid pointer to a timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `t_ns` (TIMER_ABSTIME:
+/// no drift, no accumulation of wake-up latency). Returns at once when
+/// `t_ns` has passed. Interruptions by signals resume the same sleep.
+pub fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                core::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// A fixed-period schedule on absolute time: the k-th tick is due at
+/// `start + k·period`. A late wake-up skips the ticks that passed (counted),
+/// never replays them in a burst.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    start_ns: u64,
+    period_ns: u64,
+    next: u64,
+}
+
+/// One wake-up of a [`Schedule`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// Index of the tick this wake-up serves.
+    pub tick: u64,
+    /// Its scheduled time, ns.
+    pub scheduled_ns: u64,
+    /// Actual wake-up time, ns.
+    pub woke_ns: u64,
+    /// Ticks skipped because the wake-up came a whole period late or more.
+    pub missed: u64,
+}
+
+impl Wake {
+    /// Actual wake − scheduled, ns (the tick lateness of the audit).
+    pub fn lateness_ns(&self) -> u64 {
+        self.woke_ns.saturating_sub(self.scheduled_ns)
+    }
+}
+
+impl Schedule {
+    pub fn new(start_ns: u64, period_ns: u64) -> Schedule {
+        Schedule {
+            start_ns,
+            period_ns: period_ns.max(1),
+            next: 0,
+        }
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Sleeps until the next tick and returns it.
+    pub fn wait(&mut self) -> Wake {
+        sleep_until_ns(self.start_ns + self.next * self.period_ns);
+        self.woke(monotonic_ns())
+    }
+
+    /// Accounts for a wake-up at `now_ns` (the pure part of [`Schedule::wait`]).
+    pub fn woke(&mut self, now_ns: u64) -> Wake {
+        let due = now_ns.saturating_sub(self.start_ns) / self.period_ns;
+        let missed = due.saturating_sub(self.next);
+        let tick = self.next + missed;
+        self.next = tick + 1;
+        Wake {
+            tick,
+            scheduled_ns: self.start_ns + tick * self.period_ns,
+            woke_ns: now_ns,
+            missed,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_clock_moves_forward_and_sleep_until_reaches_its_time() {
+        let a = monotonic_ns();
+        sleep_until_ns(a + 2_000_000);
+        let b = monotonic_ns();
+        assert!(b >= a + 2_000_000);
+        // A time in the past returns at once (no assertion on how fast).
+        sleep_until_ns(a);
+    }
+
+    #[test]
+    fn late_wake_ups_skip_ticks_instead_of_replaying_them() {
+        let mut s = Schedule::new(1_000, 100);
+        assert_eq!(s.woke(1_010).tick, 0);
+        let w = s.woke(1_105);
+        assert_eq!((w.tick, w.missed, w.lateness_ns()), (1, 0, 5));
+        let w = s.woke(1_530);
+        assert_eq!((w.tick, w.missed, w.scheduled_ns), (5, 3, 1_500));
+        assert_eq!(s.woke(1_601).tick, 6);
+    }
+}
