@@ -13,8 +13,8 @@
 //! Safe state: control type 5 ("stopped": the MC holds the current angle),
 //! never a limp leg under a patient's weight, and no duty frames.
 //! Transient faults (command or telemetry timeout) recover by themselves
-//! when fresh data returns; latched faults (e-stop, ROM exceeded) need an
-//! operator `resume`.
+//! when fresh data returns; latched faults (e-stop, ROM exceeded, a dead
+//! service) need an operator `resume`.
 use tandem_contract::codes::{ControlType, fault};
 use tandem_contract::sample::{DriveCommand, Header, JointState};
 use tandem_contract::{Leg, N_JOINTS};
@@ -183,6 +183,12 @@ impl CanIo {
     /// Operator e-stop: safe state now, latched until [`CanIo::resume`].
     pub fn estop(&mut self) {
         self.latched |= fault::ESTOP;
+    }
+
+    /// The supervisor saw a service of the pipeline die: safe state now,
+    /// latched until [`CanIo::resume`].
+    pub fn safe_stop(&mut self) {
+        self.latched |= fault::SERVICE_DIED;
     }
 
     /// Clears latched faults (e-stop, ROM exceeded). Refused (returns the

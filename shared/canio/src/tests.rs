@@ -276,6 +276,19 @@ fn estop_acts_on_the_next_tick_and_needs_resume() {
 }
 
 #[test]
+fn a_dead_service_latches_the_safe_state() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 25, 0.0, 5.0);
+    c.safe_stop();
+    run(&mut c, 25, 20, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert_eq!(c.last_safe_reason(), fault::SERVICE_DIED);
+    c.resume().unwrap();
+    run(&mut c, 45, 2, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
 fn device_joint_failure_is_a_fault() {
     let mut c = CanIo::new(params());
     run(&mut c, 0, 20, 0.0, 5.0);

@@ -226,6 +226,14 @@ pub struct Imu {
     pub calibration_max_spread_deg: f64,
 }
 
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supervisor {
+    /// "never" or "on-failure".
+    pub restart: String,
+    pub max_restarts: u32,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServiceSched {
@@ -257,6 +265,7 @@ pub struct Config {
     pub wecc: WeccSection,
     pub can: Can,
     pub imu: Imu,
+    pub supervisor: Supervisor,
     pub realtime: Realtime,
 }
 
@@ -712,6 +721,18 @@ impl Config {
             0.0,
             20.0,
             "deg",
+        )?;
+
+        one_of(
+            "supervisor.restart",
+            &self.supervisor.restart,
+            &["never", "on-failure"],
+        )?;
+        within_u(
+            "supervisor.max_restarts",
+            self.supervisor.max_restarts as u64,
+            0,
+            100,
         )?;
 
         let rt = &self.realtime;

@@ -123,6 +123,8 @@ wire_enum! {
         EStop = 5 => "estop",
         Resume = 6 => "resume",
         Shutdown = 7 => "shutdown",
+        /// The supervisor saw a service die: can-io holds the motors until `Resume`.
+        SafeStop = 8 => "safe_stop",
     }
 }
 
@@ -176,6 +178,8 @@ pub mod fault {
     pub const BAD_INPUT: u32 = 1 << 8;
     /// A peer speaks another layout version.
     pub const LAYOUT_MISMATCH: u32 = 1 << 9;
+    /// A service of the pipeline died (reported by the supervisor).
+    pub const SERVICE_DIED: u32 = 1 << 10;
 
     /// Every bit with its name, for status output.
     pub const NAMES: &[(u32, &str)] = &[
@@ -189,6 +193,7 @@ pub mod fault {
         (DEVICE_FAULT, "device_fault"),
         (BAD_INPUT, "bad_input"),
         (LAYOUT_MISMATCH, "layout_mismatch"),
+        (SERVICE_DIED, "service_died"),
     ];
 }
 

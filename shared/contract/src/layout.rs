@@ -44,6 +44,9 @@ pub const LAYOUT_FINGERPRINT: u64 = {
         (size_of::<DriveCommand>(), align_of::<DriveCommand>()),
         (size_of::<OperatorCommand>(), align_of::<OperatorCommand>()),
         (size_of::<Status>(), align_of::<Status>()),
+        (size_of::<WireCanFrame>(), align_of::<WireCanFrame>()),
+        (size_of::<CanBatch>(), align_of::<CanBatch>()),
+        (size_of::<ImuSample>(), align_of::<ImuSample>()),
     ];
     let mut h = mix(0xcbf2_9ce4_8422_2325, LAYOUT_VERSION as u64);
     let mut i = 0;
@@ -102,6 +105,9 @@ mod tests {
                 OperatorCommand::type_name(),
                 Status::type_name(),
                 ImpedanceWire::type_name(),
+                WireCanFrame::type_name(),
+                CanBatch::type_name(),
+                ImuSample::type_name(),
             ]
         };
         for n in names {

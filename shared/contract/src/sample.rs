@@ -322,6 +322,60 @@ pub struct Status {
     pub latency_us: [f64; 4],
 }
 
+/// One CAN frame in shared memory (the simulated bus between can-io and
+/// the simulator; a recording of the wire). Device units: this is the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.WireCanFrame.v1")]
+pub struct WireCanFrame {
+    /// Standard 11-bit ID.
+    pub id: u16,
+    /// Data length 0..=8.
+    pub dlc: u8,
+    pub reserved: u8,
+    pub data: [u8; 8],
+}
+
+/// Frames sent in one 1 kHz tick over the simulated bus.
+pub const CAN_BATCH_FRAMES: usize = 16;
+
+/// A batch of CAN frames (one tick's worth) on the simulated bus.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.CanBatch.v1")]
+pub struct CanBatch {
+    pub header: Header,
+    /// CLOCK_MONOTONIC time the batch was written, ns.
+    pub stamp_ns: u64,
+    /// Frames used in `frames`.
+    pub n: u32,
+    /// Bus index (0 or 1, as `[[can.bus]]` in the config).
+    pub bus: u32,
+    pub frames: [WireCanFrame; CAN_BATCH_FRAMES],
+}
+
+/// One sample of the IMU suit (6 IMUs: right thigh, shank, foot, then
+/// left), as the hub delivers it (imu source → imu-ingest).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.ImuSample.v1")]
+pub struct ImuSample {
+    pub header: Header,
+    /// CLOCK_MONOTONIC time the sample was taken, ns.
+    pub stamp_ns: u64,
+    /// Sample sequence number (200 Hz slots); gaps are lost samples.
+    pub seq: u64,
+    /// Bit `s`: IMU `s` delivered this sample.
+    pub present: u8,
+    pub reserved: [u8; 7],
+    /// Orientation quaternion (w, x, y, z), sensor → world (x forward, y left, z up).
+    pub quat: [[f64; 4]; 6],
+    /// Angular rate in the sensor frame, rad/s.
+    pub gyro_rad_s: [[f64; 3]; 6],
+    /// Specific force in the sensor frame (includes gravity), m/s².
+    pub accel_m_s2: [[f64; 3]; 6],
+}
+
 /// Zeroed samples, for tests and for services before their first input.
 pub mod tests_support {
     use super::*;
@@ -367,6 +421,12 @@ mod tests {
         assert_eq!(size_of::<ImpedanceWire>(), 24);
         assert_eq!(size_of::<OperatorCommand>(), H + 8 + 3 + 5 + 6 * 24 + 32);
         assert_eq!(size_of::<Status>(), H + 3 + 5 + 4 + 4 + 4 * 8 + 4 * 8);
+        assert_eq!(size_of::<WireCanFrame>(), 2 + 1 + 1 + 8);
+        assert_eq!(size_of::<CanBatch>(), H + 8 + 4 + 4 + CAN_BATCH_FRAMES * 12);
+        assert_eq!(
+            size_of::<ImuSample>(),
+            H + 8 + 8 + 1 + 7 + 6 * (4 + 3 + 3) * 8
+        );
     }
 
     #[test]

@@ -64,8 +64,27 @@ pub const STATUS: Topic = Topic {
     max_subscribers: 8,
 };
 
+/// `ImuSample`, IMU source (hub or simulator) → imu-ingest, 200 Hz.
+pub const IMU_RAW: Topic = topic("tandem/imu_raw", 1);
+/// `CanBatch`, can-io → simulated main controller, 1 kHz (the simulated bus).
+pub const SIM_CAN_TO_DEVICE: Topic = Topic {
+    name: "tandem/sim/can_to_device",
+    history: 0,
+    buffer: 64,
+    max_publishers: 2,
+    max_subscribers: 4,
+};
+/// `CanBatch`, simulated main controller → can-io, 1 kHz.
+pub const SIM_CAN_TO_HOST: Topic = Topic {
+    name: "tandem/sim/can_to_host",
+    history: 0,
+    buffer: 64,
+    max_publishers: 2,
+    max_subscribers: 4,
+};
+
 /// Every topic, for listings and cleanup.
-pub const ALL: [Topic; 7] = [
+pub const ALL: [Topic; 10] = [
     JOINT_STATE,
     TEACHER_ANGLES,
     REFERENCE,
@@ -73,6 +92,9 @@ pub const ALL: [Topic; 7] = [
     DRIVE_COMMAND,
     OPERATOR_COMMAND,
     STATUS,
+    IMU_RAW,
+    SIM_CAN_TO_DEVICE,
+    SIM_CAN_TO_HOST,
 ];
 
 /// Why a topic could not be opened.

@@ -13,11 +13,11 @@
 use core::fmt::Debug;
 use core::time::Duration;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use tandem_contract::topic::{Topic, TopicError};
 
@@ -63,9 +63,8 @@ pub fn config() -> Result<Config, IpcError> {
         ))
     })?;
     if let Ok(root) = std::env::var(ROOT_ENV) {
-        let path = Path::new(root.as_bytes()).map_err(|_| {
-            IpcError(format!("{ROOT_ENV}={root:?} is not a valid absolute path"))
-        })?;
+        let path = Path::new(root.as_bytes())
+            .map_err(|_| IpcError(format!("{ROOT_ENV}={root:?} is not a valid absolute path")))?;
         c.global.set_root_path(&path);
     }
     Ok(c)
@@ -99,7 +98,10 @@ impl Ipc {
         &self.node
     }
 
-    fn event(&self, topic: &Topic) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
+    fn event(
+        &self,
+        topic: &Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
         let name = ServiceName::new(topic.name).map_err(|e| err("service name", e))?;
         self.node
             .service_builder(&name)
@@ -258,8 +260,8 @@ pub fn live_nodes() -> Result<Vec<String>, IpcError> {
 mod tests {
     use super::*;
     use tandem_contract::sample::DriveCommand;
-    use tandem_contract::sample::tests_support::zero_joint_state;
     use tandem_contract::sample::JointState;
+    use tandem_contract::sample::tests_support::zero_joint_state;
     use tandem_contract::topic;
 
     /// A config with its own prefix; its leftovers in /dev/shm are removed on drop.
@@ -302,7 +304,10 @@ mod tests {
         let prefix = test_config("mismatch");
         let ipc = Ipc::with_config("ipc-test", &prefix.1).unwrap();
         let _a = ipc.publisher::<JointState>(&topic::DRIVE_COMMAND).unwrap();
-        let e = ipc.subscriber::<DriveCommand>(&topic::DRIVE_COMMAND).err().unwrap();
+        let e = ipc
+            .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
+            .err()
+            .unwrap();
         assert!(e.to_string().contains("tandem/drive_command"), "{e}");
     }
 }

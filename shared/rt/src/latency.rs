@@ -59,16 +59,18 @@ impl LatencyHistogram {
     /// The percentile distribution in HdrHistogram's text format (the one
     /// its plotter reads), values in µs.
     pub fn hgrm(&self) -> String {
-        let mut out = String::from(
-            "       Value     Percentile TotalCount 1/(1-Percentile)\n\n",
-        );
+        let mut out = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
         let total = self.h.len();
         if total == 0 {
             return out;
         }
         for v in self.h.iter_quantiles(5) {
             let q = v.quantile_iterated_to();
-            let inv = if q < 1.0 { 1.0 / (1.0 - q) } else { f64::INFINITY };
+            let inv = if q < 1.0 {
+                1.0 / (1.0 - q)
+            } else {
+                f64::INFINITY
+            };
             out.push_str(&format!(
                 "{:12.3} {:14.12} {:10} {:14.2}\n",
                 v.value_iterated_to() as f64 / 1000.0,

@@ -153,6 +153,10 @@ mod tests {
         };
         let r = apply(&plan);
         assert!(!r.pinned);
-        assert!(r.warnings[0].contains("CPU 4096 does not exist"), "{:?}", r.warnings);
+        assert!(
+            r.warnings[0].contains("CPU 4096 does not exist"),
+            "{:?}",
+            r.warnings
+        );
     }
 }
