@@ -5,4 +5,5 @@
 pub mod alloc_count;
 pub mod clock;
 pub mod latency;
+pub mod pool;
 pub mod setup;

@@ -1,0 +1,41 @@
+//! The pool allocator recycles small blocks and counts what reaches the system.
+use tandem_rt::pool::{PoolAllocator, count_system_allocations};
+
+#[global_allocator]
+static A: PoolAllocator = PoolAllocator;
+
+#[test]
+fn a_warm_loop_of_small_boxes_never_reaches_the_system_allocator() {
+    // Warm-up: the first pass takes its block from the system (or from a
+    // block the harness already freed on this thread).
+    let (_, first) = count_system_allocations(|| drop(std::hint::black_box(Box::new([0u8; 48]))));
+    assert!(first <= 1);
+    let (_, warm) = count_system_allocations(|| {
+        for i in 0..10_000u32 {
+            let b = std::hint::black_box(std::rc::Rc::new([i; 12]));
+            assert_eq!(b[3], i);
+        }
+    });
+    assert_eq!(warm, 0);
+}
+
+#[test]
+fn large_blocks_still_go_to_the_system_and_are_counted() {
+    let (_, n) = count_system_allocations(|| {
+        for _ in 0..10 {
+            drop(std::hint::black_box(vec![0u8; 4096]));
+        }
+    });
+    assert_eq!(n, 10);
+}
+
+#[test]
+fn blocks_freed_on_another_thread_stay_valid() {
+    let v: Vec<Box<[u64; 4]>> = (0..100).map(|i| Box::new([i; 4])).collect();
+    let sum = std::thread::spawn(move || v.into_iter().map(|b| b[0]).sum::<u64>())
+        .join()
+        .unwrap();
+    assert_eq!(sum, (0..100).sum());
+    let again: Vec<Box<[u64; 4]>> = (0..100).map(|i| Box::new([i * 2; 4])).collect();
+    assert_eq!(again[99][3], 198);
+}
