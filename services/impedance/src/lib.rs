@@ -1,0 +1,156 @@
+//! tandem-impedance: virtual interaction control (paper, "Virtual
+//! Interaction Control"): τ_des = gain · Z(s)·(θ_des − θ_act) per joint, as
+//! a service publishing under the controller name `impedance`.
+//!
+//! Input: `tandem/reference` (wakes the stage). Output:
+//! `tandem/interaction_torque`, one per reference, header copied and
+//! [`Stage::Controller`] stamped.
+//!
+//! Operator commands: `SetProfile` (a `[profiles.NAME]` of the config, all
+//! joints) and `SetImpedance` (the joints of the mask, each its own
+//! parameters); both ramp over `impedance.ramp_s`, so torque never jumps. A
+//! refused command (unknown profile, invalid parameters, empty mask)
+//! changes nothing, is counted in `Status.rejected_inputs` and sets
+//! `fault::BAD_INPUT` until the next accepted command.
+use tandem_config::Config;
+use tandem_contract::Joint;
+use tandem_contract::codes::{CommandKind, decode_name, fault};
+use tandem_contract::sample::ALL_JOINTS;
+use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Stage, Status};
+use tandem_control::impedance::{ImpedanceParams, JointSelection};
+use tandem_control::stages::ImpedanceStage;
+use tandem_ipc::{IpcError, Pub, Sub};
+
+/// The ports the loop body uses, opened once at start.
+pub struct Ports {
+    pub reference: Sub<Reference>,
+    pub torque: Pub<InteractionTorque>,
+}
+
+impl Ports {
+    pub fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
+        Ok(Ports {
+            reference: ipc.subscriber(&tandem_contract::topic::REFERENCE)?,
+            torque: ipc.publisher(&tandem_contract::topic::INTERACTION_TORQUE)?,
+        })
+    }
+}
+
+/// The service's state between cycles.
+pub struct ImpedanceService {
+    stage: ImpedanceStage,
+    config: Config,
+    refused_commands: u64,
+    command_fault: bool,
+    cycles: u64,
+}
+
+impl ImpedanceService {
+    /// The stage at the configured start profile (`impedance.profile`).
+    pub fn new(config: Config) -> Result<ImpedanceService, String> {
+        let stage = config.impedance_stage(&config.impedance.profile)?;
+        Ok(ImpedanceService {
+            stage,
+            config,
+            refused_commands: 0,
+            command_fault: false,
+            cycles: 0,
+        })
+    }
+
+    pub fn stage(&self) -> &ImpedanceStage {
+        &self.stage
+    }
+
+    /// Acts on `SetProfile` and `SetImpedance`; other kinds are not this service's.
+    pub fn on_command(&mut self, c: &OperatorCommand) {
+        let result = if c.kind == CommandKind::SetProfile.code() {
+            self.set_profile(c)
+        } else if c.kind == CommandKind::SetImpedance.code() {
+            self.set_impedance(c)
+        } else {
+            return;
+        };
+        match result {
+            Ok(()) => self.command_fault = false,
+            Err(()) => {
+                self.refused_commands += 1;
+                self.command_fault = true;
+            }
+        }
+    }
+
+    fn set_profile(&mut self, c: &OperatorCommand) -> Result<(), ()> {
+        let name = decode_name(&c.name).ok_or(())?;
+        let p = self.config.impedance_params(name).map_err(|_| ())?;
+        self.stage
+            .set_params(JointSelection::All, p)
+            .map_err(|_| ())
+    }
+
+    fn set_impedance(&mut self, c: &OperatorCommand) -> Result<(), ()> {
+        if c.joints == 0 || c.joints & !ALL_JOINTS != 0 {
+            return Err(());
+        }
+        // Validate every selected joint first, so a refusal changes no joint.
+        let params = |j: Joint| {
+            let w = c.impedance[j.index()];
+            ImpedanceParams {
+                k_low_nm_per_rad: w.k_low_nm_per_rad,
+                k_high_nm_per_rad: w.k_high_nm_per_rad,
+                f_cut_hz: w.f_cut_hz,
+            }
+        };
+        let selected = |j: Joint| c.joints & (1 << j.index()) != 0;
+        for j in Joint::ALL.into_iter().filter(|&j| selected(j)) {
+            params(j)
+                .validate_for_period(tandem_control::DT_CONTROL_S)
+                .map_err(|_| ())?;
+        }
+        for j in Joint::ALL.into_iter().filter(|&j| selected(j)) {
+            self.stage
+                .set_params(JointSelection::One(j), params(j))
+                .map_err(|_| ())?;
+        }
+        Ok(())
+    }
+
+    /// One cycle: the torque for `r`, not yet stamped.
+    pub fn cycle(&mut self, r: &Reference) -> InteractionTorque {
+        self.cycles += 1;
+        self.stage.step(r)
+    }
+
+    /// The loop body: answers every queued reference in order (the filter's
+    /// state needs each cycle) and publishes each torque stamped
+    /// [`Stage::Controller`]. Returns how many were published and the newest
+    /// one's latency from its cycle start, ns.
+    pub fn run_once(&mut self, ports: &Ports, clock: impl Fn() -> u64) -> (u32, Option<u64>) {
+        let mut n = 0;
+        let mut latency = None;
+        while let Some(r) = ports.reference.next() {
+            let mut t = self.cycle(&r);
+            let now = clock();
+            t.header.stamp(Stage::Controller, now);
+            if ports.torque.publish(t).is_ok() {
+                n += 1;
+                latency = Some(now.saturating_sub(t.header.cycle_start_ns));
+            }
+        }
+        (n, latency)
+    }
+
+    pub fn fill_status(&self, s: &mut Status) {
+        s.cycles = self.cycles;
+        s.rejected_inputs = self.stage.rejected_inputs() + self.refused_commands;
+        s.faults = if self.command_fault {
+            fault::BAD_INPUT
+        } else {
+            0
+        };
+    }
+
+    pub fn refused_commands(&self) -> u64 {
+        self.refused_commands
+    }
+}

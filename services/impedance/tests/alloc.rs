@@ -1,0 +1,114 @@
+//! The per-cycle body allocates nothing once warm (beyond iceoryx2's loan).
+use iceoryx2::prelude::*;
+use tandem_contract::codes::{CommandKind, ReferenceSource, encode_name};
+use tandem_contract::sample::{
+    Header, ImpedanceWire, InteractionTorque, OperatorCommand, Reference,
+};
+use tandem_contract::topic;
+use tandem_impedance::{ImpedanceService, Ports};
+use tandem_ipc::{Ipc, remove_shm_files};
+use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
+
+#[global_allocator]
+static A: CountingAllocator = CountingAllocator;
+
+fn reference(cycle: u64) -> Reference {
+    Reference {
+        header: Header::new(cycle, cycle * 10_000_000),
+        theta_des_rad: [0.2; 6],
+        theta_act_rad: [0.0; 6],
+        gain: 1.0,
+        blend: 1.0,
+        teacher_age_s: 0.0,
+        source: ReferenceSource::Imu.code(),
+        active: ReferenceSource::Imu.code(),
+        clamped: 0,
+        teacher_stale: 0,
+        reserved: [0; 4],
+    }
+}
+
+fn command(kind: CommandKind) -> OperatorCommand {
+    OperatorCommand {
+        header: Header::default(),
+        seq: 1,
+        kind: kind.code(),
+        mode: 0,
+        joints: 0,
+        reserved: [0; 5],
+        impedance: [ImpedanceWire {
+            k_low_nm_per_rad: 100.0,
+            k_high_nm_per_rad: 50.0,
+            f_cut_hz: 1.0,
+        }; 6],
+        name: [0; 32],
+    }
+}
+
+#[test]
+fn the_cycle_body_allocates_nothing_after_warm_up() {
+    let prefix = format!("tdm_imp_alloc_{}_", std::process::id());
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
+    let ipc = Ipc::with_config("imp-alloc", &c).unwrap();
+    let ports = Ports::open(&ipc).unwrap();
+    let ref_pub = ipc.publisher::<Reference>(&topic::REFERENCE).unwrap();
+    let out = ipc
+        .subscriber::<InteractionTorque>(&topic::INTERACTION_TORQUE)
+        .unwrap();
+    let mut z = ImpedanceService::new(tandem_config::Config::embedded()).unwrap();
+    let mut set = command(CommandKind::SetProfile);
+    set.name = encode_name("Z_stiff").unwrap();
+    z.on_command(&set);
+    let per_publish = (0..20)
+        .map(|_| count_allocations(|| ports.torque.publish(z.cycle(&reference(0))).unwrap()).1)
+        .last()
+        .unwrap();
+    while out.next().is_some() {}
+    let mut last = None;
+    for k in 1..200u64 {
+        ref_pub.publish(reference(k)).unwrap();
+        let ((n, _), allocs) = count_allocations(|| z.run_once(&ports, || 1));
+        assert_eq!(n, 1);
+        if k >= 10 {
+            assert_eq!(allocs, u64::from(n) * per_publish, "cycle {k}");
+        }
+        last = out.latest();
+    }
+    let t = last.unwrap();
+    assert!(
+        t.tau_des_nm.iter().all(|&x| x > 1.0),
+        "Z_stiff renders a torque: {:?}",
+        t.tau_des_nm
+    );
+    drop((ports, ref_pub, out, ipc));
+    remove_shm_files(&prefix);
+}
+
+#[test]
+fn invalid_commands_change_nothing_and_are_counted() {
+    let mut z = ImpedanceService::new(tandem_config::Config::embedded()).unwrap();
+    let before = z.stage().impedance().target_params();
+    let mut unknown = command(CommandKind::SetProfile);
+    unknown.name = encode_name("Z_nonexistent").unwrap();
+    z.on_command(&unknown);
+    let mut bad = command(CommandKind::SetImpedance);
+    bad.joints = 0b11;
+    bad.impedance[1].k_low_nm_per_rad = f64::NAN;
+    z.on_command(&bad);
+    let mut empty = command(CommandKind::SetImpedance);
+    empty.joints = 0;
+    z.on_command(&empty);
+    assert_eq!(z.refused_commands(), 3);
+    assert_eq!(
+        z.stage().impedance().target_params(),
+        before,
+        "joint 0 untouched by the refused mask"
+    );
+    let mut good = command(CommandKind::SetImpedance);
+    good.joints = 0b100;
+    z.on_command(&good);
+    let after = z.stage().impedance().target_params();
+    assert_eq!(after[2].k_low_nm_per_rad, 100.0);
+    assert_eq!(after[0], before[0]);
+}

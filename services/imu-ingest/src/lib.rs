@@ -1,0 +1,316 @@
+//! tandem-imu-ingest: the teacher's joint angles from the IMU suit.
+//!
+//! Source ([`ImuSource`]): `imu.source = "sim"` (default) subscribes
+//! `tandem/imu_raw` (the simulated suit, or a hub reader publishing the
+//! same sample); `imu.source = "replay"` plays the CSV `imu.replay_file`
+//! (or the file named by [`REPLAY_ENV`], which overrides the config),
+//! paced by its sample times.
+//!
+//! Replay CSV: one row per sample,
+//! `t_s,seq,present,q0w,q0x,q0y,q0z,…,q5w,q5x,q5y,q5z` — 27 columns: time
+//! of the sample in s (any origin; increasing), the 200 Hz sequence number,
+//! the present mask (decimal, bit s = IMU s delivered), then each IMU's
+//! orientation quaternion sensor → world (w, x, y, z; world x forward, y
+//! left, z up) in the order right thigh, shank, foot, left thigh, shank,
+//! foot. Blank lines, lines starting with `#`, and a first line that does
+//! not start with a number (a column header) are skipped. The first row
+//! plays at start; each row plays when its time since the first row has
+//! passed, stamped with that time. At the end of the file the source falls
+//! silent (the selector then fades a live teacher to transparent).
+//!
+//! Step: [`ImuToJoints`], with a standing calibration from the first
+//! `imu.calibration_samples` samples that have all six IMUs present.
+//! While it accumulates, `TeacherAngles.valid` is 0 (the teacher's angles
+//! are not yet meaningful). If the calibration is refused (teacher moved,
+//! offset too large) the service keeps going uncalibrated, sets
+//! `fault::DEVICE_FAULT` in its status and prints one line on stderr.
+use std::time::Duration;
+
+use tandem_contract::N_JOINTS;
+use tandem_contract::codes::fault;
+use tandem_contract::sample::{Header, ImuSample, Stage, Status, TeacherAngles};
+use tandem_control::imu::{CalibrationBuilder, CalibrationError, ImuToJoints};
+use tandem_ipc::{IpcError, Pub, Sub};
+
+/// Environment variable naming a replay CSV (overrides `imu.source`).
+pub const REPLAY_ENV: &str = "TANDEM_IMU_REPLAY";
+/// Columns of a replay row.
+pub const REPLAY_COLUMNS: usize = 3 + 6 * 4;
+/// All six IMUs delivered.
+pub const ALL_IMUS: u8 = 0x3f;
+
+/// Where IMU samples come from.
+pub trait ImuSource {
+    /// The next sample due at `now_ns` (CLOCK_MONOTONIC), if any.
+    fn next(&mut self, now_ns: u64) -> Option<ImuSample>;
+    /// Blocks until a sample may be due or `timeout` passes.
+    fn wait(&mut self, now_ns: u64, timeout: Duration);
+}
+
+/// The simulated suit (or a hub reader): subscriber of `tandem/imu_raw`.
+pub struct SuitSource {
+    pub sub: Sub<ImuSample>,
+}
+
+impl ImuSource for SuitSource {
+    fn next(&mut self, _now_ns: u64) -> Option<ImuSample> {
+        self.sub.next()
+    }
+    fn wait(&mut self, _now_ns: u64, timeout: Duration) {
+        self.sub.wait(timeout);
+    }
+}
+
+/// A recorded CSV played at its own pace (format in the crate docs).
+pub struct ReplaySource {
+    rows: Vec<ImuSample>,
+    next: usize,
+    /// CLOCK_MONOTONIC time of the first row, ns (set on the first call).
+    start_ns: Option<u64>,
+}
+
+impl ReplaySource {
+    /// Parses `text`; an error names the line and what is wrong with it.
+    pub fn parse(text: &str) -> Result<ReplaySource, String> {
+        let mut rows = Vec::new();
+        let mut t0 = None;
+        for (i, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            if i == 0 && !line.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '.') {
+                continue;
+            }
+            let f: Vec<&str> = line.split(',').map(str::trim).collect();
+            if f.len() != REPLAY_COLUMNS {
+                return Err(format!(
+                    "line {}: {} columns, expected {REPLAY_COLUMNS} (t_s,seq,present,q0w,q0x,q0y,q0z,…,q5z)",
+                    i + 1,
+                    f.len()
+                ));
+            }
+            let bad = |what: &str| format!("line {}: {what} is not a number", i + 1);
+            let t_s: f64 = f[0].parse().map_err(|_| bad("t_s"))?;
+            if !t_s.is_finite() {
+                return Err(bad("t_s"));
+            }
+            let seq: u64 = f[1].parse().map_err(|_| bad("seq"))?;
+            let present: u8 = f[2].parse().map_err(|_| bad("present (0..=63)"))?;
+            let t0 = *t0.get_or_insert(t_s);
+            if t_s < t0
+                || rows
+                    .last()
+                    .is_some_and(|r: &ImuSample| (t_s - t0) * 1e9 < r.stamp_ns as f64)
+            {
+                return Err(format!(
+                    "line {}: t_s goes back in time; sort the rows by t_s",
+                    i + 1
+                ));
+            }
+            let mut quat = [[0.0; 4]; 6];
+            for (k, q) in quat.iter_mut().flatten().enumerate() {
+                *q = f[3 + k]
+                    .parse()
+                    .map_err(|_| bad("a quaternion component"))?;
+            }
+            rows.push(ImuSample {
+                header: Header::new(seq, 0),
+                // Relative to the first row until played.
+                stamp_ns: ((t_s - t0) * 1e9).round() as u64,
+                seq,
+                present,
+                reserved: [0; 7],
+                quat,
+                gyro_rad_s: [[0.0; 3]; 6],
+                accel_m_s2: [[0.0; 3]; 6],
+            });
+        }
+        if rows.is_empty() {
+            return Err("no samples: the file has no data rows".into());
+        }
+        Ok(ReplaySource {
+            rows,
+            next: 0,
+            start_ns: None,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// Every row played.
+    pub fn finished(&self) -> bool {
+        self.next >= self.rows.len()
+    }
+}
+
+impl ImuSource for ReplaySource {
+    fn next(&mut self, now_ns: u64) -> Option<ImuSample> {
+        let start = *self.start_ns.get_or_insert(now_ns);
+        let row = self.rows.get(self.next)?;
+        let due = start + row.stamp_ns;
+        if now_ns < due {
+            return None;
+        }
+        self.next += 1;
+        let mut s = *row;
+        s.stamp_ns = due;
+        s.header = Header::new(s.seq, due);
+        Some(s)
+    }
+
+    fn wait(&mut self, now_ns: u64, timeout: Duration) {
+        let until = match (self.start_ns, self.rows.get(self.next)) {
+            (Some(start), Some(row)) => {
+                (start + row.stamp_ns).min(now_ns + timeout.as_nanos() as u64)
+            }
+            (None, Some(_)) => now_ns,
+            _ => now_ns + timeout.as_nanos() as u64,
+        };
+        tandem_rt::clock::sleep_until_ns(until);
+    }
+}
+
+/// Standing calibration progress.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationState {
+    Collecting(CalibrationBuilder),
+    Done,
+    /// Refused: running uncalibrated.
+    Refused(CalibrationError),
+}
+
+/// IMU samples → calibrated teacher angles.
+pub struct Ingest {
+    imu: ImuToJoints,
+    calibration: CalibrationState,
+    need: usize,
+    max_spread_rad: f64,
+    cycles: u64,
+}
+
+impl Ingest {
+    /// `samples` all-present samples for the standing calibration, accepted
+    /// when no joint's spread exceeds `max_spread_rad`.
+    pub fn new(samples: usize, max_spread_rad: f64) -> Ingest {
+        Ingest {
+            imu: ImuToJoints::default(),
+            calibration: CalibrationState::Collecting(CalibrationBuilder::new(samples)),
+            need: samples.max(1),
+            max_spread_rad,
+            cycles: 0,
+        }
+    }
+
+    pub fn calibration(&self) -> &CalibrationState {
+        &self.calibration
+    }
+
+    pub fn converter(&self) -> &ImuToJoints {
+        &self.imu
+    }
+
+    /// One IMU sample → teacher angles (header stamped by the caller).
+    /// Returns the refusal the first time the calibration is refused.
+    pub fn step(&mut self, s: &ImuSample) -> (TeacherAngles, Option<CalibrationError>) {
+        self.cycles += 1;
+        let (theta, valid) = self.imu.step(&s.quat, s.present);
+        let mut refused = None;
+        let mut out_valid = valid;
+        if let CalibrationState::Collecting(b) = &mut self.calibration {
+            out_valid = 0;
+            if s.present & ALL_IMUS == ALL_IMUS && valid == tandem_contract::sample::ALL_JOINTS {
+                let _ = b.add(&self.imu.raw_rad());
+            }
+            if b.len() >= self.need {
+                match b.finish([0.0; N_JOINTS], self.max_spread_rad) {
+                    Ok(c) => {
+                        self.imu.set_calibration(c);
+                        self.calibration = CalibrationState::Done;
+                    }
+                    Err(e) => {
+                        refused = Some(e);
+                        self.calibration = CalibrationState::Refused(e);
+                    }
+                }
+            }
+        }
+        let t = TeacherAngles {
+            header: s.header,
+            theta_rad: theta,
+            sample_ns: s.stamp_ns,
+            seq: s.seq,
+            valid: out_valid,
+            imu_present: s.present,
+            reserved: [0; 6],
+        };
+        (t, refused)
+    }
+
+    /// The loop body: every sample due at `clock()` → published teacher
+    /// angles stamped [`Stage::ImuIngest`]. Returns how many were published
+    /// and a calibration refusal if one happened.
+    pub fn run_once(
+        &mut self,
+        source: &mut dyn ImuSource,
+        out: &Pub<TeacherAngles>,
+        clock: impl Fn() -> u64,
+    ) -> (u32, Option<CalibrationError>) {
+        let mut n = 0;
+        let mut refused = None;
+        while let Some(s) = source.next(clock()) {
+            let (mut t, r) = self.step(&s);
+            refused = refused.or(r);
+            t.header.stamp(Stage::ImuIngest, clock());
+            if out.publish(t).is_ok() {
+                n += 1;
+            }
+        }
+        (n, refused)
+    }
+
+    pub fn fill_status(&self, s: &mut Status) {
+        s.cycles = self.cycles;
+        s.rejected_inputs = self.imu.rejected_segments();
+        s.faults = match self.calibration {
+            CalibrationState::Refused(_) => fault::DEVICE_FAULT,
+            _ => 0,
+        };
+    }
+}
+
+/// Opens the configured source: the replay file of [`REPLAY_ENV`] or
+/// `imu.replay_file` when `imu.source = "replay"`, else the suit topic.
+pub fn open_source(
+    ipc: &tandem_ipc::Ipc,
+    config: &tandem_config::Config,
+) -> Result<Box<dyn ImuSource>, String> {
+    let replay = std::env::var(REPLAY_ENV)
+        .ok()
+        .or_else(|| (config.imu.source == "replay").then(|| config.imu.replay_file.clone()));
+    match (replay, config.imu.source.as_str()) {
+        (Some(path), _) => {
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                format!("cannot read the IMU replay file `{path}`: {e}; set imu.replay_file (or {REPLAY_ENV}) to a CSV of t_s,seq,present,q0w..q5z")
+            })?;
+            let r =
+                ReplaySource::parse(&text).map_err(|e| format!("IMU replay file `{path}`: {e}"))?;
+            Ok(Box::new(r))
+        }
+        (None, "sim") => {
+            let sub = ipc
+                .subscriber::<ImuSample>(&tandem_contract::topic::IMU_RAW)
+                .map_err(|e: IpcError| e.to_string())?;
+            Ok(Box::new(SuitSource { sub }))
+        }
+        (None, other) => Err(format!(
+            "imu.source = \"{other}\" is not supported by this build: use \"sim\" (a publisher on tandem/imu_raw) or \"replay\""
+        )),
+    }
+}

@@ -1,0 +1,250 @@
+//! tandem-wecc: safety module part 2 (the torque guard: rate and magnitude
+//! bounds on whatever controller is plugged in) and the WECC (gravity by
+//! stance, torque PD → duty), as a service.
+//!
+//! Inputs: `tandem/interaction_torque` (wakes the stage) and
+//! `tandem/joint_state` (newest kept). Output: `tandem/drive_command`, one
+//! per `JointState` cycle, with that cycle's number.
+//!
+//! Only samples whose `controller` field equals the selected controller
+//! (default [`DEFAULT_CONTROLLER`], operator `SetController`) are rendered.
+//! Switching resets nothing: the guard's rate limit and the controllers' own
+//! continuity make it bumpless.
+//!
+//! Deadline: a cycle whose selected-controller torque has not arrived
+//! [`CONTROLLER_DEADLINE_NS`] after wecc saw its `JointState` (or when the
+//! next `JointState` arrives first) is rendered with the previous cycle's
+//! torque if that one arrived, else by `step_without_controller` — the
+//! guard ramps the interaction torque to zero at the rate limit — and the
+//! service reports `degraded` (counted in `Status.deadline_misses`).
+use tandem_contract::codes::{CommandKind, decode_name, encode_name, fault};
+use tandem_contract::sample::{
+    DriveCommand, InteractionTorque, JointState, OperatorCommand, Stage, Status,
+};
+use tandem_control::stages::{IMPEDANCE_CONTROLLER, WeccStage};
+use tandem_ipc::{IpcError, Pub, Sub};
+
+/// Controller rendered at start.
+pub const DEFAULT_CONTROLLER: &str = IMPEDANCE_CONTROLLER;
+
+/// How long after a cycle's `JointState` wecc waits for the controller, ns
+/// (the chain budget is 1 ms from the cycle start; 2 ms leaves margin for a
+/// scheduler hiccup before the cycle is rendered without the controller).
+pub const CONTROLLER_DEADLINE_NS: u64 = 2_000_000;
+
+/// How a cycle was rendered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rendered {
+    /// With the selected controller's torque of this cycle.
+    Controller,
+    /// With the selected controller's torque of the previous cycle (late by one).
+    Held,
+    /// Without a controller: interaction torque ramping to zero.
+    Degraded,
+}
+
+/// The ports the loop body uses, opened once at start.
+pub struct Ports {
+    pub torque: Sub<InteractionTorque>,
+    pub joint_state: Sub<JointState>,
+    pub drive: Pub<DriveCommand>,
+}
+
+impl Ports {
+    pub fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
+        Ok(Ports {
+            torque: ipc.subscriber(&tandem_contract::topic::INTERACTION_TORQUE)?,
+            joint_state: ipc.subscriber(&tandem_contract::topic::JOINT_STATE)?,
+            drive: ipc.publisher(&tandem_contract::topic::DRIVE_COMMAND)?,
+        })
+    }
+}
+
+/// The service's state between cycles.
+pub struct WeccService {
+    stage: WeccStage,
+    selected: [u8; 16],
+    /// Newest `JointState` and when wecc saw it (CLOCK_MONOTONIC, ns).
+    state: Option<(JointState, u64)>,
+    /// Whether `state`'s cycle has been rendered.
+    rendered: bool,
+    /// Newest torque of the selected controller.
+    torque: Option<InteractionTorque>,
+    last: Option<Rendered>,
+    cycles: u64,
+    misses: u64,
+    refused_commands: u64,
+    command_fault: bool,
+}
+
+impl WeccService {
+    pub fn new(stage: WeccStage) -> WeccService {
+        WeccService {
+            stage,
+            selected: encode_name(DEFAULT_CONTROLLER).expect("short ASCII name"),
+            state: None,
+            rendered: true,
+            torque: None,
+            last: None,
+            cycles: 0,
+            misses: 0,
+            refused_commands: 0,
+            command_fault: false,
+        }
+    }
+
+    /// The controller whose samples are rendered.
+    pub fn selected(&self) -> &str {
+        decode_name(&self.selected).unwrap_or("")
+    }
+
+    /// How the last cycle was rendered (None before the first).
+    pub fn last_rendered(&self) -> Option<Rendered> {
+        self.last
+    }
+
+    pub fn stage(&self) -> &WeccStage {
+        &self.stage
+    }
+
+    /// Acts on `SetController`: an empty or non-ASCII name is refused.
+    pub fn on_command(&mut self, c: &OperatorCommand) {
+        if c.kind != CommandKind::SetController.code() {
+            return;
+        }
+        match decode_name(&c.name).and_then(|n| (!n.is_empty()).then(|| encode_name::<16>(n))) {
+            Some(Some(name)) => {
+                self.selected = name;
+                // A torque of the previous controller must not be held over.
+                self.torque = None;
+                self.command_fault = false;
+            }
+            _ => {
+                self.refused_commands += 1;
+                self.command_fault = true;
+            }
+        }
+    }
+
+    /// A `JointState` seen at `now_ns`; returns the command of the previous
+    /// cycle when that one was still open (its controller never came).
+    pub fn on_state(&mut self, state: JointState, now_ns: u64) -> Option<DriveCommand> {
+        if let Some((old, _)) = &self.state
+            && state.header.cycle <= old.header.cycle
+        {
+            return None;
+        }
+        let late = if self.rendered {
+            None
+        } else {
+            Some(self.without_this_cycle())
+        };
+        self.state = Some((state, now_ns));
+        self.rendered = false;
+        late
+    }
+
+    /// A torque sample; returns the cycle's command when it is the selected
+    /// controller's torque of the open cycle.
+    pub fn on_torque(&mut self, t: InteractionTorque) -> Option<DriveCommand> {
+        if t.controller != self.selected {
+            return None;
+        }
+        self.torque = Some(t);
+        let (state, _) = self.state.as_ref()?;
+        if self.rendered || t.header.cycle != state.header.cycle {
+            return None;
+        }
+        let state = *state;
+        self.rendered = true;
+        self.render(Rendered::Controller, &state, Some(&t))
+    }
+
+    /// The open cycle's command once its deadline has passed at `now_ns`.
+    pub fn on_time(&mut self, now_ns: u64) -> Option<DriveCommand> {
+        let (_, seen) = self.state.as_ref()?;
+        if self.rendered || now_ns < seen + CONTROLLER_DEADLINE_NS {
+            return None;
+        }
+        Some(self.without_this_cycle())
+    }
+
+    /// ns until the open cycle's deadline (None when no cycle is open).
+    pub fn until_deadline_ns(&self, now_ns: u64) -> Option<u64> {
+        let (_, seen) = self.state.as_ref()?;
+        (!self.rendered).then(|| (seen + CONTROLLER_DEADLINE_NS).saturating_sub(now_ns))
+    }
+
+    fn without_this_cycle(&mut self) -> DriveCommand {
+        let (state, _) = self.state.expect("called with an open cycle");
+        self.rendered = true;
+        self.misses += 1;
+        let previous = self
+            .torque
+            .filter(|t| t.header.cycle + 1 == state.header.cycle);
+        match previous {
+            Some(mut t) => {
+                // The command belongs to this cycle; the controller slot stays empty.
+                t.header = state.header;
+                self.render(Rendered::Held, &state, Some(&t))
+            }
+            None => self.render(Rendered::Degraded, &state, None),
+        }
+        .expect("render always returns a command")
+    }
+
+    fn render(
+        &mut self,
+        how: Rendered,
+        state: &JointState,
+        torque: Option<&InteractionTorque>,
+    ) -> Option<DriveCommand> {
+        self.cycles += 1;
+        self.last = Some(how);
+        Some(match torque {
+            Some(t) => self.stage.step(state, t),
+            None => self.stage.step_without_controller(state),
+        })
+    }
+
+    /// The loop body: takes every queued `JointState` and torque, and
+    /// publishes each cycle's command stamped [`Stage::Wecc`]. Returns how
+    /// many were published and the newest one's latency from its cycle start, ns.
+    pub fn run_once(&mut self, ports: &Ports, clock: impl Fn() -> u64) -> (u32, Option<u64>) {
+        let mut n = 0;
+        let mut latency = None;
+        let publish = |c: Option<DriveCommand>, n: &mut u32, latency: &mut Option<u64>| {
+            if let Some(mut c) = c {
+                let now = clock();
+                c.header.stamp(Stage::Wecc, now);
+                if ports.drive.publish(c).is_ok() {
+                    *n += 1;
+                    *latency = Some(now.saturating_sub(c.header.cycle_start_ns));
+                }
+            }
+        };
+        while let Some(s) = ports.joint_state.next() {
+            let c = self.on_state(s, clock());
+            publish(c, &mut n, &mut latency);
+        }
+        while let Some(t) = ports.torque.next() {
+            let c = self.on_torque(t);
+            publish(c, &mut n, &mut latency);
+        }
+        let c = self.on_time(clock());
+        publish(c, &mut n, &mut latency);
+        (n, latency)
+    }
+
+    pub fn fill_status(&self, s: &mut Status) {
+        s.cycles = self.cycles;
+        s.deadline_misses = self.misses;
+        s.rejected_inputs = self.stage.rejected_inputs() + self.refused_commands;
+        let degraded = self.last == Some(Rendered::Degraded);
+        s.faults = (if self.command_fault {
+            fault::BAD_INPUT
+        } else {
+            0
+        }) | (if degraded { fault::UPSTREAM_SILENT } else { 0 });
+    }
+}

@@ -1,0 +1,107 @@
+//! The per-cycle body allocates nothing once warm (beyond iceoryx2's loan),
+//! renders only the selected controller, and degrades without it.
+use iceoryx2::prelude::*;
+use tandem_contract::codes::encode_name;
+use tandem_contract::sample::tests_support::zero_joint_state;
+use tandem_contract::sample::{DriveCommand, Header, InteractionTorque, JointState};
+use tandem_contract::topic;
+use tandem_ipc::{Ipc, remove_shm_files};
+use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
+use tandem_wecc::{CONTROLLER_DEADLINE_NS, Ports, Rendered, WeccService};
+
+#[global_allocator]
+static A: CountingAllocator = CountingAllocator;
+
+fn state(cycle: u64) -> JointState {
+    let mut s = zero_joint_state();
+    s.header = Header::new(cycle, cycle * 10_000_000);
+    s
+}
+
+fn torque(cycle: u64, name: &str, tau: f64) -> InteractionTorque {
+    InteractionTorque {
+        header: Header::new(cycle, cycle * 10_000_000),
+        tau_des_nm: [tau; 6],
+        theta_e_rad: [0.0; 6],
+        controller: encode_name(name).unwrap(),
+    }
+}
+
+fn service() -> WeccService {
+    WeccService::new(tandem_config::Config::embedded().wecc_stage().unwrap())
+}
+
+#[test]
+fn the_cycle_body_allocates_nothing_after_warm_up() {
+    let prefix = format!("tdm_wecc_alloc_{}_", std::process::id());
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
+    let ipc = Ipc::with_config("wecc-alloc", &c).unwrap();
+    let ports = Ports::open(&ipc).unwrap();
+    let s_pub = ipc.publisher::<JointState>(&topic::JOINT_STATE).unwrap();
+    let t_pub = ipc
+        .publisher::<InteractionTorque>(&topic::INTERACTION_TORQUE)
+        .unwrap();
+    let out = ipc
+        .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
+        .unwrap();
+    let mut w = service();
+    let per_publish = (0..20u64)
+        .map(|k| {
+            w.on_state(state(k), 0);
+            let c = w.on_time(u64::MAX / 2).unwrap();
+            count_allocations(|| ports.drive.publish(c).unwrap()).1
+        })
+        .last()
+        .unwrap();
+    while out.next().is_some() {}
+    for k in 20..200u64 {
+        s_pub.publish(state(k)).unwrap();
+        t_pub.publish(torque(k, "impedance", 5.0)).unwrap();
+        let now = k * 10_000_000;
+        let ((n, _), allocs) = count_allocations(|| w.run_once(&ports, || now));
+        assert_eq!(n, 1, "cycle {k}");
+        if k >= 30 {
+            assert_eq!(allocs, u64::from(n) * per_publish, "cycle {k}");
+        }
+        assert_eq!(out.latest().unwrap().header.cycle, k);
+    }
+    drop((ports, s_pub, t_pub, out, ipc));
+    remove_shm_files(&prefix);
+}
+
+#[test]
+fn only_the_selected_controller_is_rendered_and_silence_degrades() {
+    let mut w = service();
+    assert!(w.on_state(state(1), 0).is_none());
+    assert!(
+        w.on_torque(torque(1, "pd", 5.0)).is_none(),
+        "pd is not selected"
+    );
+    let c = w.on_torque(torque(1, "impedance", 5.0)).unwrap();
+    assert_eq!(
+        (c.header.cycle, w.last_rendered()),
+        (1, Some(Rendered::Controller))
+    );
+    // Cycle 2: the controller is late by one; its cycle-1 torque is held.
+    w.on_state(state(2), 10);
+    assert!(w.on_time(10 + CONTROLLER_DEADLINE_NS - 1).is_none());
+    let held = w.on_time(10 + CONTROLLER_DEADLINE_NS).unwrap();
+    assert_eq!(
+        (held.header.cycle, w.last_rendered()),
+        (2, Some(Rendered::Held))
+    );
+    // Cycle 3 and on: nothing → degraded, torque ramps to zero, never jumps.
+    let mut prev = held.tau_interaction_nm[0];
+    for k in 3..20 {
+        w.on_state(state(k), k * 10);
+        let c = w.on_time(u64::MAX / 2).unwrap();
+        assert_eq!(
+            (c.header.cycle, w.last_rendered()),
+            (k, Some(Rendered::Degraded))
+        );
+        assert!(c.tau_interaction_nm[0] <= prev && c.tau_interaction_nm[0] >= 0.0);
+        prev = c.tau_interaction_nm[0];
+    }
+    assert_eq!(prev, 0.0);
+}
