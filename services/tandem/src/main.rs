@@ -5,13 +5,17 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use tandem_config::Config;
+use tandem_contract::codes::CommandKind;
 use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::ImpedanceParams;
 
 mod bode;
+mod doctor;
 mod experiment;
 mod filter;
 mod gravity;
+mod ops;
+mod run;
 
 #[derive(Parser)]
 #[command(
@@ -39,6 +43,21 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Makes a virtual teacher (average gait cycle) from a transparent run's CSV.
     VirtualTeacher(experiment::VirtualTeacherArgs),
+    /// Starts the services, shows their status, stops them in the safe order.
+    Run(run::RunArgs),
+    /// Status of every running service (same TANDEM_IPC_PREFIX).
+    Status,
+    /// Changes mode, profile, impedance or controller of the running services.
+    #[command(subcommand)]
+    Set(ops::SetCommand),
+    /// Operator e-stop: can-io to its safe state, latched until `tandem resume`.
+    Estop,
+    /// Clears can-io's e-stop / safe-state latch.
+    Resume,
+    /// Safe state latched as `service_died` (for systemd's ExecStopPost).
+    SafeStop,
+    /// Checks this host for realtime use (kernel, limits, CPUs, CAN buses).
+    Doctor,
 }
 
 #[derive(Args)]
@@ -185,6 +204,15 @@ fn main() -> ExitCode {
         Command::Gravity(a) => load_config(&cli.config).and_then(|c| gravity::run(&c, a)),
         Command::Experiment(a) => load_config(&cli.config).and_then(|c| experiment::run(&c, a)),
         Command::VirtualTeacher(a) => experiment::make_virtual_teacher(a),
+        Command::Run(a) => {
+            load_config(&cli.config).and_then(|c| run::run(cli.config.as_deref(), &c, a))
+        }
+        Command::Status => ops::status(),
+        Command::Set(s) => load_config(&cli.config).and_then(|c| ops::set(&c, s)),
+        Command::Estop => ops::estop(CommandKind::EStop),
+        Command::Resume => ops::resume(),
+        Command::SafeStop => ops::estop(CommandKind::SafeStop),
+        Command::Doctor => load_config(&cli.config).and_then(|c| doctor::run(&c)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,689 @@
+//! `tandem doctor`: is this host fit to run the realtime services? Each
+//! check is a pure function of what was read from the host, so every
+//! outcome is unit-tested; [`run`] only reads and prints.
+use std::fmt;
+
+use tandem_config::Config;
+
+/// Outcome of one check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    Pass,
+    /// Runs, but latency or robustness suffers.
+    Warn,
+    /// The realtime services cannot meet their deadlines or cannot run.
+    Fail,
+}
+
+impl fmt::Display for Level {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Level::Pass => "PASS",
+            Level::Warn => "WARN",
+            Level::Fail => "FAIL",
+        })
+    }
+}
+
+/// One line of the doctor's table.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Check {
+    pub name: String,
+    pub level: Level,
+    /// What was found.
+    pub detail: String,
+    /// How to fix it (empty on pass).
+    pub fix: String,
+}
+
+fn check(name: &str, level: Level, detail: impl Into<String>, fix: impl Into<String>) -> Check {
+    Check {
+        name: name.to_string(),
+        level,
+        detail: detail.into(),
+        fix: fix.into(),
+    }
+}
+
+/// `soft` rlimit value meaning "unlimited".
+pub const UNLIMITED: u64 = u64::MAX;
+
+/// PREEMPT_RT from `/sys/kernel/realtime` ("1") or `uname -v`.
+pub fn check_preempt_rt(sys_realtime: Option<&str>, uname_v: Option<&str>) -> Check {
+    let rt_flag = sys_realtime.is_some_and(|s| s.trim() == "1");
+    let rt_uname = uname_v.is_some_and(|s| s.contains("PREEMPT_RT"));
+    if rt_flag || rt_uname {
+        check(
+            "PREEMPT_RT kernel",
+            Level::Pass,
+            uname_v.unwrap_or("realtime").trim(),
+            "",
+        )
+    } else {
+        check(
+            "PREEMPT_RT kernel",
+            Level::Fail,
+            format!("not realtime: {}", uname_v.unwrap_or("?").trim()),
+            "install a PREEMPT_RT kernel (Debian: `apt install linux-image-rt-amd64`) and reboot into it",
+        )
+    }
+}
+
+/// Parses a kernel CPU list such as `1-3,5`.
+pub fn parse_cpu_list(s: &str) -> Option<Vec<usize>> {
+    let mut out = Vec::new();
+    for part in s.trim().split(',').filter(|p| !p.is_empty()) {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (usize, usize) = (a.parse().ok()?, b.parse().ok()?);
+                if a > b {
+                    return None;
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.parse().ok()?),
+        }
+    }
+    Some(out)
+}
+
+fn join(cpus: &[usize]) -> String {
+    cpus.iter()
+        .map(usize::to_string)
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The CPUs of the realtime services (SCHED_FIFO priority > 0) in the
+/// config's plan should be isolated from the scheduler and from ticks.
+pub fn check_isolated(isolated: Option<&str>, rt_cpus: &[usize]) -> Check {
+    let name = "isolated CPUs";
+    let fix = format!(
+        "add `isolcpus={0} nohz_full={0} rcu_nocbs={0}` to the kernel command line (GRUB_CMDLINE_LINUX in /etc/default/grub, `update-grub`, reboot)",
+        join(rt_cpus)
+    );
+    let Some(iso) = isolated.and_then(parse_cpu_list) else {
+        return check(
+            name,
+            Level::Warn,
+            "cannot read /sys/devices/system/cpu/isolated",
+            fix,
+        );
+    };
+    let missing: Vec<usize> = rt_cpus
+        .iter()
+        .copied()
+        .filter(|c| !iso.contains(c))
+        .collect();
+    if missing.is_empty() {
+        check(
+            name,
+            Level::Pass,
+            format!(
+                "isolated {}; realtime plan uses {}",
+                join(&iso),
+                join(rt_cpus)
+            ),
+            "",
+        )
+    } else {
+        check(
+            name,
+            Level::Warn,
+            format!(
+                "the 1 kHz / 100 Hz loops use CPU {} but isolated is {}",
+                join(&missing),
+                if iso.is_empty() {
+                    "none".to_string()
+                } else {
+                    join(&iso)
+                }
+            ),
+            fix,
+        )
+    }
+}
+
+/// The config's CPUs must exist on this host.
+pub fn check_cpus_present(online: Option<&str>, plan_cpus: &[usize]) -> Check {
+    let name = "CPUs of the plan";
+    let Some(on) = online.and_then(parse_cpu_list) else {
+        return check(
+            name,
+            Level::Warn,
+            "cannot read /sys/devices/system/cpu/online",
+            "",
+        );
+    };
+    let missing: Vec<usize> = plan_cpus
+        .iter()
+        .copied()
+        .filter(|c| !on.contains(c))
+        .collect();
+    if missing.is_empty() {
+        check(name, Level::Pass, format!("online {}", join(&on)), "")
+    } else {
+        check(
+            name,
+            Level::Fail,
+            format!(
+                "config pins to CPU {} but online is {}",
+                join(&missing),
+                join(&on)
+            ),
+            "change `cpu` under [realtime.services.*] in the config to CPUs this host has",
+        )
+    }
+}
+
+/// RT throttling off (`sched_rt_runtime_us = -1`), so a busy SCHED_FIFO
+/// thread is never paused for 50 ms each second.
+pub fn check_rt_throttling(runtime_us: Option<&str>) -> Check {
+    let name = "RT throttling";
+    let fix = "`sysctl -w kernel.sched_rt_runtime_us=-1` (persist: `echo kernel.sched_rt_runtime_us=-1 > /etc/sysctl.d/90-tandem.conf`)";
+    match runtime_us.map(str::trim) {
+        Some("-1") => check(name, Level::Pass, "off (sched_rt_runtime_us = -1)", ""),
+        Some(v) => check(
+            name,
+            Level::Warn,
+            format!("on: sched_rt_runtime_us = {v}"),
+            fix,
+        ),
+        None => check(
+            name,
+            Level::Warn,
+            "cannot read /proc/sys/kernel/sched_rt_runtime_us",
+            fix,
+        ),
+    }
+}
+
+fn limit_text(v: u64) -> String {
+    if v == UNLIMITED {
+        "unlimited".into()
+    } else {
+        v.to_string()
+    }
+}
+
+/// RLIMIT_RTPRIO must allow the highest priority of the plan (root has
+/// CAP_SYS_NICE and needs none).
+pub fn check_rtprio(soft: u64, root: bool, needed: u8) -> Check {
+    let name = "rtprio limit";
+    if root {
+        return check(name, Level::Pass, "running as root", "");
+    }
+    if needed == 0 || soft >= needed as u64 {
+        check(
+            name,
+            Level::Pass,
+            format!("{} (plan needs {needed})", limit_text(soft)),
+            "",
+        )
+    } else {
+        check(
+            name,
+            Level::Fail,
+            format!(
+                "{} but the plan needs {needed}: the services would run SCHED_OTHER",
+                limit_text(soft)
+            ),
+            "add `@realtime - rtprio 99` to /etc/security/limits.d/tandem.conf, `usermod -aG realtime $USER`, log in again (the systemd units set LimitRTPRIO=99)",
+        )
+    }
+}
+
+/// RLIMIT_MEMLOCK unlimited when the config locks memory.
+pub fn check_memlock(soft: u64, root: bool, lock_memory: bool) -> Check {
+    let name = "memlock limit";
+    if !lock_memory {
+        return check(name, Level::Pass, "config does not lock memory", "");
+    }
+    if root || soft == UNLIMITED {
+        let why = if root {
+            "running as root".to_string()
+        } else {
+            "unlimited".to_string()
+        };
+        return check(name, Level::Pass, why, "");
+    }
+    check(
+        name,
+        Level::Warn,
+        format!(
+            "{} bytes: mlockall fails and page faults may hit the loops",
+            soft
+        ),
+        "add `@realtime - memlock unlimited` to /etc/security/limits.d/tandem.conf and log in again (the systemd units set LimitMEMLOCK=infinity)",
+    )
+}
+
+/// Every CPU's frequency governor `performance` (no ramp-up latency).
+pub fn check_governor(governors: &[(String, String)]) -> Check {
+    let name = "CPU governor";
+    if governors.is_empty() {
+        return check(
+            name,
+            Level::Pass,
+            "no cpufreq driver: the OS does not scale the frequency",
+            "",
+        );
+    }
+    let slow: Vec<String> = governors
+        .iter()
+        .filter(|(_, g)| g.trim() != "performance")
+        .map(|(cpu, g)| format!("{cpu}={}", g.trim()))
+        .collect();
+    if slow.is_empty() {
+        check(name, Level::Pass, "performance on every CPU", "")
+    } else {
+        check(
+            name,
+            Level::Warn,
+            slow.join(" "),
+            "`cpupower frequency-set -g performance` (or write `performance` to /sys/devices/system/cpu/cpu*/cpufreq/scaling_governor)",
+        )
+    }
+}
+
+/// Minimum /dev/shm size, bytes: every topic's segments plus headroom.
+pub const SHM_MIN_BYTES: u64 = 64 << 20;
+
+/// /dev/shm large enough for the topics' shared memory.
+pub fn check_shm(size_bytes: Option<u64>) -> Check {
+    let name = "/dev/shm size";
+    let fix = "`mount -o remount,size=256M /dev/shm` (persist in /etc/fstab)";
+    match size_bytes {
+        Some(s) if s >= SHM_MIN_BYTES => check(name, Level::Pass, format!("{} MiB", s >> 20), ""),
+        Some(s) => check(
+            name,
+            Level::Fail,
+            format!("{} MiB, need {} MiB", s >> 20, SHM_MIN_BYTES >> 20),
+            fix,
+        ),
+        None => check(name, Level::Fail, "cannot stat /dev/shm", fix),
+    }
+}
+
+/// The bitrate in `ip -details link show NAME` output.
+pub fn parse_ip_bitrate(ip_output: &str) -> Option<u32> {
+    let mut words = ip_output.split_whitespace();
+    while let Some(w) = words.next() {
+        if w == "bitrate" {
+            return words.next()?.parse().ok();
+        }
+    }
+    None
+}
+
+/// What was read about one CAN interface.
+#[derive(Debug, Clone, Default)]
+pub struct CanRead {
+    /// /sys/class/net/NAME exists.
+    pub present: bool,
+    /// /sys/class/net/NAME/operstate.
+    pub operstate: Option<String>,
+    /// `ip -details link show NAME` output (None when `ip` could not run).
+    pub ip_details: Option<String>,
+}
+
+/// A bus of the config's `[[can.bus]]`: present, up, at the config's bitrate.
+pub fn check_can(name: &str, wanted_bitrate: u32, r: &CanRead) -> Check {
+    let title = format!("CAN {name}");
+    let up = format!(
+        "`ip link set {name} down; ip link set {name} up type can bitrate {wanted_bitrate}`"
+    );
+    if !r.present {
+        return check(
+            &title,
+            Level::Fail,
+            "no such interface (not needed for `tandem run --sim`)",
+            format!(
+                "plug in the CAN adapter and load its driver (e.g. `modprobe peak_usb`), then `ip link set {name} up type can bitrate {wanted_bitrate}`"
+            ),
+        );
+    }
+    let Some(details) = &r.ip_details else {
+        return check(
+            &title,
+            Level::Warn,
+            "present; bitrate unknown (`ip` did not run)",
+            "`apt install iproute2`",
+        );
+    };
+    let bitrate = parse_ip_bitrate(details);
+    if bitrate != Some(wanted_bitrate) {
+        let found = bitrate
+            .map(|b| b.to_string())
+            .unwrap_or_else(|| "not set".into());
+        return check(
+            &title,
+            Level::Fail,
+            format!("bitrate {found}, config says {wanted_bitrate}"),
+            up,
+        );
+    }
+    // CAN interfaces often report "unknown" operstate while up; only "down" is wrong.
+    match r.operstate.as_deref().map(str::trim) {
+        Some("down") | None => check(
+            &title,
+            Level::Fail,
+            format!("bitrate {wanted_bitrate} but the link is down"),
+            up,
+        ),
+        Some(s) => check(
+            &title,
+            Level::Pass,
+            format!("bitrate {wanted_bitrate}, operstate {s}"),
+            "",
+        ),
+    }
+}
+
+/// The table, one line per check with the fix.
+pub fn format_table(checks: &[Check]) -> String {
+    let w = checks
+        .iter()
+        .map(|c| c.name.chars().count())
+        .max()
+        .unwrap_or(0);
+    let mut out = String::new();
+    for c in checks {
+        let pad = w - c.name.chars().count();
+        out.push_str(&format!(
+            "{}  {}{}  {}",
+            c.level,
+            c.name,
+            " ".repeat(pad),
+            c.detail
+        ));
+        if !c.fix.is_empty() {
+            out.push_str(&format!("\n      fix: {}", c.fix));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+fn read(path: &str) -> Option<String> {
+    std::fs::read_to_string(path).ok()
+}
+
+fn rlimit(resource: libc::__rlimit_resource_t) -> u64 {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: valid pointer to an rlimit.
+    if unsafe { libc::getrlimit(resource, &mut r) } != 0 {
+        return 0;
+    }
+    if r.rlim_cur == libc::RLIM_INFINITY {
+        UNLIMITED
+    } else {
+        r.rlim_cur
+    }
+}
+
+fn shm_size() -> Option<u64> {
+    let path = c"/dev/shm";
+    // SAFETY: zeroed statvfs is a valid out-parameter; the path is NUL-terminated.
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(path.as_ptr(), &mut s) } != 0 {
+        return None;
+    }
+    Some(s.f_blocks * s.f_frsize)
+}
+
+fn governors() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    if let Ok(dir) = std::fs::read_dir("/sys/devices/system/cpu") {
+        for e in dir.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name
+                .strip_prefix("cpu")
+                .is_none_or(|n| n.parse::<usize>().is_err())
+            {
+                continue;
+            }
+            if let Ok(g) = std::fs::read_to_string(e.path().join("cpufreq/scaling_governor")) {
+                out.push((name, g));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Reads the host, prints the table; Err when a check failed.
+pub fn run(config: &Config) -> Result<(), String> {
+    let uname = std::process::Command::new("uname")
+        .arg("-v")
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned());
+    let plan = &config.realtime.services;
+    // The 1 kHz and 100 Hz loops want isolated cores; CPU 0 keeps the housekeeping.
+    let mut rt_cpus: Vec<usize> = ["can-io", "trajectory", "impedance", "wecc"]
+        .iter()
+        .filter_map(|n| plan.get(*n))
+        .filter(|s| s.priority > 0)
+        .map(|s| s.cpu)
+        .collect();
+    rt_cpus.sort();
+    rt_cpus.dedup();
+    let mut plan_cpus: Vec<usize> = plan.values().map(|s| s.cpu).collect();
+    plan_cpus.sort();
+    plan_cpus.dedup();
+    let needed = plan.values().map(|s| s.priority).max().unwrap_or(0);
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let mut checks = vec![
+        check_preempt_rt(read("/sys/kernel/realtime").as_deref(), uname.as_deref()),
+        check_cpus_present(
+            read("/sys/devices/system/cpu/online").as_deref(),
+            &plan_cpus,
+        ),
+        check_isolated(
+            read("/sys/devices/system/cpu/isolated").as_deref(),
+            &rt_cpus,
+        ),
+        check_rt_throttling(read("/proc/sys/kernel/sched_rt_runtime_us").as_deref()),
+        check_rtprio(rlimit(libc::RLIMIT_RTPRIO), root, needed),
+        check_memlock(
+            rlimit(libc::RLIMIT_MEMLOCK),
+            root,
+            config.realtime.lock_memory,
+        ),
+        check_governor(&governors()),
+        check_shm(shm_size()),
+    ];
+    for bus in &config.can.bus {
+        let sys = format!("/sys/class/net/{}", bus.name);
+        let present = std::path::Path::new(&sys).exists();
+        let r = CanRead {
+            present,
+            operstate: read(&format!("{sys}/operstate")),
+            ip_details: present
+                .then(|| {
+                    std::process::Command::new("ip")
+                        .args(["-details", "link", "show", &bus.name])
+                        .output()
+                        .ok()
+                        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+                })
+                .flatten(),
+        };
+        checks.push(check_can(&bus.name, config.can.bitrate, &r));
+    }
+    print!("{}", format_table(&checks));
+    let fails = checks.iter().filter(|c| c.level == Level::Fail).count();
+    let warns = checks.iter().filter(|c| c.level == Level::Warn).count();
+    if fails > 0 {
+        Err(format!(
+            "doctor: {fails} check(s) failed, {warns} warning(s); apply the fixes above"
+        ))
+    } else {
+        println!("doctor: no failures ({warns} warning(s))");
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn preempt_rt_from_the_sys_flag_or_uname() {
+        assert_eq!(check_preempt_rt(Some("1\n"), None).level, Level::Pass);
+        let rt = "#1 SMP PREEMPT_RT Debian 6.1.0-rt";
+        assert_eq!(check_preempt_rt(None, Some(rt)).level, Level::Pass);
+        let c = check_preempt_rt(Some("0"), Some("#1 SMP PREEMPT_DYNAMIC"));
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.fix.contains("linux-image-rt"), "{}", c.fix);
+    }
+
+    #[test]
+    fn cpu_lists_parse_ranges_and_refuse_garbage() {
+        assert_eq!(parse_cpu_list("1-3,5\n"), Some(vec![1, 2, 3, 5]));
+        assert_eq!(parse_cpu_list("\n"), Some(vec![]));
+        assert_eq!(parse_cpu_list("3-1"), None);
+        assert_eq!(parse_cpu_list("a"), None);
+    }
+
+    #[test]
+    fn isolated_cpus_pass_only_when_they_cover_the_realtime_plan() {
+        assert_eq!(check_isolated(Some("1\n"), &[1]).level, Level::Pass);
+        let c = check_isolated(Some("\n"), &[1]);
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.fix.contains("isolcpus=1"), "{}", c.fix);
+        assert_eq!(check_isolated(Some("2-3"), &[1, 2]).level, Level::Warn);
+        assert_eq!(check_isolated(None, &[1]).level, Level::Warn);
+    }
+
+    #[test]
+    fn plan_cpus_must_be_online() {
+        assert_eq!(check_cpus_present(Some("0-1"), &[0, 1]).level, Level::Pass);
+        let c = check_cpus_present(Some("0"), &[0, 1]);
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.detail.contains("CPU 1"), "{}", c.detail);
+    }
+
+    #[test]
+    fn rt_throttling_passes_only_when_off() {
+        assert_eq!(check_rt_throttling(Some("-1\n")).level, Level::Pass);
+        let c = check_rt_throttling(Some("950000\n"));
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.detail.contains("950000") && c.fix.contains("sched_rt_runtime_us=-1"));
+        assert_eq!(check_rt_throttling(None).level, Level::Warn);
+    }
+
+    #[test]
+    fn rtprio_limit_must_reach_the_plans_highest_priority() {
+        assert_eq!(check_rtprio(99, false, 90).level, Level::Pass);
+        assert_eq!(check_rtprio(UNLIMITED, false, 90).level, Level::Pass);
+        assert_eq!(check_rtprio(0, true, 90).level, Level::Pass);
+        let c = check_rtprio(50, false, 90);
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.detail.contains("90") && c.fix.contains("rtprio 99"));
+        assert_eq!(
+            check_rtprio(0, false, 0).level,
+            Level::Pass,
+            "nothing realtime planned"
+        );
+    }
+
+    #[test]
+    fn memlock_must_be_unlimited_when_memory_is_locked() {
+        assert_eq!(check_memlock(UNLIMITED, false, true).level, Level::Pass);
+        assert_eq!(check_memlock(8 << 20, true, true).level, Level::Pass);
+        assert_eq!(check_memlock(8 << 20, false, false).level, Level::Pass);
+        let c = check_memlock(8 << 20, false, true);
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.fix.contains("memlock unlimited"));
+    }
+
+    #[test]
+    fn governor_names_the_cpus_not_at_performance() {
+        let g = |v: &[(&str, &str)]| -> Vec<(String, String)> {
+            v.iter()
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect()
+        };
+        assert_eq!(check_governor(&[]).level, Level::Pass);
+        assert_eq!(
+            check_governor(&g(&[("cpu0", "performance\n"), ("cpu1", "performance\n")])).level,
+            Level::Pass
+        );
+        let c = check_governor(&g(&[("cpu0", "performance\n"), ("cpu1", "powersave\n")]));
+        assert_eq!(c.level, Level::Warn);
+        assert_eq!(c.detail, "cpu1=powersave");
+    }
+
+    #[test]
+    fn shm_must_hold_64_mib() {
+        assert_eq!(check_shm(Some(SHM_MIN_BYTES)).level, Level::Pass);
+        let c = check_shm(Some(SHM_MIN_BYTES - 1));
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.fix.contains("remount"));
+        assert_eq!(check_shm(None).level, Level::Fail);
+    }
+
+    const IP_UP: &str = "3: can0: <NOARP,UP,LOWER_UP,ECHO> mtu 16 qdisc pfifo_fast state UP mode DEFAULT group default qlen 10\n    link/can  promiscuity 0 minmtu 0 maxmtu 0 \n    can state ERROR-ACTIVE (berr-counter tx 0 rx 0) restart-ms 0 \n\t  bitrate 1000000 sample-point 0.750 \n";
+
+    #[test]
+    fn ip_details_bitrate_is_parsed() {
+        assert_eq!(parse_ip_bitrate(IP_UP), Some(1_000_000));
+        assert_eq!(
+            parse_ip_bitrate("3: can0: <NOARP,ECHO> mtu 16 state DOWN"),
+            None
+        );
+    }
+
+    #[test]
+    fn can_bus_must_exist_be_up_and_run_at_the_config_bitrate() {
+        let read = |present, oper: Option<&str>, ip: Option<&str>| CanRead {
+            present,
+            operstate: oper.map(String::from),
+            ip_details: ip.map(String::from),
+        };
+        let c = check_can("can0", 1_000_000, &read(false, None, None));
+        assert_eq!(c.level, Level::Fail);
+        assert!(
+            c.fix
+                .contains("ip link set can0 up type can bitrate 1000000"),
+            "{}",
+            c.fix
+        );
+        assert_eq!(
+            check_can("can0", 1_000_000, &read(true, Some("up\n"), Some(IP_UP))).level,
+            Level::Pass
+        );
+        let slow = IP_UP.replace("bitrate 1000000", "bitrate 500000");
+        let c = check_can("can0", 1_000_000, &read(true, Some("up"), Some(&slow)));
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.detail.contains("500000"));
+        assert_eq!(
+            check_can("can0", 1_000_000, &read(true, Some("down"), Some(IP_UP))).level,
+            Level::Fail
+        );
+        assert_eq!(
+            check_can("can0", 1_000_000, &read(true, Some("up"), None)).level,
+            Level::Warn
+        );
+    }
+
+    #[test]
+    fn table_has_one_line_per_check_plus_its_fix() {
+        let checks = [
+            check_shm(Some(SHM_MIN_BYTES)),
+            check_rt_throttling(Some("950000")),
+        ];
+        let t = format_table(&checks);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 3, "{t}");
+        assert!(lines[0].starts_with("PASS  /dev/shm size"));
+        assert!(lines[1].starts_with("WARN  RT throttling"));
+        assert!(lines[2].trim_start().starts_with("fix: `sysctl"));
+    }
+}

@@ -1,0 +1,654 @@
+//! `tandem run`: the supervisor. Starts the services as child processes,
+//! shows a live status line, answers a dead child with `SafeStop` and a
+//! restart, and stops everything in the safe order (docs/services.md,
+//! "Stopping"; architecture "Safety").
+//!
+//! Binaries are looked up next to the `tandem` executable, or in
+//! `TANDEM_SERVICE_BIN_DIR` when set (tests point it at symlinks to
+//! `tandem-fake-service`).
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{IsTerminal, Read, Seek, Write};
+use std::os::fd::AsRawFd;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+use clap::{Args, ValueEnum};
+use tandem_config::Config;
+use tandem_contract::codes::{CommandKind, ReferenceSource, ServiceId, decode_name};
+use tandem_contract::sample::{OperatorCommand, Status};
+use tandem_contract::topic;
+use tandem_ipc::Ipc;
+use tandem_rt::clock::monotonic_ns;
+
+use crate::ops::{absorb, command, fault_names, ipc_prefix};
+
+/// Environment variable: directory holding the service binaries.
+pub const BIN_DIR_ENV: &str = "TANDEM_SERVICE_BIN_DIR";
+/// Environment variables handed to `tandem-sim` for `--speed` and `--teacher`.
+pub const SIM_SPEED_ENV: &str = "TANDEM_SIM_SPEED_KMH";
+pub const SIM_TEACHER_ENV: &str = "TANDEM_SIM_TEACHER";
+
+/// Start order: the bus first, then the chain from its input to its output.
+pub const START_ORDER: [ServiceId; 6] = [
+    ServiceId::Sim,
+    ServiceId::CanIo,
+    ServiceId::ImuIngest,
+    ServiceId::Trajectory,
+    ServiceId::Impedance,
+    ServiceId::Wecc,
+];
+/// Stop order: can-io first (it sends the safe control type before it
+/// exits), then the chain from its output back, the simulated device last.
+pub const STOP_ORDER: [ServiceId; 6] = [
+    ServiceId::CanIo,
+    ServiceId::Wecc,
+    ServiceId::Impedance,
+    ServiceId::Trajectory,
+    ServiceId::ImuIngest,
+    ServiceId::Sim,
+];
+/// How long a service may take to stop after SIGTERM before it is killed.
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
+/// How long the supervisor waits for a new service's first status.
+const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Teacher {
+    Normal,
+    Asymmetric,
+    Obstacles,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Simulated exoskeleton and IMU suit (`tandem-sim`) instead of the real buses.
+    #[arg(long)]
+    pub sim: bool,
+    /// Stop after this many seconds (default: until Ctrl-C or SIGTERM).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Simulated walking speed, km/h (with --sim).
+    #[arg(long, requires = "sim")]
+    pub speed: Option<f64>,
+    /// Simulated teacher's gait (with --sim).
+    #[arg(long, value_enum, requires = "sim")]
+    pub teacher: Option<Teacher>,
+}
+
+/// What the supervisor does about a child that exited on its own.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Decision {
+    Restart,
+    /// Stays down; the reason in words.
+    StayDown(String),
+}
+
+/// The `[supervisor]` restart policy applied to one exit.
+pub fn restart_decision(policy: &str, success: bool, restarts: u32, max_restarts: u32) -> Decision {
+    match policy {
+        "never" => Decision::StayDown("restart policy is `never`".into()),
+        _ if success => Decision::StayDown("it exited cleanly (restart policy on-failure)".into()),
+        "on-failure" if restarts < max_restarts => Decision::Restart,
+        "on-failure" => Decision::StayDown(format!(
+            "it was restarted {restarts} times already (max_restarts {max_restarts})"
+        )),
+        other => Decision::StayDown(format!("unknown restart policy `{other}`")),
+    }
+}
+
+/// An exit status in words.
+pub fn describe_exit(s: &ExitStatus) -> String {
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(sig)) => format!("killed by signal {sig} ({})", signal_name(sig)),
+        _ => "unknown exit".into(),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGILL => "SIGILL",
+        _ => "signal",
+    }
+}
+
+/// The live status line from the latest status of each service.
+pub fn status_line(statuses: &BTreeMap<u8, Status>, profile: &str) -> String {
+    let get = |id: ServiceId| statuses.get(&id.code());
+    let mode = get(ServiceId::Trajectory)
+        .and_then(|s| ReferenceSource::from_u8(s.mode))
+        .map(|m| m.name())
+        .unwrap_or("-");
+    let can = match get(ServiceId::CanIo) {
+        Some(c) => format!(
+            "can-io {} cycles, {} missed | chain p99 {:.0} µs",
+            c.cycles, c.deadline_misses, c.latency_us[1]
+        ),
+        None => "can-io - | chain p99 -".into(),
+    };
+    let faults = statuses.values().fold(0, |a, s| a | s.faults);
+    format!(
+        "mode {mode} | profile {profile} | {can} | faults {}",
+        fault_names(faults)
+    )
+}
+
+/// The lock file of `prefix`'s supervisor.
+pub fn lock_path(prefix: &str) -> PathBuf {
+    PathBuf::from(format!("/tmp/tandem-{prefix}.lock"))
+}
+
+/// Holds the supervisor lock of one prefix for the run; the PID inside
+/// names the holder.
+pub struct RunLock {
+    _file: File,
+}
+
+impl RunLock {
+    pub fn acquire(prefix: &str) -> Result<RunLock, String> {
+        let path = lock_path(prefix);
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+        // SAFETY: flock on a file descriptor we own.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            let mut pid = String::new();
+            let _ = file.read_to_string(&mut pid);
+            let pid = pid.trim();
+            let pid = if pid.is_empty() { "?" } else { pid };
+            return Err(format!(
+                "another `tandem run` (pid {pid}) is running under prefix {prefix} (lock {}); stop it with Ctrl-C in its terminal or `kill -TERM {pid}`, or use another TANDEM_IPC_PREFIX",
+                path.display()
+            ));
+        }
+        file.set_len(0).map_err(|e| e.to_string())?;
+        file.rewind().map_err(|e| e.to_string())?;
+        writeln!(file, "{}", std::process::id()).map_err(|e| e.to_string())?;
+        Ok(RunLock { _file: file })
+    }
+}
+
+/// Directory of the service binaries.
+pub fn bin_dir() -> Result<PathBuf, String> {
+    if let Ok(d) = std::env::var(BIN_DIR_ENV) {
+        return Ok(PathBuf::from(d));
+    }
+    let exe =
+        std::env::current_exe().map_err(|e| format!("cannot find the tandem executable: {e}"))?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+struct Service {
+    id: ServiceId,
+    bin: PathBuf,
+    child: Option<Child>,
+    restarts: u32,
+    /// When a restart of the dead service is due.
+    restart_at: Option<Instant>,
+}
+
+struct Supervisor {
+    services: Vec<Service>,
+    config_path: Option<PathBuf>,
+    sim_env: Vec<(&'static str, String)>,
+    tty: bool,
+    line_shown: bool,
+}
+
+impl Supervisor {
+    /// Prints an event line (clearing the live line on a TTY).
+    fn say(&mut self, msg: &str) {
+        if self.tty && self.line_shown {
+            print!("\r\x1b[K");
+            self.line_shown = false;
+        }
+        println!("tandem run: {msg}");
+    }
+
+    fn spawn(&self, s: &Service) -> std::io::Result<Child> {
+        let mut cmd = Command::new(&s.bin);
+        if let Some(c) = &self.config_path {
+            cmd.arg("--config").arg(c);
+        }
+        if s.id == ServiceId::Sim {
+            cmd.envs(self.sim_env.iter().map(|(k, v)| (k, v)));
+        }
+        // Own process group: Ctrl-C reaches only the supervisor, which then
+        // stops the services in the safe order.
+        cmd.process_group(0);
+        // SAFETY: prctl is async-signal-safe; a child whose supervisor dies
+        // gets SIGTERM and stops (can-io first sends the safe state).
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        cmd.spawn()
+    }
+}
+
+fn child_pid(c: &Child) -> libc::pid_t {
+    c.id() as libc::pid_t
+}
+
+/// Sends SIGTERM, waits up to [`STOP_TIMEOUT`], kills stragglers; true when
+/// the service exited 0 by itself.
+fn stop_one(sup: &mut Supervisor, i: usize) -> bool {
+    let name = sup.services[i].id.name();
+    let Some(mut child) = sup.services[i].child.take() else {
+        return true;
+    };
+    if let Ok(Some(st)) = child.try_wait() {
+        sup.say(&format!(
+            "{name} had already exited ({})",
+            describe_exit(&st)
+        ));
+        return st.success();
+    }
+    // SAFETY: signalling our own child by its pid.
+    unsafe { libc::kill(child_pid(&child), libc::SIGTERM) };
+    let until = Instant::now() + STOP_TIMEOUT;
+    loop {
+        match child.try_wait() {
+            Ok(Some(st)) => {
+                let clean = st.success();
+                sup.say(&format!("{name} stopped ({})", describe_exit(&st)));
+                return clean;
+            }
+            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+            _ => {
+                let _ = child.kill();
+                let st = child.wait().ok();
+                sup.say(&format!(
+                    "{name} did not stop within {} s of SIGTERM: killed ({})",
+                    STOP_TIMEOUT.as_secs(),
+                    st.map(|s| describe_exit(&s)).unwrap_or_default()
+                ));
+                return false;
+            }
+        }
+    }
+}
+
+/// `tandem run`.
+pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
+    if !a.sim {
+        let buses: Vec<&str> = config.can.bus.iter().map(|b| b.name.as_str()).collect();
+        return Err(format!(
+            "the SocketCAN backend of can-io (real buses {}) is not built yet; run the simulation with `tandem run --sim`",
+            buses.join(", ")
+        ));
+    }
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(format!("--duration {d}: give a positive number of seconds"));
+    }
+    if let Some(v) = a.speed
+        && !(v.is_finite() && v > 0.0 && v <= 6.0)
+    {
+        return Err(format!(
+            "--speed {v}: give a walking speed in km/h, 0 < speed <= 6"
+        ));
+    }
+    let prefix = ipc_prefix();
+    let _lock = RunLock::acquire(&prefix)?;
+    tandem_service::install_signal_handlers();
+    let cleaned = tandem_ipc::cleanup_dead_nodes().map_err(|e| e.to_string())?;
+    println!("tandem run: removed {cleaned} stale iceoryx2 node(s) of prefix {prefix}");
+
+    let dir = bin_dir()?;
+    let mut services = Vec::new();
+    let mut missing = Vec::new();
+    for id in START_ORDER {
+        if id == ServiceId::Sim && !a.sim {
+            continue;
+        }
+        let bin = dir.join(format!("tandem-{}", id.name()));
+        if !bin.exists() {
+            missing.push(bin.display().to_string());
+        }
+        services.push(Service {
+            id,
+            bin,
+            child: None,
+            restarts: 0,
+            restart_at: None,
+        });
+    }
+    if !missing.is_empty() {
+        return Err(format!(
+            "service binaries not found: {}; build them with `cargo build --workspace --bins` (or set {BIN_DIR_ENV})",
+            missing.join(", ")
+        ));
+    }
+    let mut sim_env = Vec::new();
+    if let Some(v) = a.speed {
+        sim_env.push((SIM_SPEED_ENV, v.to_string()));
+    }
+    if let Some(t) = a.teacher {
+        let name = t
+            .to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default();
+        sim_env.push((SIM_TEACHER_ENV, name));
+    }
+    let mut sup = Supervisor {
+        services,
+        config_path: config_path.map(Path::to_path_buf),
+        sim_env,
+        tty: std::io::stdout().is_terminal(),
+        line_shown: false,
+    };
+
+    let ipc = Ipc::new(&format!("tandem-supervisor-{}", std::process::id()))
+        .map_err(|e| e.to_string())?;
+    let status_sub = ipc
+        .subscriber::<Status>(&topic::STATUS)
+        .map_err(|e| e.to_string())?;
+    let cmd_sub = ipc
+        .subscriber::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .map_err(|e| e.to_string())?;
+    let cmd_pub = ipc
+        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .map_err(|e| e.to_string())?;
+    while cmd_sub.next().is_some() {}
+
+    let mut statuses: BTreeMap<u8, Status> = BTreeMap::new();
+    let mut profile = config.impedance.profile.clone();
+    let started = Instant::now();
+    let deadline = a.duration.map(|d| started + Duration::from_secs_f64(d));
+
+    // Start, in order; each gets a moment to come up before the next.
+    for i in 0..sup.services.len() {
+        if tandem_service::stop_requested() {
+            break;
+        }
+        let id = sup.services[i].id;
+        match sup.spawn(&sup.services[i]) {
+            Ok(c) => {
+                sup.say(&format!("started {} (pid {})", id.name(), c.id()));
+                sup.services[i].child = Some(c);
+            }
+            Err(e) => {
+                sup.say(&format!(
+                    "cannot start {}: {e}",
+                    sup.services[i].bin.display()
+                ));
+                stop_all(&mut sup);
+                return Err(format!("{} did not start", id.name()));
+            }
+        }
+        let until = Instant::now() + FIRST_STATUS_TIMEOUT;
+        let mut up = false;
+        while !up && Instant::now() < until && !tandem_service::stop_requested() {
+            status_sub.wait(Duration::from_millis(20));
+            while let Some(s) = status_sub.next() {
+                up |= s.service == id.code();
+                absorb(&mut statuses, s, monotonic_ns());
+            }
+            if let Some(c) = sup.services[i].child.as_mut()
+                && let Ok(Some(_)) = c.try_wait()
+            {
+                break;
+            }
+        }
+        if !up {
+            sup.say(&format!(
+                "{} published no status within {} s",
+                id.name(),
+                FIRST_STATUS_TIMEOUT.as_secs()
+            ));
+        }
+    }
+
+    let mut last_line = Instant::now() - Duration::from_secs(2);
+    let line_period = if sup.tty {
+        Duration::from_millis(250)
+    } else {
+        Duration::from_secs(1)
+    };
+    loop {
+        if tandem_service::stop_requested() {
+            sup.say("stopping (signal)");
+            break;
+        }
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            sup.say("stopping (--duration reached)");
+            break;
+        }
+        status_sub.wait(Duration::from_millis(50));
+        while let Some(s) = status_sub.next() {
+            absorb(&mut statuses, s, monotonic_ns());
+        }
+        while let Some(c) = cmd_sub.next() {
+            match CommandKind::from_u8(c.kind) {
+                Some(CommandKind::SetProfile) => {
+                    profile = decode_name(&c.name).unwrap_or("?").to_string()
+                }
+                Some(CommandKind::SetImpedance) => profile = "custom".into(),
+                _ => {}
+            }
+        }
+        // Drop leftovers of services that stopped publishing.
+        let now = monotonic_ns();
+        statuses.retain(|_, s| {
+            now.saturating_sub(s.header.cycle_start_ns) <= crate::ops::STATUS_FRESH_NS
+        });
+
+        for i in 0..sup.services.len() {
+            let id = sup.services[i].id;
+            if let Some(t) = sup.services[i].restart_at
+                && Instant::now() >= t
+            {
+                sup.services[i].restart_at = None;
+                sup.services[i].restarts += 1;
+                match sup.spawn(&sup.services[i]) {
+                    Ok(c) => {
+                        let msg = format!(
+                            "restarted {} (pid {}, restart {} of {})",
+                            id.name(),
+                            c.id(),
+                            sup.services[i].restarts,
+                            config.supervisor.max_restarts
+                        );
+                        sup.services[i].child = Some(c);
+                        sup.say(&msg);
+                    }
+                    Err(e) => sup.say(&format!("cannot restart {}: {e}", id.name())),
+                }
+                continue;
+            }
+            let Some(child) = sup.services[i].child.as_mut() else {
+                continue;
+            };
+            let Ok(Some(st)) = child.try_wait() else {
+                continue;
+            };
+            let pid = child.id();
+            sup.services[i].child = None;
+            // Motors first: can-io latches the safe state before anything is printed.
+            let safe = if id == ServiceId::CanIo {
+                "nothing can command the motors now; the Exo-H3's own command timeout stops them"
+                    .to_string()
+            } else {
+                let c = command(CommandKind::SafeStop, monotonic_ns());
+                match cmd_pub.publish(c) {
+                    Ok(()) => {
+                        "sent safe-stop: can-io holds the motors until `tandem resume`".into()
+                    }
+                    Err(e) => format!("could not send safe-stop: {e}"),
+                }
+            };
+            sup.say(&format!(
+                "{} (pid {pid}) died: {}; {safe}",
+                id.name(),
+                describe_exit(&st)
+            ));
+            match restart_decision(
+                &config.supervisor.restart,
+                st.success(),
+                sup.services[i].restarts,
+                config.supervisor.max_restarts,
+            ) {
+                Decision::Restart => {
+                    // Back off a little more each time so a crash loop cannot spin.
+                    let backoff =
+                        Duration::from_millis(100 * (1 + sup.services[i].restarts as u64));
+                    sup.services[i].restart_at = Some(Instant::now() + backoff);
+                }
+                Decision::StayDown(why) => {
+                    sup.say(&format!("{} stays down: {why}", id.name()));
+                }
+            }
+        }
+        if sup.services.iter().all(|s| s.child.is_none())
+            && sup.services.iter().all(|s| s.restart_at.is_none())
+        {
+            sup.say("every service has exited");
+            break;
+        }
+        if last_line.elapsed() >= line_period {
+            last_line = Instant::now();
+            let line = status_line(&statuses, &profile);
+            if sup.tty {
+                print!("\r\x1b[K{line}");
+                let _ = std::io::stdout().flush();
+                sup.line_shown = true;
+            } else {
+                println!("{line}");
+            }
+        }
+    }
+    let clean = stop_all(&mut sup);
+    drop((status_sub, cmd_sub, cmd_pub, ipc));
+    // The last process of the prefix tidies /dev/shm.
+    let _ = tandem_ipc::cleanup_dead_nodes();
+    if tandem_ipc::live_nodes().is_ok_and(|n| n.is_empty()) {
+        tandem_ipc::remove_shm_files(&prefix);
+    }
+    if clean {
+        sup.say("all services stopped cleanly");
+        Ok(())
+    } else {
+        Err("not every service stopped cleanly (see the lines above)".into())
+    }
+}
+
+/// Stops every running service in [`STOP_ORDER`]; true when all exited 0.
+fn stop_all(sup: &mut Supervisor) -> bool {
+    let mut clean = true;
+    for id in STOP_ORDER {
+        if let Some(i) = sup.services.iter().position(|s| s.id == id) {
+            clean &= stop_one(sup, i);
+        }
+    }
+    clean
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tandem_contract::codes::{ServiceState, fault};
+    use tandem_contract::sample::Header;
+
+    #[test]
+    fn on_failure_restarts_failures_up_to_the_limit_only() {
+        assert_eq!(
+            restart_decision("on-failure", false, 0, 3),
+            Decision::Restart
+        );
+        assert_eq!(
+            restart_decision("on-failure", false, 2, 3),
+            Decision::Restart
+        );
+        let Decision::StayDown(why) = restart_decision("on-failure", false, 3, 3) else {
+            panic!("restarted past max_restarts");
+        };
+        assert!(why.contains("max_restarts 3"), "{why}");
+        assert!(matches!(
+            restart_decision("on-failure", true, 0, 3),
+            Decision::StayDown(_)
+        ));
+        assert!(matches!(
+            restart_decision("never", false, 0, 3),
+            Decision::StayDown(_)
+        ));
+    }
+
+    #[test]
+    fn stop_order_puts_can_io_first_and_covers_every_started_service() {
+        assert_eq!(STOP_ORDER[0], ServiceId::CanIo);
+        assert_eq!(STOP_ORDER[5], ServiceId::Sim);
+        let mut a = START_ORDER.map(|s| s.code());
+        let mut b = STOP_ORDER.map(|s| s.code());
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn exits_are_described_with_code_or_signal() {
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(3 << 8)),
+            "exit status 3"
+        );
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(9)),
+            "killed by signal 9 (SIGKILL)"
+        );
+    }
+
+    #[test]
+    fn status_line_shows_mode_profile_can_io_counters_and_all_faults() {
+        let mut m = BTreeMap::new();
+        assert_eq!(
+            status_line(&m, "Z_zero"),
+            "mode - | profile Z_zero | can-io - | chain p99 - | faults -"
+        );
+        let st = |id: ServiceId| Status {
+            header: Header::default(),
+            service: id.code(),
+            state: ServiceState::Active.code(),
+            mode: 0,
+            reserved: [0; 5],
+            faults: 0,
+            last_safe_reason: 0,
+            cycles: 0,
+            deadline_misses: 0,
+            rejected_inputs: 0,
+            last_command_seq: 0,
+            latency_us: [0.0; 4],
+        };
+        let mut can = st(ServiceId::CanIo);
+        can.cycles = 5000;
+        can.deadline_misses = 2;
+        can.latency_us = [100.0, 321.4, 500.0, 900.0];
+        can.faults = fault::ESTOP;
+        let mut traj = st(ServiceId::Trajectory);
+        traj.mode = ReferenceSource::Imu.code();
+        traj.faults = fault::TEACHER_STALE;
+        m.insert(can.service, can);
+        m.insert(traj.service, traj);
+        assert_eq!(
+            status_line(&m, "Z_soft"),
+            "mode imu | profile Z_soft | can-io 5000 cycles, 2 missed | chain p99 321 µs | faults estop,teacher_stale"
+        );
+    }
+}
