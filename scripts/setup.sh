@@ -40,3 +40,9 @@ if ! command -v cargo >/dev/null; then
 fi
 
 tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"
+
+# Python packages: the iceoryx2 bindings for the Python plug-in controller.
+if ! python3 -c 'import iceoryx2' >/dev/null 2>&1; then
+    echo "setup: installing Python packages (services/controller-py/requirements.txt)" >&2
+    python3 -m pip install -q -r services/controller-py/requirements.txt
+fi

@@ -1,5 +1,8 @@
 //! tandem-controller-pd: wait on `reference`, PD on θ_e, publish
 //! `interaction_torque` as controller `pd`.
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 use std::time::Duration;
 

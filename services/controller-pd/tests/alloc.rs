@@ -1,4 +1,4 @@
-//! The per-cycle body allocates nothing once warm (beyond iceoryx2's loan),
+//! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! and the PD does what its doc says.
 use iceoryx2::prelude::*;
 use tandem_contract::codes::{ReferenceSource, decode_name};
@@ -6,10 +6,10 @@ use tandem_contract::sample::{Header, InteractionTorque, Reference};
 use tandem_contract::topic;
 use tandem_controller_pd::{PD_CONTROLLER, Pd, PdGains, Ports};
 use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
+use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
 
 #[global_allocator]
-static A: CountingAllocator = CountingAllocator;
+static A: PoolAllocator = PoolAllocator;
 
 fn reference(cycle: u64, e: f64, gain: f64) -> Reference {
     Reference {
@@ -57,7 +57,7 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         let ((n, _), allocs) = count_allocations(|| pd.run_once(&ports, || 1));
         assert_eq!(n, 1);
         if k >= 10 {
-            assert_eq!(allocs, u64::from(n) * per_publish, "cycle {k}");
+            assert_eq!(allocs, 0, "cycle {k}");
         }
         let t = out.latest().unwrap();
         assert_eq!(decode_name(&t.controller), Some(PD_CONTROLLER));

@@ -1,5 +1,8 @@
 //! tandem-impedance: wait on `reference`, step Z(s), publish
 //! `interaction_torque` as controller `impedance` (architecture row "impedance").
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 use std::time::Duration;
 

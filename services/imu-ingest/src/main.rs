@@ -1,5 +1,8 @@
 //! tandem-imu-ingest: wait on the IMU source, orientations → calibrated
 //! teacher angles, publish `teacher_angles` (architecture row "imu-ingest").
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 use std::time::Duration;
 

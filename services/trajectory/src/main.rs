@@ -1,5 +1,8 @@
 //! tandem-trajectory: wait on `joint_state`, step the selector and the ROM
 //! clamp, publish `reference` (architecture row "trajectory").
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 use std::time::Duration;
 

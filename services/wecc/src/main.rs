@@ -1,5 +1,8 @@
 //! tandem-wecc: wait on `interaction_torque` with the cycle's deadline,
 //! guard and WECC, publish `drive_command` (architecture row "wecc").
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 use std::time::Duration;
 

@@ -1,4 +1,4 @@
-//! The per-cycle body allocates nothing once warm (beyond iceoryx2's loan),
+//! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! renders only the selected controller, and degrades without it.
 use iceoryx2::prelude::*;
 use tandem_contract::codes::encode_name;
@@ -6,11 +6,11 @@ use tandem_contract::sample::tests_support::zero_joint_state;
 use tandem_contract::sample::{DriveCommand, Header, InteractionTorque, JointState};
 use tandem_contract::topic;
 use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
+use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
 use tandem_wecc::{CONTROLLER_DEADLINE_NS, Ports, Rendered, WeccService};
 
 #[global_allocator]
-static A: CountingAllocator = CountingAllocator;
+static A: PoolAllocator = PoolAllocator;
 
 fn state(cycle: u64) -> JointState {
     let mut s = zero_joint_state();
@@ -62,7 +62,7 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         let ((n, _), allocs) = count_allocations(|| w.run_once(&ports, || now));
         assert_eq!(n, 1, "cycle {k}");
         if k >= 30 {
-            assert_eq!(allocs, u64::from(n) * per_publish, "cycle {k}");
+            assert_eq!(allocs, 0, "cycle {k}");
         }
         assert_eq!(out.latest().unwrap().header.cycle, k);
     }
