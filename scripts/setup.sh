@@ -42,7 +42,17 @@ fi
 tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"
 
 # Python packages: the iceoryx2 bindings for the Python plug-in controller.
-if ! python3 -c 'import iceoryx2' >/dev/null 2>&1; then
+# Installed for python3 when it accepts packages, else into .venv (Debian's
+# python3 is "externally managed"); TANDEM_PYTHON names the interpreter.
+if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2' >/dev/null 2>&1; then
+    export TANDEM_PYTHON="$PWD/.venv/bin/python"
+elif ! python3 -c 'import iceoryx2' >/dev/null 2>&1; then
+    command -v python3 >/dev/null || tandem_apt_install python3
     echo "setup: installing Python packages (services/controller-py/requirements.txt)" >&2
-    python3 -m pip install -q -r services/controller-py/requirements.txt
+    if ! python3 -m pip install -q -r services/controller-py/requirements.txt 2>/dev/null; then
+        tandem_apt_install python3-venv python3-pip
+        python3 -m venv .venv
+        .venv/bin/python -m pip install -q -r services/controller-py/requirements.txt
+        export TANDEM_PYTHON="$PWD/.venv/bin/python"
+    fi
 fi

@@ -333,7 +333,7 @@ fn the_python_controller_is_rendered_when_selected() {
         return;
     }
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../controller-py/controller.py");
-    let probe = Command::new("python3")
+    let probe = Command::new(python())
         .args(["-c", "import iceoryx2"])
         .status();
     assert!(
@@ -341,7 +341,7 @@ fn the_python_controller_is_rendered_when_selected() {
         "python3 with iceoryx2 is needed: pip install -r services/controller-py/requirements.txt (or set TANDEM_SKIP_PYTHON=1)"
     );
     // The Python mirror must speak this build's layout.
-    let out = Command::new("python3")
+    let out = Command::new(python())
         .arg(&script)
         .arg("--print-layout")
         .output()
@@ -354,7 +354,7 @@ fn the_python_controller_is_rendered_when_selected() {
     );
 
     let mut r = chain("py");
-    let mut cmd = Command::new("python3");
+    let mut cmd = Command::new(python());
     cmd.arg(&script).env("TANDEM_PY_KP", "40");
     r.start_cmd("controller-py", cmd);
     imu_mode(&mut r);
@@ -363,4 +363,10 @@ fn the_python_controller_is_rendered_when_selected() {
         r.run_until(|_, d| d.is_some_and(|d| (d.tau_interaction_nm[0] - 40.0 * 0.2).abs() < 1e-6));
     assert!(ok, "the Python controller's torque (8 Nm) never rendered");
     let _ = &r.ipc;
+}
+
+/// The interpreter with the iceoryx2 bindings: `TANDEM_PYTHON` (set by
+/// scripts/setup.sh when it had to make a virtualenv), else `python3`.
+fn python() -> String {
+    std::env::var("TANDEM_PYTHON").unwrap_or_else(|_| "python3".to_string())
 }
