@@ -24,6 +24,21 @@
 //! * **Muscles**: an internal model plus an impedance around the intended
 //!   trajectory, `τ_muscle = ff·(I·θ̈_int + τ_g(θ)) + K·(θ_int − θ) +
 //!   B·(ω_int − ω)` (ff = [`StudentParams::muscle_feedforward`]).
+//! * **Stance and swing impedance**: K and B are per kg of body mass and
+//!   depend on the leg's gait phase. A loaded leg is far stiffer than a
+//!   swinging one: the quasi-stiffness (slope of the joint moment against
+//!   the joint angle) in stance is about 4–6 Nm/rad/kg at the ankle, 2–4 at
+//!   the knee and 1–2 at the hip (Shamaei, Sawicki & Dollar 2013, PLoS ONE
+//!   8(3) e59935 ankle, 8(3) e59993 knee, 8(12) e81841 hip), whereas in swing
+//!   the joints are moved by little muscle activity and perturbation studies
+//!   find an impedance an order of magnitude lower (e.g. the ankle: Lee &
+//!   Hogan 2015, IEEE TNSRE 23(5) 755–764). The stance quasi-stiffness
+//!   already contains the body's weight acting through the joint, which this
+//!   per-joint model does not apply to a stance leg, so it is used as the
+//!   muscle stiffness directly. The two sets are blended smoothly
+//!   (smoothstep over [`StudentParams::contact_blend_cycles`]) around heel
+//!   strike and toe-off, so the muscle torque never jumps. See
+//!   [`Student::stance_weight`].
 //! * **Intended gait**: the normative cycle ([`GaitCycle::normative`],
 //!   Fukuchi et al. 2018, CC BY 4.0) smoothed to [`HARMONICS`] Fourier
 //!   harmonics (so that θ̇ and θ̈ exist), scaled per joint around its mean by a
@@ -116,10 +131,20 @@ pub struct StudentParams {
     pub height_m: f64,
     /// Treadmill speed, km/h, in [0.1, 3].
     pub speed_kmh: f64,
-    /// Muscle stiffness around the intended trajectory, Nm/rad, ≥ 0.
-    pub stiffness_nm_per_rad: [f64; 3],
-    /// Muscle damping around the intended velocity, Nm·s/rad, ≥ 0.
-    pub damping_nm_s_per_rad: [f64; 3],
+    /// Muscle stiffness around the intended trajectory while the leg is in
+    /// stance, Nm/rad per kg of body mass, in [0, 20] (module docs: stance
+    /// quasi-stiffness).
+    pub stance_stiffness_nm_per_rad_kg: [f64; 3],
+    /// Muscle stiffness while the leg swings, Nm/rad per kg, in [0, 20].
+    pub swing_stiffness_nm_per_rad_kg: [f64; 3],
+    /// Muscle damping around the intended velocity in stance, Nm·s/rad per
+    /// kg, in [0, 0.5].
+    pub stance_damping_nm_s_per_rad_kg: [f64; 3],
+    /// Muscle damping in swing, Nm·s/rad per kg, in [0, 0.5].
+    pub swing_damping_nm_s_per_rad_kg: [f64; 3],
+    /// Width of the stance↔swing blend, fraction of the gait cycle, centred
+    /// on heel strike and on toe-off, in [0.005, 0.1].
+    pub contact_blend_cycles: f64,
     /// Gain of the internal model (intended inertia and own gravity), in
     /// [0, 1]: 1 a healthy walker, 0 a passive limb.
     pub muscle_feedforward: f64,
@@ -136,9 +161,12 @@ pub struct StudentParams {
     /// Fraction of the cycle a foot is on the ground, in [0.4, 0.8].
     pub stance_fraction: f64,
     /// Rate at which the phase absorbs the interaction torque's along-path
-    /// shift δφ*, 1/s, ≥ 0 (0: no entrainment). An estimate, not a fit: 1/s
-    /// takes up a push within about half a stride, a walker told to follow
-    /// the guidance.
+    /// shift δφ*, 1/s, ≥ 0 (0: no entrainment). An estimate, not a fit: a
+    /// walker told to follow the guidance takes up a push within about half
+    /// a stride. 1.6/s is that time scale (1/s) rescaled for the stance
+    /// stiffness, which raises the cycle mean of Σ K·(∂θ_int/∂φ)², the
+    /// denominator of δφ*, 1.6-fold over swing-level stiffness throughout;
+    /// the response to a given along-path torque stays the same.
     pub phase_pull_per_s: f64,
     /// Time constant of the pattern adaptation, s, > 0.
     pub adaptation_time_s: f64,
@@ -151,17 +179,30 @@ pub struct StudentParams {
 }
 
 impl Default for StudentParams {
-    /// A healthy adult, 75 kg, 1.75 m, at 1.1 km/h. Muscle impedance in
-    /// the range of relaxed-to-moderate joint stiffness during walking (hip
-    /// 40, knee 30, ankle 20 Nm/rad); the personal spreads are of the order
-    /// of the between-subject SDs of the gait data.
+    /// A healthy adult, 75 kg, 1.75 m, at 1.1 km/h; the personal spreads
+    /// are of the order of the between-subject SDs of the gait data.
+    ///
+    /// Muscle stiffness (hip, knee, ankle): stance 1.5 / 3 / 5 Nm/rad/kg, the
+    /// middle of the quasi-stiffness ranges of Shamaei et al. 2013 (module
+    /// docs; 112 / 225 / 375 Nm/rad at 75 kg); swing 0.5 / 0.3 / 0.3
+    /// Nm/rad/kg (37 / 22 / 22 Nm/rad), an estimate an order of magnitude
+    /// below stance as perturbation studies find. Damping is chosen, not
+    /// measured: about half of critical with the straight-leg joint inertia
+    /// of a 75 kg, 1.75 m adult (2.6 / 0.41 / 0.023 kg·m²),
+    /// B ≈ 2·0.5·√(K·I); since K and I both scale with body mass, so does B:
+    /// stance 0.2 / 0.12 / 0.04, swing 0.12 / 0.04 / 0.01 Nm·s/rad/kg.
+    /// Blend over 4 % of the cycle (about 50 ms at 1.1 km/h, the duration of
+    /// the loading response's rise in muscle activity).
     fn default() -> Self {
         StudentParams {
             body_mass_kg: 75.0,
             height_m: 1.75,
             speed_kmh: 1.1,
-            stiffness_nm_per_rad: [40.0, 30.0, 20.0],
-            damping_nm_s_per_rad: [3.0, 1.5, 0.5],
+            stance_stiffness_nm_per_rad_kg: [1.5, 3.0, 5.0],
+            swing_stiffness_nm_per_rad_kg: [0.5, 0.3, 0.3],
+            stance_damping_nm_s_per_rad_kg: [0.2, 0.12, 0.04],
+            swing_damping_nm_s_per_rad_kg: [0.12, 0.04, 0.01],
+            contact_blend_cycles: 0.04,
             muscle_feedforward: 1.0,
             amplitude_sd: 0.08,
             offset_sd_rad: 0.035,
@@ -169,7 +210,7 @@ impl Default for StudentParams {
             stride_sd: 0.02,
             stride_amplitude_sd: 0.03,
             stance_fraction: 0.6,
-            phase_pull_per_s: 1.0,
+            phase_pull_per_s: 1.6,
             adaptation_time_s: 20.0,
             adaptation_fraction: 0.5,
             ground_contact: true,
@@ -201,32 +242,59 @@ impl StudentParams {
             3.0,
             "a treadmill speed in km/h within 0.1..3",
         )?;
-        const K: [&str; 3] = [
-            "student.stiffness_nm_per_rad.hip",
-            "student.stiffness_nm_per_rad.knee",
-            "student.stiffness_nm_per_rad.ankle",
+        const KS: [&str; 3] = [
+            "student.stance_stiffness_nm_per_rad_kg.hip",
+            "student.stance_stiffness_nm_per_rad_kg.knee",
+            "student.stance_stiffness_nm_per_rad_kg.ankle",
         ];
-        const B: [&str; 3] = [
-            "student.damping_nm_s_per_rad.hip",
-            "student.damping_nm_s_per_rad.knee",
-            "student.damping_nm_s_per_rad.ankle",
+        const KW: [&str; 3] = [
+            "student.swing_stiffness_nm_per_rad_kg.hip",
+            "student.swing_stiffness_nm_per_rad_kg.knee",
+            "student.swing_stiffness_nm_per_rad_kg.ankle",
+        ];
+        const BS: [&str; 3] = [
+            "student.stance_damping_nm_s_per_rad_kg.hip",
+            "student.stance_damping_nm_s_per_rad_kg.knee",
+            "student.stance_damping_nm_s_per_rad_kg.ankle",
+        ];
+        const BW: [&str; 3] = [
+            "student.swing_damping_nm_s_per_rad_kg.hip",
+            "student.swing_damping_nm_s_per_rad_kg.knee",
+            "student.swing_damping_nm_s_per_rad_kg.ankle",
         ];
         for k in 0..3 {
-            check_range(
-                K[k],
-                self.stiffness_nm_per_rad[k],
-                0.0,
-                2000.0,
-                "a stiffness in Nm/rad within 0..2000",
-            )?;
-            check_range(
-                B[k],
-                self.damping_nm_s_per_rad[k],
-                0.0,
-                50.0,
-                "a damping in Nm*s/rad within 0..50",
-            )?;
+            for (field, value) in [
+                (KS[k], self.stance_stiffness_nm_per_rad_kg[k]),
+                (KW[k], self.swing_stiffness_nm_per_rad_kg[k]),
+            ] {
+                check_range(
+                    field,
+                    value,
+                    0.0,
+                    20.0,
+                    "a stiffness in Nm/rad per kg body mass within 0..20 (stance ankle about 5)",
+                )?;
+            }
+            for (field, value) in [
+                (BS[k], self.stance_damping_nm_s_per_rad_kg[k]),
+                (BW[k], self.swing_damping_nm_s_per_rad_kg[k]),
+            ] {
+                check_range(
+                    field,
+                    value,
+                    0.0,
+                    0.5,
+                    "a damping in Nm*s/rad per kg body mass within 0..0.5",
+                )?;
+            }
         }
+        check_range(
+            "student.contact_blend_cycles",
+            self.contact_blend_cycles,
+            0.005,
+            0.1,
+            "a fraction of the gait cycle within 0.005..0.1 (e.g. 0.04)",
+        )?;
         check_range(
             "student.muscle_feedforward",
             self.muscle_feedforward,
@@ -552,6 +620,10 @@ pub struct Student {
     alpha_int: JointArray,
     dtheta_dphase: JointArray,
     heel_strike: [bool; 2],
+    /// Muscle stiffness (Nm/rad) and damping (Nm·s/rad) per joint at the
+    /// current phase.
+    stiffness: JointArray,
+    damping: JointArray,
     last_tau_int: JointArray,
     rng: Rng,
     rejected: u64,
@@ -602,6 +674,8 @@ impl Student {
             alpha_int: [0.0; N_JOINTS],
             dtheta_dphase: [0.0; N_JOINTS],
             heel_strike: [false; 2],
+            stiffness: [0.0; N_JOINTS],
+            damping: [0.0; N_JOINTS],
             last_tau_int: [0.0; N_JOINTS],
             rng: Rng::stream(seed, 0x5_7e),
             rejected: 0,
@@ -609,6 +683,7 @@ impl Student {
         };
         s.new_stride();
         s.amp_stride = s.amp_stride_target;
+        s.update_impedance();
         s.update_intended();
         s.theta = s.theta_int;
         s.omega = s.omega_int;
@@ -640,6 +715,45 @@ impl Student {
         }
     }
 
+    /// Muscle stiffness and damping per joint from the stance weight of its
+    /// leg, scaled by body mass.
+    fn update_impedance(&mut self) {
+        let p = &self.params;
+        let m = p.body_mass_kg;
+        for leg in [Leg::Right, Leg::Left] {
+            let w = self.stance_weight(leg);
+            for k in 0..3 {
+                let i = leg as usize * 3 + k;
+                self.stiffness[i] = m
+                    * (w * p.stance_stiffness_nm_per_rad_kg[k]
+                        + (1.0 - w) * p.swing_stiffness_nm_per_rad_kg[k]);
+                self.damping[i] = m
+                    * (w * p.stance_damping_nm_s_per_rad_kg[k]
+                        + (1.0 - w) * p.swing_damping_nm_s_per_rad_kg[k]);
+            }
+        }
+    }
+
+    /// How much `leg`'s muscles are in their stance setting, in [0, 1]: 1 in
+    /// stance, 0 in swing, smoothstep over [`StudentParams::contact_blend_cycles`]
+    /// centred on heel strike (phase 0) and toe-off (phase =
+    /// `stance_fraction`); always 0 without ground contact.
+    pub fn stance_weight(&self, leg: Leg) -> f64 {
+        let p = &self.params;
+        if !p.ground_contact {
+            return 0.0;
+        }
+        let h = 0.5 * p.contact_blend_cycles;
+        let sf = p.stance_fraction;
+        // Late swing maps to negative phase, so the heel-strike edge is one
+        // interval; the wrap point (mid-swing) has weight 0 on both sides.
+        let mut x = self.leg_phase(leg);
+        if x > 0.5 * (1.0 + sf) {
+            x -= 1.0;
+        }
+        smoothstep(-h, h, x) * (1.0 - smoothstep(sf - h, sf + h, x))
+    }
+
     fn phase_rate_own_hz(&self) -> f64 {
         self.f_own_hz * self.stride_factor
     }
@@ -669,12 +783,12 @@ impl Student {
         let mut num = 0.0;
         let mut den = 0.0;
         for j in 0..N_JOINTS {
-            let k = p.stiffness_nm_per_rad[j % 3].max(1.0);
+            let k = self.stiffness[j].max(1.0);
             num += tau[j] * self.dtheta_dphase[j];
             den += k * self.dtheta_dphase[j].powi(2);
         }
         // D₀: keeps δφ* bounded where the path is momentarily still.
-        let d0 = 10.0 * p.stiffness_nm_per_rad[0].max(1.0);
+        let d0 = 10.0 * (p.body_mass_kg * p.swing_stiffness_nm_per_rad_kg[0]).max(1.0);
         let shift = (num / (den + d0)).clamp(-0.1, 0.1);
         let rate = self.phase_rate_own_hz() + p.phase_pull_per_s * shift;
         let before = [self.leg_phase(Leg::Right), self.leg_phase(Leg::Left)];
@@ -691,6 +805,7 @@ impl Student {
             self.amp_stride[i] += ease * (self.amp_stride_target[i] - self.amp_stride[i]);
         }
         self.heel_strike = [after[0] < before[0], after[1] < before[1]];
+        self.update_impedance();
 
         // Adaptation towards what the guidance persistently asks for.
         if p.adaptation_fraction > 0.0 {
@@ -698,7 +813,7 @@ impl Student {
             for j in Joint::ALL {
                 let i = j.index();
                 let k = j.kind() as usize;
-                let kk = p.stiffness_nm_per_rad[k].max(1.0);
+                let kk = self.stiffness[i].max(1.0);
                 let dev = tau[i] / kk;
                 let shape = self.cycle.eval(k, self.leg_phase(j.leg()))[0];
                 let target_off = p.adaptation_fraction * dev;
@@ -719,8 +834,8 @@ impl Student {
             let k = i % 3;
             let ff = p.muscle_feedforward * (self.inertia[k] * self.alpha_int[i] + g_hold[i]);
             let muscle = ff
-                + p.stiffness_nm_per_rad[k] * (self.theta_int[i] - self.theta[i])
-                + p.damping_nm_s_per_rad[k] * (self.omega_int[i] - self.omega[i]);
+                + self.stiffness[i] * (self.theta_int[i] - self.theta[i])
+                + self.damping[i] * (self.omega_int[i] - self.omega[i]);
             let alpha = (muscle - g_hold[i] + tau[i]) / self.inertia[k];
             self.omega[i] += alpha * dt_s;
             self.theta[i] += self.omega[i] * dt_s;
@@ -791,6 +906,16 @@ impl Student {
         let heel = smoothstep(0.0, 0.05, s) * (1.0 - smoothstep(0.45, 0.75, s));
         let toe = smoothstep(0.10, 0.30, s) * (1.0 - smoothstep(0.90, 1.0, s));
         (heel, toe)
+    }
+
+    /// Muscle stiffness per joint at the current phase, Nm/rad.
+    pub fn muscle_stiffness_nm_per_rad(&self) -> JointArray {
+        self.stiffness
+    }
+
+    /// Muscle damping per joint at the current phase, Nm·s/rad.
+    pub fn muscle_damping_nm_s_per_rad(&self) -> JointArray {
+        self.damping
     }
 
     /// Intended joint angles, rad.

@@ -8,8 +8,10 @@ const DT: f64 = 0.001;
 
 fn passive_student() -> StudentParams {
     StudentParams {
-        stiffness_nm_per_rad: [0.0; 3],
-        damping_nm_s_per_rad: [0.0; 3],
+        stance_stiffness_nm_per_rad_kg: [0.0; 3],
+        swing_stiffness_nm_per_rad_kg: [0.0; 3],
+        stance_damping_nm_s_per_rad_kg: [0.0; 3],
+        swing_damping_nm_s_per_rad_kg: [0.0; 3],
         muscle_feedforward: 0.0,
         amplitude_sd: 0.0,
         offset_sd_rad: 0.0,

@@ -169,8 +169,15 @@ fn a_persistent_push_is_partly_taken_up_into_the_pattern() {
     }
     let shift = (mean_l - mean_free) / 30_000.0;
     let other = (mean_r - mean_free) / 30_000.0;
-    let asked = 8.0 / p.stiffness_nm_per_rad[0];
-    assert!(shift > 0.2 * asked && shift < asked, "{shift} of {asked}");
+    // The deviation asked for is 8 Nm over the hip's muscle stiffness, which
+    // moves between its stance and swing values within each stride.
+    let m = p.body_mass_kg;
+    let asked_stance = 8.0 / (m * p.stance_stiffness_nm_per_rad_kg[0]);
+    let asked_swing = 8.0 / (m * p.swing_stiffness_nm_per_rad_kg[0]);
+    assert!(
+        shift > 0.2 * asked_stance && shift < asked_swing,
+        "{shift} of {asked_stance}..{asked_swing}"
+    );
     assert!(other.abs() < 0.2 * shift, "right hip moved too: {other}");
 }
 
@@ -244,6 +251,27 @@ fn bad_params_and_inputs_are_refused() {
             },
             "speed_kmh",
         ),
+        (
+            StudentParams {
+                stance_stiffness_nm_per_rad_kg: [1.5, 3.0, 500.0],
+                ..Default::default()
+            },
+            "stance_stiffness_nm_per_rad_kg.ankle",
+        ),
+        (
+            StudentParams {
+                swing_damping_nm_s_per_rad_kg: [-0.1, 0.04, 0.01],
+                ..Default::default()
+            },
+            "swing_damping_nm_s_per_rad_kg.hip",
+        ),
+        (
+            StudentParams {
+                contact_blend_cycles: 0.3,
+                ..Default::default()
+            },
+            "contact_blend_cycles",
+        ),
     ] {
         let e = Student::new(p, 1).unwrap_err().to_string();
         assert!(
@@ -279,5 +307,105 @@ fn swing_gravity_is_the_gradient_of_the_potential() {
                 grad[k]
             );
         }
+    }
+}
+
+#[test]
+fn muscles_are_stiffer_in_stance_than_in_swing_and_scale_with_mass() {
+    let p = plain(1.1);
+    let mut s = Student::new(p, 9).unwrap();
+    let heavy_p = StudentParams {
+        body_mass_kg: 2.0 * p.body_mass_kg,
+        ..p
+    };
+    let mut heavy = Student::new(heavy_p, 9).unwrap();
+    let (mut stance_seen, mut swing_seen) = (false, false);
+    for _ in 0..3_000 {
+        s.step(DT, &[0.0; N_JOINTS]);
+        heavy.step(DT, &[0.0; N_JOINTS]);
+        for leg in [Leg::Right, Leg::Left] {
+            let w = s.stance_weight(leg);
+            let ph = s.phase(leg);
+            let b = leg as usize * 3;
+            let k = s.muscle_stiffness_nm_per_rad();
+            let d = s.muscle_damping_nm_s_per_rad();
+            // Well inside stance or swing the weight is at its end value.
+            let mid_stance = ph > 0.1 && ph < p.stance_fraction - 0.1;
+            let mid_swing = ph > p.stance_fraction + 0.1 && ph < 0.9;
+            if mid_stance {
+                stance_seen = true;
+                assert_eq!(w, 1.0);
+                for kind in 0..3 {
+                    let m = p.body_mass_kg;
+                    assert!(
+                        (k[b + kind] - m * p.stance_stiffness_nm_per_rad_kg[kind]).abs() < 1e-9
+                    );
+                    assert!(
+                        (d[b + kind] - m * p.stance_damping_nm_s_per_rad_kg[kind]).abs() < 1e-9
+                    );
+                }
+            }
+            if mid_swing {
+                swing_seen = true;
+                assert_eq!(w, 0.0);
+            }
+            // Stance stiffer than swing at every joint, whatever the phase.
+            for kind in 0..3 {
+                let lo = p.body_mass_kg * p.swing_stiffness_nm_per_rad_kg[kind];
+                let hi = p.body_mass_kg * p.stance_stiffness_nm_per_rad_kg[kind];
+                assert!(k[b + kind] >= lo - 1e-9 && k[b + kind] <= hi + 1e-9);
+                if mid_stance {
+                    assert!(k[b + kind] > 2.5 * lo, "{kind}: {k:?}");
+                }
+            }
+            // Same phase (same seed), twice the mass: twice the impedance.
+            let kh = heavy.muscle_stiffness_nm_per_rad();
+            let dh = heavy.muscle_damping_nm_s_per_rad();
+            for i in b..b + 3 {
+                assert!((kh[i] - 2.0 * k[i]).abs() < 1e-9 * kh[i].max(1.0));
+                assert!((dh[i] - 2.0 * d[i]).abs() < 1e-9 * dh[i].max(1.0));
+            }
+        }
+    }
+    assert!(stance_seen && swing_seen);
+}
+
+#[test]
+fn stance_weight_blends_smoothly_around_heel_strike_and_toe_off() {
+    let p = plain(1.1);
+    let mut s = Student::new(p, 10).unwrap();
+    let mut last = [s.stance_weight(Leg::Right), s.stance_weight(Leg::Left)];
+    let mut partial = 0usize;
+    for _ in 0..4_000 {
+        s.step(DT, &[0.0; N_JOINTS]);
+        for leg in [Leg::Right, Leg::Left] {
+            let w = s.stance_weight(leg);
+            assert!((0.0..=1.0).contains(&w));
+            // No jump: at 1 ms a 4 % blend of a ~1.6 s stride moves the
+            // weight by at most 1.5·dt/(0.04·stride) ≈ 0.025.
+            assert!((w - last[leg as usize]).abs() < 0.03, "{leg:?}: {w}");
+            last[leg as usize] = w;
+            if w > 0.0 && w < 1.0 {
+                partial += 1;
+                let ph = s.phase(leg);
+                let h = 0.5 * p.contact_blend_cycles + 1e-9;
+                let near_strike = ph < h || ph > 1.0 - h;
+                let near_off = (ph - p.stance_fraction).abs() < h;
+                assert!(near_strike || near_off, "blend at phase {ph}");
+            }
+        }
+    }
+    assert!(partial > 0);
+    // Lifted off the ground, the muscles stay at their swing setting.
+    let lifted = StudentParams {
+        ground_contact: false,
+        ..p
+    };
+    let mut s = Student::new(lifted, 10).unwrap();
+    for _ in 0..2_000 {
+        s.step(DT, &[0.0; N_JOINTS]);
+        assert_eq!(s.stance_weight(Leg::Right), 0.0);
+        let k = s.muscle_stiffness_nm_per_rad();
+        assert!((k[2] - p.body_mass_kg * p.swing_stiffness_nm_per_rad_kg[2]).abs() < 1e-9);
     }
 }
