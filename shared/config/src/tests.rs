@@ -185,22 +185,22 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "within",
     ),
     (
-        "hip_deg = [-30.0, 105.0]",
-        "hip_deg = [-30.0, 120.0]",
+        "Control\"), [min, max] in degrees.\nhip_deg = [-30.0, 105.0]",
+        "Control\"), [min, max] in degrees.\nhip_deg = [-30.0, 120.0]",
         "rom.hip_deg",
         "120",
         "exceeds the device range",
     ),
     (
-        "knee_deg = [-5.0, 105.0]",
-        "knee_deg = [105.0, -5.0]",
+        "in degrees.\nhip_deg = [-30.0, 105.0]\nknee_deg = [-5.0, 105.0]",
+        "in degrees.\nhip_deg = [-30.0, 105.0]\nknee_deg = [105.0, -5.0]",
         "rom.knee_deg",
         "[105, -5]",
         "min < max",
     ),
     (
-        "ankle_deg = [-25.0, 25.0]",
-        "ankle_deg = [-25.0, 35.0]",
+        "ankle_deg = [-30.0, 30.0]\n\n[safety]",
+        "ankle_deg = [-30.0, 35.0]\n\n[safety]",
         "patient.rom.ankle_deg",
         "35",
         "narrow it",
@@ -536,13 +536,19 @@ fn missing_file_names_the_path_and_the_fix() {
 
 #[test]
 fn effective_rom_is_the_intersection_in_rad() {
-    let c = Config::embedded();
+    let text = EMBEDDED_DEFAULT.replacen(
+        "hip_deg = [-30.0, 105.0]\nknee_deg = [-5.0, 105.0]\nankle_deg = [-30.0, 30.0]\n\n[safety]",
+        "hip_deg = [-25.0, 95.0]\nknee_deg = [0.0, 100.0]\nankle_deg = [-30.0, 30.0]\n\n[safety]",
+        1,
+    );
+    let c = Config::parse(&text, "test.toml").unwrap();
     let (lo, hi) = c.effective_rom_rad();
     // device hip [-30, 105] ∩ patient [-25, 95]
     assert!((lo[0] - (-25f64).to_radians()).abs() < 1e-12);
     assert!((hi[3] - 95f64.to_radians()).abs() < 1e-12);
-    // device knee [-5, 105] ∩ patient [-5, 100]
+    // device knee [-5, 105] ∩ patient [0, 100]
     assert!((hi[1] - 100f64.to_radians()).abs() < 1e-12);
+    assert!(lo[4].abs() < 1e-12);
 }
 
 #[test]
