@@ -39,7 +39,7 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         .subscriber::<InteractionTorque>(&topic::INTERACTION_TORQUE)
         .unwrap();
     let mut pd = Pd::new(PdGains::new(100.0, 2.0).unwrap());
-    let per_publish = (0..20)
+    let warm_publish = (0..20)
         .map(|_| {
             count_allocations(|| {
                 ports
@@ -51,6 +51,10 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         })
         .last()
         .unwrap();
+    assert_eq!(
+        warm_publish, 0,
+        "a warm publish reaches the system allocator"
+    );
     while out.next().is_some() {}
     for k in 1..200u64 {
         ref_pub.publish(reference(k, 0.1, 1.0)).unwrap();

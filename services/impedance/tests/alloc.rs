@@ -60,10 +60,14 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
     let mut set = command(CommandKind::SetProfile);
     set.name = encode_name("Z_stiff").unwrap();
     z.on_command(&set);
-    let per_publish = (0..20)
+    let warm_publish = (0..20)
         .map(|_| count_allocations(|| ports.torque.publish(z.cycle(&reference(0))).unwrap()).1)
         .last()
         .unwrap();
+    assert_eq!(
+        warm_publish, 0,
+        "a warm publish reaches the system allocator"
+    );
     while out.next().is_some() {}
     let mut last = None;
     for k in 1..200u64 {

@@ -28,10 +28,14 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
     t.on_command(&command_set_imu());
     // iceoryx2 0.10 allocates inside `loan_uninit` (one per sample sent):
     // measured here, so the assertion below is on what this crate adds.
-    let per_publish = (0..20)
+    let warm_publish = (0..20)
         .map(|_| count_allocations(|| ports.reference.publish(blank_reference()).unwrap()).1)
         .last()
         .unwrap();
+    assert_eq!(
+        warm_publish, 0,
+        "a warm publish reaches the system allocator"
+    );
     while out.next().is_some() {}
     let mut published = 0;
     for k in 0..300u64 {

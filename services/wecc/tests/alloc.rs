@@ -46,7 +46,7 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
         .unwrap();
     let mut w = service();
-    let per_publish = (0..20u64)
+    let warm_publish = (0..20u64)
         .map(|k| {
             w.on_state(state(k), 0);
             let c = w.on_time(u64::MAX / 2).unwrap();
@@ -54,6 +54,10 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         })
         .last()
         .unwrap();
+    assert_eq!(
+        warm_publish, 0,
+        "a warm publish reaches the system allocator"
+    );
     while out.next().is_some() {}
     for k in 20..200u64 {
         s_pub.publish(state(k)).unwrap();
