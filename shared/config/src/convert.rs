@@ -130,6 +130,60 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The simulated student at `speed_kmh`, from [patient] and [sim.student].
+    pub fn student_params(&self, speed_kmh: f64) -> tandem_sim::student::StudentParams {
+        let st = &self.sim.student;
+        let per = |p: &crate::PerKind| [p.hip, p.knee, p.ankle];
+        tandem_sim::student::StudentParams {
+            body_mass_kg: self.patient.body_mass_kg,
+            height_m: self.patient.height_m,
+            speed_kmh,
+            stance_stiffness_nm_per_rad_kg: per(&st.stance_stiffness_nm_per_rad_kg),
+            swing_stiffness_nm_per_rad_kg: per(&st.swing_stiffness_nm_per_rad_kg),
+            phase_pull_per_s: st.phase_pull_per_s,
+            adaptation_time_s: st.adaptation_time_s,
+            adaptation_fraction: st.adaptation_fraction,
+            cadence_sd: st.cadence_sd,
+            ..tandem_sim::student::StudentParams::default()
+        }
+    }
+
+    /// The simulated teacher at `speed_kmh` walking `mode`, from [sim.teacher] and [imu].
+    pub fn teacher_params(
+        &self,
+        speed_kmh: f64,
+        mode: tandem_sim::teacher::GaitMode,
+        seed: u64,
+    ) -> tandem_sim::teacher::TeacherParams {
+        let te = &self.sim.teacher;
+        tandem_sim::teacher::TeacherParams {
+            body_mass_kg: te.body_mass_kg,
+            height_m: te.height_m,
+            speed_kmh,
+            mode,
+            cadence_scale: te.cadence_scale,
+            imu_rate_hz: self.imu.rate_hz,
+            standing_s: te.standing_s,
+            orientation_noise_rad: te.orientation_noise_deg.to_radians(),
+            dropout_probability: te.dropout_probability,
+            obstacle_clearance_m: te.obstacle_clearance_m,
+            seed,
+            ..tandem_sim::teacher::TeacherParams::default()
+        }
+    }
+
+    /// The emulated Exo-H3 main controller, from [sim.device] and [can].
+    pub fn mc_params(&self) -> tandem_sim::mc::McParams {
+        tandem_sim::mc::McParams {
+            command_timeout_s: self.sim.device.command_timeout_s,
+            telemetry_rate_hz: f64::from(self.can.telemetry_rate_hz),
+            pressure_full_scale: self.can.pressure_full_scale,
+            ..tandem_sim::mc::McParams::default()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,6 +202,20 @@ mod tests {
             c.wecc.pd.kp_pct_per_nm.ankle
         );
         assert_eq!(w.max_duty_pct, c.safety.max_duty_pct);
+    }
+
+    #[test]
+    fn the_simulation_parameters_are_ones_the_simulator_accepts() {
+        let c = Config::embedded();
+        c.student_params(1.1).validate().unwrap();
+        c.teacher_params(0.7, tandem_sim::teacher::GaitMode::Obstacles, 3)
+            .validate()
+            .unwrap();
+        assert_eq!(c.student_params(0.5).body_mass_kg, c.patient.body_mass_kg);
+        assert_eq!(
+            c.mc_params().command_timeout_s,
+            c.sim.device.command_timeout_s
+        );
     }
 
     #[test]

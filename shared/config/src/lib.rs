@@ -228,6 +228,45 @@ pub struct Imu {
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct SimStudent {
+    pub stance_stiffness_nm_per_rad_kg: PerKind,
+    pub swing_stiffness_nm_per_rad_kg: PerKind,
+    pub phase_pull_per_s: f64,
+    pub adaptation_time_s: f64,
+    pub adaptation_fraction: f64,
+    pub cadence_sd: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimTeacher {
+    pub body_mass_kg: f64,
+    pub height_m: f64,
+    pub cadence_scale: f64,
+    pub standing_s: f64,
+    pub orientation_noise_deg: f64,
+    pub dropout_probability: f64,
+    pub obstacle_clearance_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimDevice {
+    pub command_timeout_s: f64,
+}
+
+/// The simulated hardware.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sim {
+    pub treadmill_speed_kmh: f64,
+    pub student: SimStudent,
+    pub teacher: SimTeacher,
+    pub device: SimDevice,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Supervisor {
     /// "never" or "on-failure".
     pub restart: String,
@@ -265,6 +304,7 @@ pub struct Config {
     pub wecc: WeccSection,
     pub can: Can,
     pub imu: Imu,
+    pub sim: Sim,
     pub supervisor: Supervisor,
     pub realtime: Realtime,
 }

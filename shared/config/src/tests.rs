@@ -213,8 +213,8 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "within [40, 100] kg",
     ),
     (
-        "height_m = 1.75",
-        "height_m = 0.5",
+        "body_mass_kg = 75.0\nheight_m = 1.75",
+        "body_mass_kg = 75.0\nheight_m = 0.5",
         "patient.height_m",
         "0.5",
         "within [1.1, 2.1] m",

@@ -19,10 +19,9 @@ use tandem_control::imu::{CalibrationBuilder, ImuToJoints};
 use tandem_control::selector::VirtualTeacher;
 use tandem_control::stages::{ImpedanceStage, TrajectoryStage, WeccStage};
 use tandem_h3::{CanBus, CanFrame, MemoryBus, memory_bus_pair};
-use tandem_sim::mc::{DriveMode, MainController, McParams, PlantReadout, TELEMETRY_FRAMES};
+use tandem_sim::mc::{DriveMode, MainController, PlantReadout, TELEMETRY_FRAMES};
 use tandem_sim::plant::{JointDriveInput, Plant, PlantParams};
-use tandem_sim::student::StudentParams;
-use tandem_sim::teacher::{GaitMode, Teacher, TeacherParams};
+use tandem_sim::teacher::{GaitMode, Teacher};
 
 pub mod csv;
 pub mod virtual_teacher;
@@ -206,28 +205,19 @@ impl World {
                 s.duration_s
             ));
         }
-        let student = StudentParams {
-            body_mass_kg: config.patient.body_mass_kg,
-            height_m: config.patient.height_m,
-            speed_kmh: s.speed_kmh,
-            ..StudentParams::default()
-        };
-        let plant =
-            Plant::new(PlantParams::default(), student, s.seed).map_err(|e| e.to_string())?;
-        let teacher = Teacher::new(TeacherParams {
-            speed_kmh: s.speed_kmh,
-            mode: s.experiment.gait_mode(),
-            seed: s.seed ^ 0x7eac_4e12,
-            imu_rate_hz: config.imu.rate_hz,
-            ..TeacherParams::default()
-        })
+        let plant = Plant::new(
+            PlantParams::default(),
+            config.student_params(s.speed_kmh),
+            s.seed,
+        )
         .map_err(|e| e.to_string())?;
-        let mc = MainController::new(McParams {
-            pressure_full_scale: config.can.pressure_full_scale,
-            telemetry_rate_hz: f64::from(config.can.telemetry_rate_hz),
-            ..McParams::default()
-        })
+        let teacher = Teacher::new(config.teacher_params(
+            s.speed_kmh,
+            s.experiment.gait_mode(),
+            s.seed ^ 0x7eac_4e12,
+        ))
         .map_err(|e| e.to_string())?;
+        let mc = MainController::new(config.mc_params()).map_err(|e| e.to_string())?;
         let (sim_bus, pc_bus) = memory_bus_pair(64);
 
         let mut trajectory = config.trajectory_stage()?;
