@@ -55,8 +55,14 @@ fn err(what: &str, e: impl Debug) -> IpcError {
 
 /// The iceoryx2 config of this installation (prefix and root from the environment).
 pub fn config() -> Result<Config, IpcError> {
-    let mut c = Config::default();
     let prefix = std::env::var(PREFIX_ENV).unwrap_or_else(|_| "tandem_".to_string());
+    config_with_prefix(&prefix)
+}
+
+/// The iceoryx2 config of the installation with `prefix` (root from the
+/// environment): how a test observes the processes it started.
+pub fn config_with_prefix(prefix: &str) -> Result<Config, IpcError> {
+    let mut c = Config::default();
     c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| {
         IpcError(format!(
             "{PREFIX_ENV}={prefix:?} is not a valid file name prefix; use letters, digits and _"
