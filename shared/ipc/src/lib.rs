@@ -62,13 +62,19 @@ pub fn config() -> Result<Config, IpcError> {
 /// The iceoryx2 config of the installation with `prefix` (root from the
 /// environment): how a test observes the processes it started.
 pub fn config_with_prefix(prefix: &str) -> Result<Config, IpcError> {
+    config_for(prefix, std::env::var(ROOT_ENV).ok().as_deref())
+}
+
+/// The iceoryx2 config for `prefix` under `root` (iceoryx2's default root
+/// when `None`).
+pub fn config_for(prefix: &str, root: Option<&str>) -> Result<Config, IpcError> {
     let mut c = Config::default();
     c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| {
         IpcError(format!(
             "{PREFIX_ENV}={prefix:?} is not a valid file name prefix; use letters, digits and _"
         ))
     })?;
-    if let Ok(root) = std::env::var(ROOT_ENV) {
+    if let Some(root) = root {
         let path = Path::new(root.as_bytes())
             .map_err(|_| IpcError(format!("{ROOT_ENV}={root:?} is not a valid absolute path")))?;
         c.global.set_root_path(&path);

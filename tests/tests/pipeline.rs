@@ -1,0 +1,275 @@
+//! The realtime pipeline end to end: `tandem run --sim` starts the
+//! simulator and every service; the tests judge from outside, through their
+//! own iceoryx2 subscribers under the run's private prefix, the
+//! supervisor's output, and signals sent to the real processes. No timing
+//! figure is asserted: these machines are not realtime.
+use std::time::{Duration, Instant};
+
+use tandem_contract::codes::{ReferenceSource, ServiceId, ServiceState, fault};
+use tandem_contract::sample::{DriveCommand, JointState, Reference};
+use tandem_contract::topic;
+use tandem_e2e::{Observer, Prefix, Running, bin_path, service_pid};
+
+const UP: Duration = Duration::from_secs(20);
+
+fn is_state(s: &tandem_contract::sample::Status, state: ServiceState) -> bool {
+    s.state == state.code()
+}
+
+/// Starts `tandem run --sim` and waits until can-io renders commands.
+fn start(tag: &str, extra: &[&str]) -> (Prefix, Running, Observer) {
+    let prefix = Prefix::new(tag);
+    let mut args = vec!["run", "--sim"];
+    args.extend_from_slice(extra);
+    let run = Running::tandem(&prefix, &args);
+    let mut obs = Observer::new(&prefix);
+    let active = obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active));
+    assert!(
+        active.is_some(),
+        "can-io never became active:\n{}",
+        run.output()
+    );
+    (prefix, run, obs)
+}
+
+fn tandem_cli(prefix: &Prefix, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(bin_path("tandem"))
+        .args(args)
+        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
+        .output()
+        .unwrap()
+}
+
+fn stop(mut run: Running) -> String {
+    run.signal(libc::SIGINT);
+    let status = run.wait_for(Duration::from_secs(20));
+    let out = run.output();
+    assert!(
+        matches!(status, Some(s) if s.success()),
+        "tandem run did not stop cleanly:\n{out}"
+    );
+    out
+}
+
+#[test]
+fn the_chain_runs_at_100_hz_and_every_cycle_is_commanded() {
+    let (_prefix, run, obs) = start("chain", &[]);
+    let states = obs
+        .ipc()
+        .subscriber::<JointState>(&topic::JOINT_STATE)
+        .unwrap();
+    let commands = obs
+        .ipc()
+        .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
+        .unwrap();
+    let mut state_cycles = std::collections::BTreeSet::new();
+    let mut command_cycles = std::collections::BTreeSet::new();
+    let until = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < until {
+        while let Some(s) = states.next() {
+            state_cycles.insert(s.header.cycle);
+        }
+        while let Some(c) = commands.next() {
+            command_cycles.insert(c.header.cycle);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // Cycles are consecutive: can-io publishes every 10th tick of its clock.
+    let first = *state_cycles.first().unwrap();
+    let last = *state_cycles.last().unwrap();
+    assert!(last - first >= 300, "only {} cycles in 4 s", last - first);
+    let matched = state_cycles
+        .iter()
+        .filter(|c| command_cycles.contains(c))
+        .count();
+    // The observer itself is not realtime and may miss a sample of either
+    // topic; the chain answered every cycle it saw but a few.
+    assert!(
+        matched * 100 >= state_cycles.len() * 99,
+        "{matched} of {} cycles had their command",
+        state_cycles.len()
+    );
+    let out = stop(run);
+    // Safe order: can-io stops first.
+    let can_io = out.find("can-io stopped").expect(&out);
+    for s in ["wecc stopped", "trajectory stopped", "sim stopped"] {
+        assert!(
+            out.find(s).expect(&out) > can_io,
+            "{s} before can-io:\n{out}"
+        );
+    }
+}
+
+#[test]
+fn a_second_run_refuses_to_start() {
+    let (prefix, run, _obs) = start("second", &[]);
+    let o = tandem_cli(&prefix, &["run", "--sim", "--duration", "1"]);
+    assert!(!o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(text.contains("already running"), "{text}");
+    stop(run);
+}
+
+#[test]
+fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
+    for name in ["tandem-trajectory", "tandem-wecc"] {
+        let (prefix, run, mut obs) = start(&format!("kill_{}", &name[7..]), &[]);
+        let pid = service_pid(name, &prefix).expect(name);
+        // SAFETY: killing a process this test started.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+        let safe = obs.wait_status(ServiceId::CanIo, UP, |s| {
+            is_state(s, ServiceState::Safe) && s.last_safe_reason == fault::SERVICE_DIED
+        });
+        assert!(safe.is_some(), "{name}: can-io not safe:\n{}", run.output());
+        let until = Instant::now() + UP;
+        while service_pid(name, &prefix).is_none_or(|p| p == pid) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let out = run.output();
+        assert!(out.contains(&name[7..]), "{name} not reported:\n{out}");
+        assert!(
+            service_pid(name, &prefix).is_some_and(|p| p != pid),
+            "{name} not restarted:\n{out}"
+        );
+        // Latched: motors stay held until the operator resumes.
+        let r = tandem_cli(&prefix, &["resume"]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        assert!(
+            obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active))
+                .is_some()
+        );
+        stop(run);
+    }
+}
+
+#[test]
+fn estop_reaches_can_io_and_resume_restores_the_chain() {
+    let (prefix, run, mut obs) = start("estop", &[]);
+    let o = tandem_cli(&prefix, &["estop"]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        text.contains("ms") || text.contains("µs"),
+        "the e-stop latency is reported: {text}"
+    );
+    let s = obs.status(ServiceId::CanIo).unwrap();
+    assert_eq!(s.state, ServiceState::Safe.code());
+    assert_eq!(s.last_safe_reason, fault::ESTOP);
+    assert!(tandem_cli(&prefix, &["resume"]).status.success());
+    assert!(
+        obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active))
+            .is_some()
+    );
+    stop(run);
+}
+
+#[test]
+fn a_stalled_controller_degrades_wecc_and_it_recovers() {
+    let (prefix, run, mut obs) = start("stall", &[]);
+    let pid = service_pid("tandem-impedance", &prefix).unwrap();
+    // SAFETY: our own child's child.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    let degraded = obs.wait_status(ServiceId::Wecc, UP, |s| is_state(s, ServiceState::Degraded));
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    assert!(
+        degraded.is_some(),
+        "wecc did not degrade:\n{}",
+        run.output()
+    );
+    // Commands kept flowing (transparent), so can-io never went safe.
+    assert_eq!(
+        obs.status(ServiceId::CanIo).unwrap().state,
+        ServiceState::Active.code()
+    );
+    assert!(
+        obs.wait_status(ServiceId::Wecc, UP, |s| is_state(s, ServiceState::Active))
+            .is_some()
+    );
+    stop(run);
+}
+
+#[test]
+fn a_stale_teacher_fades_to_transparent_and_back() {
+    let (prefix, run, obs) = start("stale", &[]);
+    let o = tandem_cli(&prefix, &["set", "mode", "imu"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let refs = obs
+        .ipc()
+        .subscriber::<Reference>(&topic::REFERENCE)
+        .unwrap();
+    let wait_ref = |pred: &dyn Fn(&Reference) -> bool| {
+        let until = Instant::now() + UP;
+        while Instant::now() < until {
+            if let Some(r) = refs.latest()
+                && pred(&r)
+            {
+                return Some(r);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    };
+    let live = wait_ref(&|r| {
+        r.source == ReferenceSource::Imu.code() && r.gain == 1.0 && r.teacher_stale == 0
+    });
+    assert!(
+        live.is_some(),
+        "the live teacher was never rendered:\n{}",
+        run.output()
+    );
+    let pid = service_pid("tandem-imu-ingest", &prefix).unwrap();
+    // SAFETY: our own child's child.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    let faded = wait_ref(&|r| r.teacher_stale == 1 && r.gain == 0.0);
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let faded = faded.expect("no fade to transparent");
+    assert_eq!(faded.active, ReferenceSource::Transparent.code());
+    assert!(
+        wait_ref(&|r| r.teacher_stale == 0 && r.gain == 1.0).is_some(),
+        "no recovery"
+    );
+    stop(run);
+}
+
+#[test]
+fn without_realtime_privileges_it_still_runs_and_says_so() {
+    let prefix = Prefix::new("nort");
+    // An unprivileged user: no SCHED_FIFO, no mlockall beyond the limit; its
+    // iceoryx2 root must be writable by that user.
+    let root = tandem_e2e::TempDir::new("nort-root");
+    std::fs::set_permissions(&root.0, std::os::unix::fs::PermissionsExt::from_mode(0o777)).unwrap();
+    let root_str = format!("{}/", root.0.display());
+    let child = std::process::Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "--inh-caps=-all",
+        ])
+        .arg(bin_path("tandem"))
+        .args(["run", "--sim", "--duration", "4"])
+        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
+        .env(tandem_ipc::ROOT_ENV, &root_str)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut obs = Observer::with_root(&prefix, Some(&root_str));
+    let active = obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active));
+    drop(obs);
+    let out = child.wait_with_output().unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(
+        active.is_some(),
+        "the chain did not run unprivileged:\n{text}"
+    );
+    assert!(text.contains("SCHED_FIFO priority"), "no warning:\n{text}");
+    assert!(text.contains("running SCHED_OTHER"), "{text}");
+}
