@@ -21,6 +21,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use tandem_contract::topic::{Topic, TopicError};
 
+pub mod bus;
+
 /// The iceoryx2 service type of tandem's topics.
 pub type Svc = ipc::Service;
 

@@ -45,32 +45,74 @@ pub const STATUS_PERIOD_NS: u64 = 100_000_000;
 /// Parses the process's arguments: `[--config FILE]`. Anything else is an
 /// error that names the usage.
 pub fn config_from_args(name: &str) -> Result<Config, String> {
-    let mut args = std::env::args().skip(1);
+    config_and_extra_args(name, &[]).map(|(c, _)| c)
+}
+
+/// Values of the service-specific `--key VALUE` options a service accepts
+/// besides `--config` (see [`Shell::start_with_args`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ExtraArgs(Vec<(String, String)>);
+
+impl ExtraArgs {
+    /// The value given for `key` (e.g. `"--speed"`), the last one when repeated.
+    pub fn get(&self, key: &str) -> Option<&str> {
+        self.0
+            .iter()
+            .rev()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// Parses `args` (without the program name): `[--config FILE]` plus the
+/// options in `extra`, each taking one value. Returns the config file, if
+/// given, and the extra values; anything else is an error naming the usage.
+pub fn parse_args(
+    name: &str,
+    args: impl IntoIterator<Item = String>,
+    extra: &[&str],
+) -> Result<(Option<String>, ExtraArgs), String> {
+    let mut usage = format!("usage: {name} [--config FILE]");
+    for e in extra {
+        usage.push_str(&format!(" [{e} VALUE]"));
+    }
+    let mut args = args.into_iter();
     let mut config = None;
+    let mut values = ExtraArgs::default();
     while let Some(a) = args.next() {
         match a.as_str() {
             "--config" => {
-                let p = args.next().ok_or_else(|| {
-                    format!("{name}: --config needs a file; usage: {name} [--config FILE]")
-                })?;
+                let p = args
+                    .next()
+                    .ok_or_else(|| format!("{name}: --config needs a file; {usage}"))?;
                 config = Some(p);
             }
             "--help" | "-h" => {
                 return Err(format!(
-                    "usage: {name} [--config FILE]  (a tandem service; `tandem run` starts it)"
+                    "{usage}  (a tandem service; `tandem run` starts it)"
                 ));
             }
+            key if extra.contains(&key) => {
+                let v = args
+                    .next()
+                    .ok_or_else(|| format!("{name}: {key} needs a value; {usage}"))?;
+                values.0.push((key.to_string(), v));
+            }
             other => {
-                return Err(format!(
-                    "{name}: unknown argument `{other}`; usage: {name} [--config FILE]"
-                ));
+                return Err(format!("{name}: unknown argument `{other}`; {usage}"));
             }
         }
     }
-    match config {
-        Some(p) => Config::load(std::path::Path::new(&p)).map_err(|e| e.to_string()),
-        None => Ok(Config::embedded()),
-    }
+    Ok((config, values))
+}
+
+fn config_and_extra_args(name: &str, extra: &[&str]) -> Result<(Config, ExtraArgs), String> {
+    let (config, values) = parse_args(name, std::env::args().skip(1), extra)?;
+    let config = match config {
+        Some(p) => Config::load(std::path::Path::new(&p)).map_err(|e| e.to_string())?,
+        None => Config::embedded(),
+    };
+    Ok((config, values))
 }
 
 /// The realtime plan of service `name` from the config (SCHED_OTHER and
@@ -105,8 +147,19 @@ impl Shell {
     /// The realtime plan is applied to the calling thread: call it from the
     /// thread that runs the loop.
     pub fn start(name: &'static str, id: ServiceId) -> Result<Shell, String> {
+        Shell::start_with_args(name, id, &[]).map(|(shell, _)| shell)
+    }
+
+    /// [`Shell::start`] for a service that accepts options of its own
+    /// besides `--config`: each of `extra` (e.g. `"--speed"`) takes one
+    /// value; their values come back with the shell.
+    pub fn start_with_args(
+        name: &'static str,
+        id: ServiceId,
+        extra: &[&str],
+    ) -> Result<(Shell, ExtraArgs), String> {
         install_signal_handlers();
-        let config = config_from_args(name)?;
+        let (config, extra_values) = config_and_extra_args(name, extra)?;
         let rt = tandem_rt::setup::apply(&rt_plan(&config, name));
         eprintln!("{}", rt.summary(name));
         let ipc = Ipc::new(name).map_err(|e| format!("{name}: {e}"))?;
@@ -135,7 +188,7 @@ impl Shell {
             last_command_seq: last_seq,
             latency_us: [0.0; 4],
         };
-        Ok(Shell {
+        let shell = Shell {
             name,
             config,
             ipc,
@@ -146,7 +199,8 @@ impl Shell {
             next_status_ns: 0,
             shutdown: false,
             stage_latency: LatencyHistogram::new(),
-        })
+        };
+        Ok((shell, extra_values))
     }
 
     /// A stop was requested (signal or `Shutdown` command).
@@ -211,5 +265,36 @@ impl Shell {
             "{}: stopped after {} cycles; stage latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
             self.name, self.status.cycles, p.p50_us, p.p99_us, p.p999_us, p.max_us
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn extra_options_take_a_value_and_unknown_ones_are_refused_with_the_usage() {
+        let (config, extra) = parse_args(
+            "sim",
+            args(&["--speed", "2.5", "--config", "x.toml", "--seed", "7"]),
+            &["--speed", "--seed"],
+        )
+        .unwrap();
+        assert_eq!(config.as_deref(), Some("x.toml"));
+        assert_eq!(extra.get("--speed"), Some("2.5"));
+        assert_eq!(extra.get("--seed"), Some("7"));
+        assert_eq!(extra.get("--teacher"), None);
+
+        let e = parse_args("sim", args(&["--teacher", "normal"]), &["--speed"]).unwrap_err();
+        assert!(e.contains("unknown argument `--teacher`"), "{e}");
+        assert!(e.contains("[--speed VALUE]"), "{e}");
+        let e = parse_args("sim", args(&["--speed"]), &["--speed"]).unwrap_err();
+        assert!(e.contains("--speed needs a value"), "{e}");
+        // A service without extra options still refuses them.
+        assert!(parse_args("wecc", args(&["--speed", "1"]), &[]).is_err());
     }
 }

@@ -1,0 +1,207 @@
+//! can-io's loop body: the 1 kHz clock master around the pure
+//! [`tandem_canio::CanIo`] step.
+//!
+//! Per tick (architecture, "Timing"): drain the bus into the telemetry
+//! assembler, take the chain's `DriveCommand`s (recording the chain latency
+//! `take − cycle_start`), tick the step at the scheduled time, write its
+//! frames and end the bus's tick, and, every 10th tick, stamp and publish
+//! the cycle's `JointState`. Nothing here allocates, locks or logs; what
+//! went wrong is counted and reported in `Status`.
+use tandem_canio::{CanIo, Phase};
+use tandem_contract::codes::{CommandKind, ServiceState, fault};
+use tandem_contract::sample::{DriveCommand, JointState, OperatorCommand, Stage, Status};
+use tandem_contract::topic;
+use tandem_h3::CanBus;
+use tandem_ipc::bus::ShmBus;
+use tandem_ipc::{Ipc, IpcError, Pub, Sub};
+use tandem_rt::clock::{Wake, monotonic_ns};
+use tandem_rt::latency::LatencyHistogram;
+
+/// The 1 kHz tick, ns.
+pub const TICK_NS: u64 = 1_000_000;
+
+/// A CAN backend as the loop uses it: the non-blocking [`CanBus`] plus the
+/// end of a tick (the simulated bus publishes the tick's frames as one
+/// batch; SocketCAN writes each frame at once and does nothing there).
+pub trait TickBus: CanBus {
+    /// Called once per tick after the tick's frames were sent; returns the
+    /// shared-memory samples it published (0 or 1).
+    fn end_tick(&mut self, now_ns: u64) -> u64;
+}
+
+impl TickBus for ShmBus {
+    fn end_tick(&mut self, now_ns: u64) -> u64 {
+        u64::from(self.flush(now_ns) > 0)
+    }
+}
+
+/// Which bus can-io drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// The simulator over shared memory (`tandem/sim/can_*`).
+    Simulated,
+}
+
+impl Backend {
+    /// Opens the backend's bus, before the loop starts.
+    pub fn open(self, ipc: &Ipc) -> Result<Box<dyn TickBus>, IpcError> {
+        match self {
+            Backend::Simulated => Ok(Box::new(ShmBus::host(ipc)?)),
+        }
+    }
+}
+
+/// can-io's shared-memory ports.
+pub struct Ports {
+    pub drive: Sub<DriveCommand>,
+    pub joint_state: Pub<JointState>,
+}
+
+impl Ports {
+    pub fn open(ipc: &Ipc) -> Result<Ports, IpcError> {
+        Ok(Ports {
+            drive: ipc.subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)?,
+            joint_state: ipc.publisher::<JointState>(&topic::JOINT_STATE)?,
+        })
+    }
+}
+
+/// Counters of the loop around the step (the step's own are in `CanIo::counters`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LoopCounters {
+    /// Ticks skipped because a wake-up came a whole tick late or more.
+    pub missed_ticks: u64,
+    /// Commands of an earlier run (cycle start before this loop's start) or
+    /// stamped in the future; dropped before the step sees them.
+    pub foreign_commands: u64,
+    /// `Resume` refused because a joint is still outside the ROM.
+    pub refused_resumes: u64,
+    /// Frames the bus refused (queue full, down, bus-off).
+    pub bus_tx_errors: u64,
+    /// `JointState` samples that could not be published.
+    pub publish_failures: u64,
+    /// Samples published (joint states and bus batches): each is one
+    /// iceoryx2 loan, which in iceoryx2 0.10 allocates a small reference
+    /// count; the allocation test accounts for them by this figure.
+    pub samples_published: u64,
+}
+
+/// The loop's state: the step, its bus and ports, the tick-lateness histogram.
+pub struct CanIoLoop {
+    pub canio: CanIo,
+    pub bus: Box<dyn TickBus>,
+    pub ports: Ports,
+    /// Actual wake − scheduled tick time, ns (the tick lateness of the audit).
+    pub tick_lateness: LatencyHistogram,
+    pub counters: LoopCounters,
+    start_ns: u64,
+}
+
+impl CanIoLoop {
+    /// A loop whose clock starts at `start_ns`. Commands already queued
+    /// (the topic's history, from an earlier run) are discarded: a command
+    /// is only ever taken from the chain this can-io started.
+    pub fn new(canio: CanIo, bus: Box<dyn TickBus>, ports: Ports, start_ns: u64) -> CanIoLoop {
+        while ports.drive.next().is_some() {}
+        ports.drive.clear_wakeups();
+        CanIoLoop {
+            canio,
+            bus,
+            ports,
+            tick_lateness: LatencyHistogram::new(),
+            counters: LoopCounters::default(),
+            start_ns,
+        }
+    }
+
+    /// An operator command (the shell delivers each once). Acts on the
+    /// next tick: e-stop and safe-stop latch the safe state, resume clears
+    /// the latch unless a joint is outside the ROM (then counted in
+    /// [`LoopCounters::refused_resumes`]; the fault stays in `Status.faults`).
+    pub fn on_operator(&mut self, c: &OperatorCommand) {
+        match CommandKind::from_u8(c.kind) {
+            Some(CommandKind::EStop) => self.canio.estop(),
+            Some(CommandKind::SafeStop) => self.canio.safe_stop(),
+            // The guard performs the resume; only a refusal needs counting.
+            Some(CommandKind::Resume) if self.canio.resume().is_err() => {
+                self.counters.refused_resumes += 1;
+            }
+            _ => {}
+        }
+    }
+
+    /// One tick; returns the cycle's `JointState` when this tick started a
+    /// cycle. `chain` records the chain latency (command take − cycle start).
+    pub fn tick(&mut self, wake: &Wake, chain: &mut LatencyHistogram) -> Option<JointState> {
+        while let Some(f) = self.bus.recv() {
+            self.canio.on_frame(&f, wake.woke_ns);
+        }
+        while let Some(cmd) = self.ports.drive.next() {
+            let now = monotonic_ns();
+            let start = cmd.header.cycle_start_ns;
+            if start < self.start_ns || start > now {
+                self.counters.foreign_commands += 1;
+                continue;
+            }
+            chain.record_ns(now - start);
+            self.canio.on_command(&cmd);
+        }
+        self.ports.drive.clear_wakeups();
+        self.tick_lateness.record_ns(wake.lateness_ns());
+        self.counters.missed_ticks += wake.missed;
+
+        let out = self.canio.tick(wake.scheduled_ns);
+        self.send(out.frames());
+        let mut state = out.state?;
+        state.header.stamp(Stage::CanIoState, monotonic_ns());
+        match self.ports.joint_state.publish(state) {
+            Ok(()) => self.counters.samples_published += 1,
+            Err(_) => self.counters.publish_failures += 1,
+        }
+        Some(state)
+    }
+
+    fn send(&mut self, frames: &[tandem_h3::CanFrame]) {
+        for f in frames {
+            if self.bus.send(f).is_err() {
+                self.counters.bus_tx_errors += 1;
+            }
+        }
+        self.counters.samples_published += self.bus.end_tick(monotonic_ns());
+    }
+
+    /// The last tick before exit: e-stop, so the device gets the safe
+    /// control type (5, stopped) and no more duty, then the bus is flushed.
+    pub fn stop_safely(&mut self, now_ns: u64) {
+        self.canio.estop();
+        let out = self.canio.tick(now_ns);
+        self.send(out.frames());
+    }
+
+    /// The service state of the step's phase.
+    pub fn state(&self) -> ServiceState {
+        match self.canio.phase() {
+            Phase::Starting => ServiceState::Starting,
+            Phase::Active => ServiceState::Active,
+            Phase::Safe => ServiceState::Safe,
+        }
+    }
+
+    /// Writes the counters into the status (the shell adds state and latency).
+    /// `rejected_inputs`: commands the step refused, non-finite duty values,
+    /// foreign commands, refused resumes, and malformed telemetry frames.
+    pub fn fill_status(&self, s: &mut Status) {
+        let c = &self.canio.counters;
+        let t = self.canio.telemetry_counters();
+        let bus = self.bus.health();
+        s.faults = self.canio.faults() | if bus.is_ok() { 0 } else { fault::BUS_ERROR };
+        s.last_safe_reason = self.canio.last_safe_reason();
+        s.cycles = c.cycles;
+        s.deadline_misses = self.counters.missed_ticks;
+        s.rejected_inputs = c.rejected_commands
+            + c.rejected_values
+            + self.counters.foreign_commands
+            + self.counters.refused_resumes
+            + t.malformed;
+    }
+}

@@ -1,0 +1,78 @@
+//! `tandem-can-io`: the exoskeleton's CAN bus ↔ the control chain, 1 kHz,
+//! the clock master of the pipeline (docs/services.md).
+//!
+//! Inputs: the bus (telemetry), `drive_command`, `operator_command`.
+//! Outputs: the bus (mode, control type, duty), `joint_state`, `status`.
+use std::process::ExitCode;
+
+use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS};
+use tandem_canio::CanIo;
+use tandem_contract::codes::ServiceId;
+use tandem_lockstep::canio_params;
+use tandem_rt::clock::{Schedule, monotonic_ns};
+use tandem_rt::latency::LatencyHistogram;
+use tandem_service::Shell;
+
+/// Directory for the percentile files written at exit, when set.
+const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let mut shell = Shell::start("can-io", ServiceId::CanIo)?;
+    let e = |e: tandem_ipc::IpcError| format!("can-io: {e}");
+    // SocketCAN joins this choice as a second backend.
+    let bus = Backend::Simulated.open(&shell.ipc).map_err(e)?;
+    let ports = Ports::open(&shell.ipc).map_err(e)?;
+    let canio = CanIo::new(canio_params(&shell.config));
+    let start = monotonic_ns();
+    let mut lp = CanIoLoop::new(canio, bus, ports, start);
+    let mut schedule = Schedule::new(start, TICK_NS);
+
+    while !shell.stopping() {
+        let wake = schedule.wait();
+        shell.poll_commands(|c| lp.on_operator(c));
+        lp.tick(&wake, &mut shell.stage_latency);
+        lp.fill_status(shell.status_mut());
+        shell.set_state(lp.state(), wake.woke_ns);
+        shell.maybe_publish_status(wake.woke_ns);
+    }
+
+    lp.stop_safely(monotonic_ns());
+    lp.fill_status(shell.status_mut());
+    shell.finish();
+    summary("chain latency", &shell.stage_latency);
+    summary("tick lateness", &lp.tick_lateness);
+    if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
+        let dir = std::path::Path::new(&dir);
+        for (file, h) in [
+            ("chain_latency.hgrm", &shell.stage_latency),
+            ("tick_lateness.hgrm", &lp.tick_lateness),
+        ] {
+            let path = dir.join(file);
+            if let Err(err) = std::fs::write(&path, h.hgrm()) {
+                eprintln!(
+                    "can-io: cannot write {} ({err}); check that {HGRM_DIR_ENV} names a writable directory",
+                    path.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn summary(what: &str, h: &LatencyHistogram) {
+    let p = h.percentiles();
+    eprintln!(
+        "can-io: {what}: n {} p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, p99.99 {:.1} µs, max {:.1} µs",
+        p.count, p.p50_us, p.p99_us, p.p999_us, p.p9999_us, p.max_us
+    );
+}

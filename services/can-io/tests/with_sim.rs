@@ -1,0 +1,393 @@
+//! can-io and the simulator as real processes on a private iceoryx2 prefix,
+//! judged from outside: the samples they publish, their status, their exit
+//! codes and stderr. A thread of the test plays wecc where a chain is needed
+//! (one `DriveCommand` per `JointState`, same header).
+//!
+//! Needs both binaries: `cargo build --workspace --bins` first.
+use std::io::Read;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use tandem_contract::codes::{CommandKind, ControlType, ServiceId, ServiceState, fault};
+use tandem_contract::sample::{
+    ALL_JOINTS, CanBatch, DriveCommand, ImpedanceWire, JointState, OperatorCommand, Stage, Status,
+};
+use tandem_contract::topic;
+use tandem_h3::{CanFrame, Telemetry, decode_telemetry, id};
+use tandem_ipc::{Ipc, Sub};
+
+/// The tests share the process environment (the prefix): one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// A private installation: its prefix, the test's own node, and the
+/// processes started in it (killed and cleaned up on drop).
+struct Installation {
+    prefix: String,
+    ipc: Option<Ipc>,
+    children: Vec<Child>,
+}
+
+impl Installation {
+    fn new(tag: &str) -> Installation {
+        let prefix = format!("tdm_{tag}_{}_", std::process::id());
+        tandem_ipc::remove_shm_files(&prefix);
+        // SAFETY: tests of this binary run one at a time (SERIAL), and no
+        // other thread reads the environment meanwhile.
+        unsafe { std::env::set_var(tandem_ipc::PREFIX_ENV, &prefix) };
+        let ipc = Ipc::new("e2e-test").unwrap();
+        Installation {
+            prefix,
+            ipc: Some(ipc),
+            children: Vec::new(),
+        }
+    }
+
+    fn ipc(&self) -> &Ipc {
+        self.ipc.as_ref().unwrap()
+    }
+
+    fn start(&mut self, bin: &std::path::Path, args: &[&str], env: &[(&str, &str)]) -> usize {
+        let mut cmd = Command::new(bin);
+        cmd.args(args)
+            .env(tandem_ipc::PREFIX_ENV, &self.prefix)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        self.children.push(cmd.spawn().expect("start the binary"));
+        self.children.len() - 1
+    }
+
+    /// SIGTERM, then the exit code and stderr.
+    fn terminate(&mut self, i: usize) -> (Option<i32>, String) {
+        let c = &mut self.children[i];
+        // SAFETY: plain kill(2) on our own child.
+        unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+        let status = c.wait().unwrap();
+        let mut err = String::new();
+        c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        (status.code(), err)
+    }
+}
+
+impl Drop for Installation {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.ipc = None;
+        tandem_ipc::remove_shm_files(&self.prefix);
+    }
+}
+
+fn can_io_bin() -> std::path::PathBuf {
+    env!("CARGO_BIN_EXE_tandem-can-io").into()
+}
+
+fn sim_bin() -> std::path::PathBuf {
+    tandem_e2e::bin_path("tandem-sim")
+}
+
+/// The first status of `service` for which `pred` holds, within `limit`
+/// (a deadline for failing, not a timing assertion).
+fn wait_status(
+    sub: &Sub<Status>,
+    service: ServiceId,
+    limit: Duration,
+    mut pred: impl FnMut(&Status) -> bool,
+) -> Option<Status> {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        while let Some(s) = sub.next() {
+            if s.service == service.code() && pred(&s) {
+                return Some(s);
+            }
+        }
+        sub.wait(Duration::from_millis(20));
+    }
+    None
+}
+
+fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
+    OperatorCommand {
+        header: Default::default(),
+        seq,
+        kind: kind.code(),
+        mode: 0,
+        joints: 0,
+        reserved: [0; 5],
+        impedance: [ImpedanceWire {
+            k_low_nm_per_rad: 0.0,
+            k_high_nm_per_rad: 0.0,
+            f_cut_hz: 0.0,
+        }; 6],
+        name: [0; 32],
+    }
+}
+
+/// A stand-in for wecc on its own thread and node: a zero-duty open-loop
+/// command for every `JointState`, with the state's header.
+struct FakeWecc {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<u64>>,
+}
+
+impl FakeWecc {
+    fn start() -> FakeWecc {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::spawn(move || {
+            let ipc = Ipc::new("fake-wecc").unwrap();
+            let states = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
+            let drive = ipc
+                .publisher::<DriveCommand>(&topic::DRIVE_COMMAND)
+                .unwrap();
+            let mut sent = 0;
+            while !flag.load(Ordering::Relaxed) {
+                states.wait(Duration::from_millis(20));
+                while let Some(s) = states.next() {
+                    let mut header = s.header;
+                    header.stamp(Stage::Wecc, tandem_rt::clock::monotonic_ns());
+                    let _ = drive.publish(DriveCommand {
+                        header,
+                        duty_pct: [0.0; 6],
+                        tau_interaction_nm: [0.0; 6],
+                        tau_gravity_nm: [0.0; 6],
+                        tau_total_nm: [0.0; 6],
+                        control_type: ControlType::OpenLoop.code(),
+                        stance: 0,
+                        limited: 0,
+                        reserved: [0; 5],
+                    });
+                    sent += 1;
+                }
+            }
+            sent
+        });
+        FakeWecc {
+            stop,
+            thread: Some(thread),
+        }
+    }
+
+    fn stop(&mut self) -> u64 {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.take().map(|t| t.join().unwrap()).unwrap_or(0)
+    }
+}
+
+impl Drop for FakeWecc {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+const LIMIT: Duration = Duration::from_secs(10);
+const ALL_OPEN_LOOP: u8 = ALL_JOINTS;
+
+/// Starts the sim and waits for its first status, then can-io.
+fn start_pair(
+    inst: &mut Installation,
+    status: &Sub<Status>,
+    canio_env: &[(&str, &str)],
+) -> (usize, usize) {
+    let sim = inst.start(&sim_bin(), &["--speed", "1.1"], &[]);
+    wait_status(status, ServiceId::Sim, LIMIT, |_| true).expect("the sim publishes status");
+    let canio = inst.start(&can_io_bin(), &[], canio_env);
+    (sim, canio)
+}
+
+#[test]
+fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut inst = Installation::new("pair_starting");
+    let hgrm = tandem_e2e::TempDir::new("canio-hgrm");
+    let hgrm_dir = hgrm.0.to_string_lossy().into_owned();
+    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
+    let states = inst
+        .ipc()
+        .subscriber::<JointState>(&topic::JOINT_STATE)
+        .unwrap();
+    let (sim, canio) = start_pair(&mut inst, &status, &[("TANDEM_HGRM_DIR", &hgrm_dir)]);
+
+    let mut got: Vec<JointState> = Vec::new();
+    let end = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < end {
+        states.wait(Duration::from_millis(20));
+        while let Some(s) = states.next() {
+            got.push(s);
+        }
+    }
+    assert!(
+        got.len() >= 10,
+        "joint_state streams: {} samples",
+        got.len()
+    );
+    for w in got.windows(2) {
+        let (a, b) = (&w[0].header, &w[1].header);
+        assert!(
+            b.cycle > a.cycle,
+            "cycles increase: {} then {}",
+            a.cycle,
+            b.cycle
+        );
+        // Cycles start on the 1 kHz schedule every 10th tick: 100 Hz in the stamps.
+        let dt = b.cycle_start_ns - a.cycle_start_ns;
+        assert_eq!(
+            dt % 10_000_000,
+            0,
+            "cycle starts 10 ms apart on the schedule: {dt} ns"
+        );
+        assert!(dt >= (b.cycle - a.cycle) * 10_000_000);
+        assert!(b.stamps_ns[Stage::CanIoState as usize] >= b.cycle_start_ns);
+    }
+    let last = got.last().unwrap();
+    assert_eq!(last.valid, ALL_JOINTS, "the sim's telemetry reaches can-io");
+    assert!(last.theta_rad.iter().all(|t| t.is_finite()));
+    assert!(last.battery_v > 0.0);
+    // No DriveCommand ever: can-io never leaves Starting (the command
+    // watchdog only runs once a chain has spoken), holding the motors with
+    // control type 5 re-sent every cycle.
+    assert_eq!(last.control_type, ControlType::Stopped.code());
+    assert_eq!(last.safe_state, 1);
+    let c = wait_status(&status, ServiceId::CanIo, LIMIT, |_| true).unwrap();
+    assert_eq!(c.state, ServiceState::Starting.code(), "{c:?}");
+    assert_eq!(c.faults, 0, "{c:?}");
+    // The device streams but drives no joint open loop.
+    let s = wait_status(&status, ServiceId::Sim, LIMIT, |_| true).unwrap();
+    assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
+    assert_eq!(s.mode, 0, "no joint is driven by duty: {s:?}");
+
+    let (code, err) = inst.terminate(canio);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("chain latency"), "{err}");
+    assert!(err.contains("tick lateness"), "{err}");
+    for f in ["chain_latency.hgrm", "tick_lateness.hgrm"] {
+        let text = std::fs::read_to_string(hgrm.0.join(f)).expect(f);
+        assert!(text.contains("Percentile"), "{f}: {text}");
+    }
+    let (code, err) = inst.terminate(sim);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("stopped after"), "{err}");
+}
+
+#[test]
+fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut inst = Installation::new("pair_active");
+    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
+    let commands = inst
+        .ipc()
+        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .unwrap();
+    let mut wecc = FakeWecc::start();
+    let (sim, canio) = start_pair(&mut inst, &status, &[]);
+
+    let active = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
+        s.state == ServiceState::Active.code()
+    })
+    .expect("can-io becomes active on the chain's commands");
+    assert_eq!(active.faults, 0);
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == ALL_OPEN_LOOP)
+        .expect("the plant is driven by duty on every joint");
+    let c = wait_status(&status, ServiceId::CanIo, LIMIT, |s| s.latency_us[3] > 0.0)
+        .expect("chain latency is measured from the commands' cycle start");
+    assert!(c.latency_us[0] <= c.latency_us[3]);
+
+    commands.publish(operator(CommandKind::EStop, 1)).unwrap();
+    let s = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
+        s.last_command_seq >= 1
+    })
+    .expect("can-io takes the e-stop");
+    assert_eq!(s.state, ServiceState::Safe.code(), "{s:?}");
+    assert_eq!(s.last_safe_reason, fault::ESTOP, "{s:?}");
+    assert_ne!(s.faults & fault::ESTOP, 0);
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == 0)
+        .expect("the device holds every joint after the e-stop");
+
+    commands.publish(operator(CommandKind::Resume, 2)).unwrap();
+    let s = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
+        s.last_command_seq >= 2
+    })
+    .expect("can-io takes the resume");
+    assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
+    assert_eq!(s.faults, 0, "{s:?}");
+
+    let (code, err) = inst.terminate(canio);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("chain latency: n "), "{err}");
+    // can-io's last word to the device was "stopped": the device holds,
+    // its open-loop watchdog never has to step in.
+    let held = wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == 0)
+        .expect("the device holds after can-io stopped");
+    assert_eq!(held.faults & fault::COMMAND_TIMEOUT, 0, "{held:?}");
+    let mut later = 0;
+    let _ = wait_status(&status, ServiceId::Sim, Duration::from_millis(500), |s| {
+        assert_eq!(s.faults & fault::COMMAND_TIMEOUT, 0, "{s:?}");
+        later += 1;
+        false
+    });
+    assert!(later > 0, "the sim kept reporting");
+    assert!(wecc.stop() > 0);
+    let (code, err) = inst.terminate(sim);
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut inst = Installation::new("pair_kill");
+    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
+    let telemetry = inst
+        .ipc()
+        .subscriber::<CanBatch>(&topic::SIM_CAN_TO_HOST)
+        .unwrap();
+    let mut wecc = FakeWecc::start();
+    let (sim, canio) = start_pair(&mut inst, &status, &[]);
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == ALL_OPEN_LOOP)
+        .expect("the plant is driven open loop");
+
+    // kill -9: no safe last tick, the duty frames just stop.
+    inst.children[canio].kill().unwrap();
+    inst.children[canio].wait().unwrap();
+    let s = wait_status(&status, ServiceId::Sim, LIMIT, |s| {
+        s.faults & fault::COMMAND_TIMEOUT != 0
+    })
+    .expect("the MC's command watchdog trips");
+    assert_eq!(s.state, ServiceState::Degraded.code(), "{s:?}");
+    assert_eq!(s.mode, 0, "every joint held: {s:?}");
+
+    // And the device says so on the wire: exo state 19, all joints blocked.
+    while telemetry.next().is_some() {}
+    let end = Instant::now() + LIMIT;
+    let mut exo_state = None;
+    while exo_state.is_none() && Instant::now() < end {
+        telemetry.wait(Duration::from_millis(20));
+        while let Some(b) = telemetry.next() {
+            for w in &b.frames[..b.n as usize] {
+                let f = CanFrame {
+                    id: w.id,
+                    dlc: w.dlc,
+                    data: w.data,
+                };
+                if f.id == id::STATUS
+                    && let Ok(Telemetry::Status(st)) = decode_telemetry(&f)
+                {
+                    exo_state = Some(st.exo_state);
+                }
+            }
+        }
+    }
+    assert_eq!(
+        exo_state,
+        Some(tandem_h3::codec::exo_state::ALL_JOINTS_BLOCKED)
+    );
+    wecc.stop();
+    let (code, err) = inst.terminate(sim);
+    assert_eq!(code, Some(0), "{err}");
+}

@@ -1,0 +1,280 @@
+//! The simulator as a realtime process: the device side of the lockstep
+//! world (`tandem_lockstep::World::step`) on a 1 kHz absolute-time schedule.
+//!
+//! Per tick: the emulated main controller (MC) takes the PC's frames from
+//! the simulated bus, the plant integrates under the MC's drive, the MC
+//! streams telemetry back, and the teacher's suit delivers an
+//! [`ImuSample`] on `tandem/imu_raw` when a 200 Hz slot is due.
+//!
+//! Time: the MC, plant and teacher run on simulation time = scheduled tick
+//! time − start, s (power-on at the start). A late wake-up catches the
+//! plant up in 1 ms steps (at most [`MAX_CATCHUP_STEPS`] per tick), so the
+//! simulated body keeps real time; what is skipped beyond that is counted.
+//!
+//! Status (the sim's meaning of the fields):
+//! - `state`: starting until a host asks for telemetry (communication
+//!   mode 3), active while it streams, degraded while the MC's open-loop
+//!   command watchdog holds the motors (the host stopped sending duty).
+//! - `faults`: `COMMAND_TIMEOUT` while that watchdog holds (the exo state
+//!   byte of frame 59 then reads 19, all joints blocked, as on the device).
+//! - `mode`: bit `i` set = joint `i` is driven open loop by duty now (the
+//!   plant sees the host's duty); 0 = every joint held or free.
+//! - `cycles`: ticks; `deadline_misses`: missed ticks; `rejected_inputs`:
+//!   malformed frames the MC refused plus calls it dropped for a bad time.
+//! - `latency_us`: tick lateness (wake − scheduled), the sim's only stage.
+use tandem_config::Config;
+use tandem_contract::codes::{ServiceState, fault};
+use tandem_contract::sample::{Header, ImuSample, Status};
+use tandem_contract::topic;
+use tandem_h3::{CanBus, CanFrame, CommMode};
+use tandem_ipc::bus::ShmBus;
+use tandem_ipc::{Ipc, IpcError, Pub};
+use tandem_rt::clock::{Wake, monotonic_ns};
+use tandem_service::ExtraArgs;
+use tandem_sim::mc::{DriveMode, MainController, McParams, PlantReadout, TELEMETRY_FRAMES};
+use tandem_sim::plant::{JointDriveInput, Plant, PlantParams};
+use tandem_sim::student::StudentParams;
+use tandem_sim::teacher::{GaitMode, Teacher, TeacherParams};
+
+/// The 1 kHz tick, ns.
+pub const TICK_NS: u64 = 1_000_000;
+const TICK_S: f64 = 1e-3;
+/// Plant steps one late tick may take to catch up with real time.
+pub const MAX_CATCHUP_STEPS: u64 = 10;
+
+/// The options `tandem-sim` takes besides `--config`.
+pub const EXTRA_ARGS: &[&str] = &["--speed", "--teacher", "--seed"];
+
+/// What the simulated session is: treadmill speed, the teacher's gait, the seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    /// Treadmill speed of student and teacher, km/h (default 1.1).
+    pub speed_kmh: f64,
+    /// The teacher's gait (default normal).
+    pub gait: GaitMode,
+    /// Seed of the student's and the teacher's random draws (default 1).
+    pub seed: u64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            speed_kmh: 1.1,
+            gait: GaitMode::Normal,
+            seed: 1,
+        }
+    }
+}
+
+impl SimOptions {
+    /// From `--speed KMH`, `--teacher normal|asymmetric|obstacles`, `--seed N`.
+    pub fn from_args(a: &ExtraArgs) -> Result<SimOptions, String> {
+        let mut o = SimOptions::default();
+        if let Some(v) = a.get("--speed") {
+            o.speed_kmh = v
+                .parse::<f64>()
+                .ok()
+                .filter(|s| s.is_finite())
+                .ok_or_else(|| {
+                    format!("sim: --speed {v:?} is not a number; give km/h, e.g. --speed 1.1")
+                })?;
+        }
+        if let Some(v) = a.get("--teacher") {
+            o.gait = match v {
+                "normal" => GaitMode::Normal,
+                "asymmetric" => GaitMode::Asymmetric,
+                "obstacles" => GaitMode::Obstacles,
+                _ => {
+                    return Err(format!(
+                        "sim: --teacher {v:?} is not a gait; use normal, asymmetric or obstacles"
+                    ));
+                }
+            };
+        }
+        if let Some(v) = a.get("--seed") {
+            o.seed = v.parse::<u64>().map_err(|_| {
+                format!("sim: --seed {v:?} is not a whole number; give e.g. --seed 1")
+            })?;
+        }
+        Ok(o)
+    }
+}
+
+/// Counters of the loop around the simulation's steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SimCounters {
+    pub ticks: u64,
+    pub missed_ticks: u64,
+    /// Plant steps not taken because a tick came later than the catch-up allows.
+    pub plant_steps_skipped: u64,
+    pub imu_samples: u64,
+    /// Telemetry frames the bus refused.
+    pub bus_tx_errors: u64,
+    /// `ImuSample`s that could not be published.
+    pub publish_failures: u64,
+    /// Samples published (bus batches and IMU samples), one iceoryx2 loan each.
+    pub samples_published: u64,
+}
+
+/// The simulated device and teacher with their ports.
+pub struct Simulator {
+    pub mc: MainController,
+    pub plant: Plant,
+    pub teacher: Teacher,
+    bus: ShmBus,
+    imu: Pub<ImuSample>,
+    start_ns: u64,
+    /// The plant's own time, ticks since start.
+    plant_ticks: u64,
+    command_timeout: bool,
+    duty_mask: u8,
+    pub counters: SimCounters,
+}
+
+impl Simulator {
+    /// The device at power-on at `start_ns`; the student from the config's
+    /// patient, student and teacher at `o.speed_kmh`.
+    pub fn new(
+        config: &Config,
+        o: &SimOptions,
+        ipc: &Ipc,
+        start_ns: u64,
+    ) -> Result<Simulator, String> {
+        let student = StudentParams {
+            body_mass_kg: config.patient.body_mass_kg,
+            height_m: config.patient.height_m,
+            speed_kmh: o.speed_kmh,
+            ..StudentParams::default()
+        };
+        let plant =
+            Plant::new(PlantParams::default(), student, o.seed).map_err(|e| format!("sim: {e}"))?;
+        let teacher = Teacher::new(TeacherParams {
+            speed_kmh: o.speed_kmh,
+            mode: o.gait,
+            // The same derivation as the lockstep world, so a seed means the same teacher.
+            seed: o.seed ^ 0x7eac_4e12,
+            imu_rate_hz: config.imu.rate_hz,
+            ..TeacherParams::default()
+        })
+        .map_err(|e| format!("sim: {e}"))?;
+        let mc = MainController::new(McParams {
+            pressure_full_scale: config.can.pressure_full_scale,
+            telemetry_rate_hz: f64::from(config.can.telemetry_rate_hz),
+            ..McParams::default()
+        })
+        .map_err(|e| format!("sim: {e}"))?;
+        let ipc_err = |e: IpcError| format!("sim: {e}");
+        Ok(Simulator {
+            mc,
+            plant,
+            teacher,
+            bus: ShmBus::device(ipc).map_err(ipc_err)?,
+            imu: ipc
+                .publisher::<ImuSample>(&topic::IMU_RAW)
+                .map_err(ipc_err)?,
+            start_ns,
+            plant_ticks: 0,
+            command_timeout: false,
+            duty_mask: 0,
+            counters: SimCounters::default(),
+        })
+    }
+
+    /// One tick at `wake` (see the module notes for the order and the time).
+    pub fn tick(&mut self, wake: &Wake) {
+        self.counters.ticks += 1;
+        self.counters.missed_ticks += wake.missed;
+        let tick = wake.scheduled_ns.saturating_sub(self.start_ns) / TICK_NS;
+        let now_s = tick as f64 * TICK_S;
+
+        while let Some(f) = self.bus.recv() {
+            self.mc.on_frame(&f, now_s);
+        }
+        let drive = self.mc.drive(now_s);
+        let input = drive.mode.map(|m| match m {
+            DriveMode::Free => JointDriveInput::Free,
+            DriveMode::Hold => JointDriveInput::Hold,
+            DriveMode::Duty(d) => JointDriveInput::Duty(d),
+        });
+        self.command_timeout = drive.command_timeout;
+        self.duty_mask = drive
+            .mode
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| matches!(m, DriveMode::Duty(_)))
+            .fold(0, |acc, (i, _)| acc | 1 << i);
+
+        let behind = (tick + 1).saturating_sub(self.plant_ticks);
+        let steps = behind.min(MAX_CATCHUP_STEPS);
+        self.counters.plant_steps_skipped += behind - steps;
+        for _ in 0..steps {
+            self.plant.step(TICK_S, &input);
+        }
+        self.plant_ticks = tick + 1;
+
+        let r = self.plant.readout();
+        let readout = PlantReadout {
+            theta_rad: r.theta_rad,
+            omega_rad_s: r.omega_rad_s,
+            tau_joint_nm: r.tau_joint_nm,
+            tau_motor_nm: r.tau_motor_nm,
+            heel: r.heel,
+            toe: r.toe,
+            battery_v: r.battery_v,
+        };
+        let mut frames = [CanFrame::default(); TELEMETRY_FRAMES];
+        let n = self.mc.telemetry(now_s, &readout, &mut frames);
+        for f in &frames[..n] {
+            if self.bus.send(f).is_err() {
+                self.counters.bus_tx_errors += 1;
+            }
+        }
+        if self.bus.flush(monotonic_ns()) > 0 {
+            self.counters.samples_published += 1;
+        }
+
+        if let Some(frame) = self.teacher.step(now_s) {
+            self.counters.imu_samples += 1;
+            let sample = ImuSample {
+                header: Header::new(0, wake.scheduled_ns),
+                // The suit sampled at the simulated instant, the scheduled tick time.
+                stamp_ns: wake.scheduled_ns,
+                seq: frame.seq,
+                present: frame.present_mask,
+                reserved: [0; 7],
+                quat: frame.quat,
+                gyro_rad_s: frame.gyro_rad_s,
+                accel_m_s2: frame.accel_m_s2,
+            };
+            match self.imu.publish(sample) {
+                Ok(()) => self.counters.samples_published += 1,
+                Err(_) => self.counters.publish_failures += 1,
+            }
+        }
+    }
+
+    pub fn state(&self) -> ServiceState {
+        if self.command_timeout {
+            ServiceState::Degraded
+        } else if self.mc.comm_mode() == CommMode::HighResolution {
+            ServiceState::Active
+        } else {
+            ServiceState::Starting
+        }
+    }
+
+    /// Writes the counters into the status (see the module notes).
+    pub fn fill_status(&self, s: &mut Status) {
+        let c = &self.mc.counters;
+        s.faults = if self.command_timeout {
+            fault::COMMAND_TIMEOUT
+        } else {
+            0
+        };
+        s.mode = self.duty_mask;
+        s.cycles = self.counters.ticks;
+        s.deadline_misses = self.counters.missed_ticks;
+        s.rejected_inputs =
+            c.wrong_dlc + c.unknown_id + c.unsupported + c.out_of_range + c.bad_time;
+    }
+}
