@@ -3,6 +3,9 @@
 //!
 //! Inputs: the bus (telemetry), `drive_command`, `operator_command`.
 //! Outputs: the bus (mode, control type, duty), `joint_state`, `status`.
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 
 use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS};

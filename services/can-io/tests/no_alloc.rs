@@ -1,4 +1,4 @@
-//! can-io's per-tick body allocates nothing of its own once warm, in every
+//! can-io's per-tick body makes no system allocation once warm, in every
 //! phase it runs in: starting (no command yet), active (duty frames), safe
 //! (e-stop).
 //!
@@ -15,13 +15,13 @@ use tandem_contract::topic;
 use tandem_h3::CanBus;
 use tandem_ipc::Ipc;
 use tandem_ipc::bus::ShmBus;
-use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
+use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
 use tandem_sim::mc::{MainController, McParams, PlantReadout, TELEMETRY_FRAMES};
 
 #[global_allocator]
-static A: CountingAllocator = CountingAllocator;
+static A: PoolAllocator = PoolAllocator;
 
 fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
     OperatorCommand {
@@ -140,8 +140,8 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
                 if published == 0 {
                     silent_ticks[i] += 1;
                     allocations[i] += n;
-                } else if n > 2 * published {
-                    over_allowance += n - 2 * published;
+                } else {
+                    over_allowance += n;
                 }
             }
             if k % 100 == 99 {
@@ -164,7 +164,10 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
             [0, 0, 0],
             "allocations in ticks that published nothing, per phase (starting, active, safe)"
         );
-        assert_eq!(over_allowance, 0, "allocations beyond iceoryx2's loans");
+        assert_eq!(
+            over_allowance, 0,
+            "system allocations in ticks that published (iceoryx2's per-sample block is pooled)"
+        );
     }
     tandem_ipc::remove_shm_files(&prefix);
 }

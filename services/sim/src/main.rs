@@ -3,6 +3,9 @@
 //!
 //! Inputs: the simulated bus (the PC's frames). Outputs: the simulated bus
 //! (telemetry), `imu_raw`, `status`.
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::process::ExitCode;
 
 use tandem_contract::codes::ServiceId;

@@ -1,4 +1,4 @@
-//! The simulator's per-tick body allocates nothing of its own once warm,
+//! The simulator's per-tick body makes no system allocation once warm,
 //! while a host drives it open loop and while its watchdog holds.
 //!
 //! iceoryx2 0.10 allocates a small reference count for every loaned sample
@@ -11,12 +11,12 @@ use tandem_h3::{
 };
 use tandem_ipc::Ipc;
 use tandem_ipc::bus::ShmBus;
-use tandem_rt::alloc_count::{CountingAllocator, count_allocations};
 use tandem_rt::clock::{Wake, monotonic_ns};
+use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
 use tandem_sim_service::{SimOptions, Simulator, TICK_NS};
 
 #[global_allocator]
-static A: CountingAllocator = CountingAllocator;
+static A: PoolAllocator = PoolAllocator;
 
 #[test]
 fn the_tick_body_allocates_nothing_of_its_own_after_warm_up() {
@@ -73,7 +73,7 @@ fn the_tick_body_allocates_nothing_of_its_own_after_warm_up() {
                 silent += 1;
                 silent_allocs += n;
             } else {
-                over += n.saturating_sub(2 * published);
+                over += n;
             }
         }
         assert!(
@@ -86,7 +86,10 @@ fn the_tick_body_allocates_nothing_of_its_own_after_warm_up() {
             silent_allocs, 0,
             "allocations in ticks that published nothing"
         );
-        assert_eq!(over, 0, "allocations beyond iceoryx2's loans");
+        assert_eq!(
+            over, 0,
+            "system allocations in ticks that published (iceoryx2's per-sample block is pooled)"
+        );
     }
     tandem_ipc::remove_shm_files(&prefix);
 }
