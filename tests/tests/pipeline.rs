@@ -106,7 +106,10 @@ fn a_second_run_refuses_to_start() {
     let o = tandem_cli(&prefix, &["run", "--sim", "--duration", "1"]);
     assert!(!o.status.success());
     let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
-    assert!(text.contains("already running"), "{text}");
+    assert!(
+        text.contains("another `tandem run`") && text.contains("is running"),
+        "{text}"
+    );
     stop(run);
 }
 
@@ -240,27 +243,23 @@ fn a_stale_teacher_fades_to_transparent_and_back() {
 #[test]
 fn without_realtime_privileges_it_still_runs_and_says_so() {
     let prefix = Prefix::new("nort");
-    // An unprivileged user: no SCHED_FIFO, no mlockall beyond the limit; its
-    // iceoryx2 root must be writable by that user.
-    let root = tandem_e2e::TempDir::new("nort-root");
-    std::fs::set_permissions(&root.0, std::os::unix::fs::PermissionsExt::from_mode(0o777)).unwrap();
-    let root_str = format!("{}/", root.0.display());
+    // Without the capabilities and limits for realtime: no CAP_SYS_NICE or
+    // CAP_IPC_LOCK, RLIMIT_RTPRIO 0, a small RLIMIT_MEMLOCK.
     let child = std::process::Command::new("setpriv")
         .args([
-            "--reuid=65534",
-            "--regid=65534",
-            "--clear-groups",
-            "--inh-caps=-all",
+            "--bounding-set=-sys_nice,-ipc_lock",
+            "prlimit",
+            "--rtprio=0:0",
+            "--memlock=65536:65536",
         ])
         .arg(bin_path("tandem"))
         .args(["run", "--sim", "--duration", "4"])
         .env(tandem_ipc::PREFIX_ENV, &prefix.0)
-        .env(tandem_ipc::ROOT_ENV, &root_str)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let mut obs = Observer::with_root(&prefix, Some(&root_str));
+    let mut obs = Observer::new(&prefix);
     let active = obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active));
     drop(obs);
     let out = child.wait_with_output().unwrap();

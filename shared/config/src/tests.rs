@@ -472,7 +472,7 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "within [10, 10000]",
     ),
     (
-        "calibration_max_spread_deg = 2.0",
+        "@calibration_max_spread_deg",
         "calibration_max_spread_deg = 45.0",
         "imu.calibration_max_spread_deg",
         "45",
