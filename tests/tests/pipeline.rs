@@ -115,13 +115,21 @@ fn a_second_run_refuses_to_start() {
 
 #[test]
 fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
-    for name in ["tandem-trajectory", "tandem-wecc"] {
+    for name in [
+        "tandem-trajectory",
+        "tandem-impedance",
+        "tandem-wecc",
+        "tandem-imu-ingest",
+        "tandem-sim",
+    ] {
         let (prefix, run, mut obs) = start(&format!("kill_{}", &name[7..]), &[]);
         let pid = service_pid(name, &prefix).expect(name);
         // SAFETY: killing a process this test started.
         unsafe { libc::kill(pid, libc::SIGKILL) };
+        // Safe, and latched as a dead service (its own watchdogs may have
+        // tripped first: telemetry for the sim, commands for wecc).
         let safe = obs.wait_status(ServiceId::CanIo, UP, |s| {
-            is_state(s, ServiceState::Safe) && s.last_safe_reason == fault::SERVICE_DIED
+            is_state(s, ServiceState::Safe) && s.faults & fault::SERVICE_DIED != 0
         });
         assert!(safe.is_some(), "{name}: can-io not safe:\n{}", run.output());
         let until = Instant::now() + UP;
@@ -271,4 +279,93 @@ fn without_realtime_privileges_it_still_runs_and_says_so() {
     );
     assert!(text.contains("SCHED_FIFO priority"), "no warning:\n{text}");
     assert!(text.contains("running SCHED_OTHER"), "{text}");
+}
+
+/// Starts a plug-in controller process under the run's prefix, selects it,
+/// and checks that wecc renders it against the simulator, then switches back.
+fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
+    let (prefix, run, mut obs) = start(tag, &[]);
+    let mut child = cmd
+        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A live reference makes the controller's torque non-zero.
+    assert!(
+        tandem_cli(&prefix, &["set", "mode", "imu"])
+            .status
+            .success()
+    );
+    let o = tandem_cli(&prefix, &["set", "controller", controller]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let torques = obs
+        .ipc()
+        .subscriber::<tandem_contract::sample::InteractionTorque>(&topic::INTERACTION_TORQUE)
+        .unwrap();
+    let commands = obs
+        .ipc()
+        .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
+        .unwrap();
+    let until = Instant::now() + UP;
+    let mut rendered = false;
+    while Instant::now() < until && !rendered {
+        let mut latest_plugin = None;
+        while let Some(t) = torques.next() {
+            if tandem_contract::codes::decode_name(&t.controller) == Some(controller) {
+                latest_plugin = Some(t);
+            }
+        }
+        if let (Some(t), Some(c)) = (latest_plugin, commands.latest()) {
+            // wecc renders the plug-in's torque (bounded by the guard).
+            rendered = c.header.stamps_ns[tandem_contract::sample::Stage::Controller as usize]
+                == t.header.stamps_ns[tandem_contract::sample::Stage::Controller as usize]
+                && t.tau_des_nm.iter().any(|x| x.abs() > 0.01);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(
+        rendered,
+        "{controller} was never rendered:\n{}",
+        run.output()
+    );
+    let wecc = obs.wait_status(ServiceId::Wecc, UP, |s| is_state(s, ServiceState::Active));
+    assert!(wecc.is_some(), "wecc not active with {controller}");
+    assert!(
+        tandem_cli(&prefix, &["set", "controller", "impedance"])
+            .status
+            .success()
+    );
+    assert_eq!(
+        obs.status(ServiceId::CanIo).unwrap().state,
+        ServiceState::Active.code()
+    );
+    // SAFETY: our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let _ = child.wait();
+    stop(run);
+}
+
+#[test]
+fn the_rust_plug_in_controller_runs_against_the_simulator() {
+    plug_in(
+        "plugrs",
+        "pd",
+        std::process::Command::new(bin_path("tandem-controller-pd")),
+    );
+}
+
+#[test]
+fn the_python_plug_in_controller_runs_against_the_simulator() {
+    if std::env::var("TANDEM_SKIP_PYTHON").is_ok() {
+        return;
+    }
+    let python = std::env::var("TANDEM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../services/controller-py/controller.py"
+    );
+    let mut cmd = std::process::Command::new(python);
+    cmd.arg(script);
+    plug_in("plugpy", "py-pd", cmd);
 }
