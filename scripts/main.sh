@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# The main job on the embedded default: builds tandem and draws the paper's
-# impedance profiles (Fig. 3) from the discrete filter tandem runs.
+# The main job on the embedded default: builds tandem and runs the whole
+# realtime pipeline against the simulated Exo-H3, student and teacher
+# (`tandem run --sim`) until Ctrl-C, or for --duration S.
+# Extra arguments go to `tandem run`, e.g. ./scripts/main.sh --duration 30
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup.sh
-out=${1:-out}
-mkdir -p "$out"
-cargo build --release --locked -p tandem
-./target/release/tandem bode --csv "$out/bode.csv" --png "$out/fig3_bode.png"
-echo "wrote $out/bode.csv and $out/fig3_bode.png"
+cargo build --release --locked --workspace --bins
+exec ./target/release/tandem run --sim "$@"

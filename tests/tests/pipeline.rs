@@ -331,10 +331,44 @@ fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
     );
     let wecc = obs.wait_status(ServiceId::Wecc, UP, |s| is_state(s, ServiceState::Active));
     assert!(wecc.is_some(), "wecc not active with {controller}");
+    // Switching back is bumpless: across the switch the rendered interaction
+    // torque moves at most the guard's rate (200 Nm/s = 2 Nm per cycle).
+    while commands.next().is_some() {}
+    let switch = std::thread::spawn({
+        let p = prefix.0.clone();
+        move || {
+            std::process::Command::new(bin_path("tandem"))
+                .args(["set", "controller", "impedance"])
+                .env(tandem_ipc::PREFIX_ENV, p)
+                .output()
+                .unwrap()
+        }
+    });
+    let mut seen: Vec<DriveCommand> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        while let Some(c) = commands.next() {
+            seen.push(c);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(switch.join().unwrap().status.success());
+    assert!(seen.len() > 100, "{} commands seen", seen.len());
+    let mut largest = 0.0f64;
+    for w in seen.windows(2) {
+        let cycles = w[1].header.cycle.saturating_sub(w[0].header.cycle).max(1) as f64;
+        for j in 0..6 {
+            let step = (w[1].tau_interaction_nm[j] - w[0].tau_interaction_nm[j]).abs();
+            largest = largest.max(step / cycles);
+            assert!(
+                step <= 2.0 * cycles + 1e-9,
+                "joint {j} jumped {step} Nm in {cycles} cycles"
+            );
+        }
+    }
     assert!(
-        tandem_cli(&prefix, &["set", "controller", "impedance"])
-            .status
-            .success()
+        largest > 0.0,
+        "the torque never moved: nothing was rendered"
     );
     assert_eq!(
         obs.status(ServiceId::CanIo).unwrap().state,
