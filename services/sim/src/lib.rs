@@ -26,15 +26,14 @@ use tandem_config::Config;
 use tandem_contract::codes::{ServiceState, fault};
 use tandem_contract::sample::{Header, ImuSample, Status};
 use tandem_contract::topic;
-use tandem_h3::{CanBus, CanFrame, CommMode};
+use tandem_h3::CommMode;
 use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub};
 use tandem_rt::clock::{Wake, monotonic_ns};
 use tandem_service::ExtraArgs;
-use tandem_sim::mc::{DriveMode, MainController, McParams, PlantReadout, TELEMETRY_FRAMES};
-use tandem_sim::plant::{JointDriveInput, Plant, PlantParams};
-use tandem_sim::student::StudentParams;
-use tandem_sim::teacher::{GaitMode, Teacher, TeacherParams};
+use tandem_sim::device::Device;
+use tandem_sim::mc::DriveMode;
+use tandem_sim::teacher::GaitMode;
 
 /// The 1 kHz tick, ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -118,9 +117,8 @@ pub struct SimCounters {
 
 /// The simulated device and teacher with their ports.
 pub struct Simulator {
-    pub mc: MainController,
-    pub plant: Plant,
-    pub teacher: Teacher,
+    /// The shared device step (also what the lockstep experiments run).
+    pub device: Device,
     bus: ShmBus,
     imu: Pub<ImuSample>,
     start_ns: u64,
@@ -140,34 +138,12 @@ impl Simulator {
         ipc: &Ipc,
         start_ns: u64,
     ) -> Result<Simulator, String> {
-        let student = StudentParams {
-            body_mass_kg: config.patient.body_mass_kg,
-            height_m: config.patient.height_m,
-            speed_kmh: o.speed_kmh,
-            ..StudentParams::default()
-        };
-        let plant =
-            Plant::new(PlantParams::default(), student, o.seed).map_err(|e| format!("sim: {e}"))?;
-        let teacher = Teacher::new(TeacherParams {
-            speed_kmh: o.speed_kmh,
-            mode: o.gait,
-            // The same derivation as the lockstep world, so a seed means the same teacher.
-            seed: o.seed ^ 0x7eac_4e12,
-            imu_rate_hz: config.imu.rate_hz,
-            ..TeacherParams::default()
-        })
-        .map_err(|e| format!("sim: {e}"))?;
-        let mc = MainController::new(McParams {
-            pressure_full_scale: config.can.pressure_full_scale,
-            telemetry_rate_hz: f64::from(config.can.telemetry_rate_hz),
-            ..McParams::default()
-        })
-        .map_err(|e| format!("sim: {e}"))?;
+        let device = config
+            .sim_device(o.speed_kmh, o.gait, o.seed)
+            .map_err(|e| format!("sim: {e}"))?;
         let ipc_err = |e: IpcError| format!("sim: {e}");
         Ok(Simulator {
-            mc,
-            plant,
-            teacher,
+            device,
             bus: ShmBus::device(ipc).map_err(ipc_err)?,
             imu: ipc
                 .publisher::<ImuSample>(&topic::IMU_RAW)
@@ -187,53 +163,27 @@ impl Simulator {
         let tick = wake.scheduled_ns.saturating_sub(self.start_ns) / TICK_NS;
         let now_s = tick as f64 * TICK_S;
 
-        while let Some(f) = self.bus.recv() {
-            self.mc.on_frame(&f, now_s);
-        }
-        let drive = self.mc.drive(now_s);
-        let input = drive.mode.map(|m| match m {
-            DriveMode::Free => JointDriveInput::Free,
-            DriveMode::Hold => JointDriveInput::Hold,
-            DriveMode::Duty(d) => JointDriveInput::Duty(d),
-        });
-        self.command_timeout = drive.command_timeout;
-        self.duty_mask = drive
+        // A late wake-up catches the plant up, at most MAX_CATCHUP_STEPS.
+        let behind = (tick + 1).saturating_sub(self.plant_ticks);
+        let steps = behind.min(MAX_CATCHUP_STEPS);
+        self.counters.plant_steps_skipped += behind - steps;
+        self.plant_ticks = tick + 1;
+        let errors_before = self.device.bus_tx_errors;
+        let step = self.device.step(now_s, steps, &mut self.bus);
+        self.counters.bus_tx_errors += self.device.bus_tx_errors - errors_before;
+        self.command_timeout = step.drive.command_timeout;
+        self.duty_mask = step
+            .drive
             .mode
             .iter()
             .enumerate()
             .filter(|(_, m)| matches!(m, DriveMode::Duty(_)))
             .fold(0, |acc, (i, _)| acc | 1 << i);
-
-        let behind = (tick + 1).saturating_sub(self.plant_ticks);
-        let steps = behind.min(MAX_CATCHUP_STEPS);
-        self.counters.plant_steps_skipped += behind - steps;
-        for _ in 0..steps {
-            self.plant.step(TICK_S, &input);
-        }
-        self.plant_ticks = tick + 1;
-
-        let r = self.plant.readout();
-        let readout = PlantReadout {
-            theta_rad: r.theta_rad,
-            omega_rad_s: r.omega_rad_s,
-            tau_joint_nm: r.tau_joint_nm,
-            tau_motor_nm: r.tau_motor_nm,
-            heel: r.heel,
-            toe: r.toe,
-            battery_v: r.battery_v,
-        };
-        let mut frames = [CanFrame::default(); TELEMETRY_FRAMES];
-        let n = self.mc.telemetry(now_s, &readout, &mut frames);
-        for f in &frames[..n] {
-            if self.bus.send(f).is_err() {
-                self.counters.bus_tx_errors += 1;
-            }
-        }
         if self.bus.flush(monotonic_ns()) > 0 {
             self.counters.samples_published += 1;
         }
 
-        if let Some(frame) = self.teacher.step(now_s) {
+        if let Some(frame) = self.device.teacher_step(now_s) {
             self.counters.imu_samples += 1;
             let sample = ImuSample {
                 header: Header::new(0, wake.scheduled_ns),
@@ -256,7 +206,7 @@ impl Simulator {
     pub fn state(&self) -> ServiceState {
         if self.command_timeout {
             ServiceState::Degraded
-        } else if self.mc.comm_mode() == CommMode::HighResolution {
+        } else if self.device.mc.comm_mode() == CommMode::HighResolution {
             ServiceState::Active
         } else {
             ServiceState::Starting
@@ -265,7 +215,7 @@ impl Simulator {
 
     /// Writes the counters into the status (see the module notes).
     pub fn fill_status(&self, s: &mut Status) {
-        let c = &self.mc.counters;
+        let c = &self.device.mc.counters;
         s.faults = if self.command_timeout {
             fault::COMMAND_TIMEOUT
         } else {

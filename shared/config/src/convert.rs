@@ -173,6 +173,23 @@ impl Config {
         }
     }
 
+    /// The simulated hardware (main controller, plant with the student,
+    /// teacher in the suit) at `speed_kmh` with the teacher walking `mode`.
+    pub fn sim_device(
+        &self,
+        speed_kmh: f64,
+        mode: tandem_sim::teacher::GaitMode,
+        seed: u64,
+    ) -> Result<tandem_sim::device::Device, String> {
+        tandem_sim::device::Device::new(
+            self.mc_params(),
+            tandem_sim::plant::PlantParams::default(),
+            self.student_params(speed_kmh),
+            self.teacher_params(speed_kmh, mode, seed),
+            seed,
+        )
+    }
+
     /// The emulated Exo-H3 main controller, from [sim.device] and [can].
     pub fn mc_params(&self) -> tandem_sim::mc::McParams {
         tandem_sim::mc::McParams {

@@ -18,9 +18,9 @@ use tandem_contract::{JointArray, Leg, N_JOINTS};
 use tandem_control::imu::{CalibrationBuilder, ImuToJoints};
 use tandem_control::selector::VirtualTeacher;
 use tandem_control::stages::{ImpedanceStage, TrajectoryStage, WeccStage};
-use tandem_h3::{CanBus, CanFrame, MemoryBus, memory_bus_pair};
-use tandem_sim::mc::{DriveMode, MainController, PlantReadout, TELEMETRY_FRAMES};
-use tandem_sim::plant::{JointDriveInput, Plant, PlantParams};
+use tandem_h3::{CanBus, MemoryBus, memory_bus_pair};
+use tandem_sim::device::Device;
+use tandem_sim::plant::Plant;
 use tandem_sim::teacher::{GaitMode, Teacher};
 
 pub mod csv;
@@ -152,9 +152,7 @@ pub struct Row {
 pub struct World {
     experiment: Experiment,
     // simulator
-    mc: MainController,
-    plant: Plant,
-    teacher: Teacher,
+    device: Device,
     sim_bus: MemoryBus,
     // control chain
     pc_bus: MemoryBus,
@@ -205,19 +203,7 @@ impl World {
                 s.duration_s
             ));
         }
-        let plant = Plant::new(
-            PlantParams::default(),
-            config.student_params(s.speed_kmh),
-            s.seed,
-        )
-        .map_err(|e| e.to_string())?;
-        let teacher = Teacher::new(config.teacher_params(
-            s.speed_kmh,
-            s.experiment.gait_mode(),
-            s.seed ^ 0x7eac_4e12,
-        ))
-        .map_err(|e| e.to_string())?;
-        let mc = MainController::new(config.mc_params()).map_err(|e| e.to_string())?;
+        let device = config.sim_device(s.speed_kmh, s.experiment.gait_mode(), s.seed)?;
         let (sim_bus, pc_bus) = memory_bus_pair(64);
 
         let mut trajectory = config.trajectory_stage()?;
@@ -230,12 +216,10 @@ impl World {
             )?;
             trajectory.selector_mut().set_virtual_teacher(vt);
         }
-        let teacher_standing = teacher.params().standing_s;
+        let teacher_standing = device.teacher.params().standing_s;
         Ok(World {
             experiment: s.experiment,
-            mc,
-            plant,
-            teacher,
+            device,
             sim_bus,
             pc_bus,
             canio: CanIo::new(canio_params(config)),
@@ -266,11 +250,11 @@ impl World {
     }
 
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        &self.device.plant
     }
 
     pub fn teacher(&self) -> &Teacher {
-        &self.teacher
+        &self.device.teacher
     }
 
     /// One 1 ms step; a row when this step started a 100 Hz cycle.
@@ -279,45 +263,19 @@ impl World {
         let now_s = self.time_s();
 
         // Simulator: the MC takes the PC's frames, the plant moves, telemetry streams.
-        while let Some(f) = self.sim_bus.recv() {
-            self.mc.on_frame(&f, now_s);
-        }
-        let drive = self.mc.drive(now_s);
-        let input = drive.mode.map(|m| match m {
-            DriveMode::Free => JointDriveInput::Free,
-            DriveMode::Hold => JointDriveInput::Hold,
-            DriveMode::Duty(d) => JointDriveInput::Duty(d),
-        });
-        self.plant.step(TICK_S, &input);
+        self.device.step(now_s, 1, &mut self.sim_bus);
         for leg in Leg::ALL {
-            if self.plant.student().heel_strike(leg) {
+            if self.device.plant.student().heel_strike(leg) {
                 self.heel_strikes[0] |= 1 << leg as u8;
-            }
-        }
-        let r = self.plant.readout();
-        let readout = PlantReadout {
-            theta_rad: r.theta_rad,
-            omega_rad_s: r.omega_rad_s,
-            tau_joint_nm: r.tau_joint_nm,
-            tau_motor_nm: r.tau_motor_nm,
-            heel: r.heel,
-            toe: r.toe,
-            battery_v: r.battery_v,
-        };
-        let mut frames = [CanFrame::default(); TELEMETRY_FRAMES];
-        let n = self.mc.telemetry(now_s, &readout, &mut frames);
-        for f in &frames[..n] {
-            if self.sim_bus.send(f).is_err() {
-                self.counters.bus_full += 1;
             }
         }
 
         // The teacher's suit at 200 Hz, ingested as imu-ingest does.
-        if let Some(frame) = self.teacher.step(now_s) {
+        if let Some(frame) = self.device.teacher_step(now_s) {
             self.counters.imu_frames += 1;
             let (theta, valid) = self.imu.step(&frame.quat, frame.present_mask);
             if self.calibration.is_some() {
-                if self.teacher.walking() {
+                if self.device.teacher.walking() {
                     // Standing is over: the offsets of the mounts are known.
                     let builder = self.calibration.take().expect("checked");
                     match builder.finish([0.0; N_JOINTS], self.calibration_max_spread_rad) {
@@ -343,7 +301,7 @@ impl World {
             self.teacher_angles = Some(t);
         }
         for leg in Leg::ALL {
-            if self.teacher.heel_strike(leg) {
+            if self.device.teacher.heel_strike(leg) {
                 self.heel_strikes[1] |= 1 << leg as u8;
             }
         }
@@ -377,15 +335,15 @@ impl World {
         let command = self.wecc.step(state, &torque);
         self.canio.on_command(&command);
 
-        let student = self.plant.student();
-        let teacher_true = self.teacher.true_joint_angles();
+        let student = self.device.plant.student();
+        let teacher_true = self.device.teacher.true_joint_angles();
         let row = Row {
             t_s: now_s,
             cycle: state.header.cycle,
             theta_act_rad: state.theta_rad,
             omega_rad_s: state.omega_rad_s,
             tau_joint_nm: state.tau_joint_nm,
-            tau_cuff_nm: self.plant.tau_interaction_nm(),
+            tau_cuff_nm: self.device.plant.tau_interaction_nm(),
             theta_des_rad: reference.theta_des_rad,
             theta_e_rad: torque.theta_e_rad,
             tau_des_nm: torque.tau_des_nm,
@@ -410,17 +368,17 @@ impl World {
                 student.foot_height_m(Leg::Left),
             ],
             teacher_foot_m: [
-                self.teacher.foot_height_m(Leg::Right),
-                self.teacher.foot_height_m(Leg::Left),
+                self.device.teacher.foot_height_m(Leg::Right),
+                self.device.teacher.foot_height_m(Leg::Left),
             ],
             student_phase: [student.phase(Leg::Right), student.phase(Leg::Left)],
             teacher_phase: [
-                self.teacher.phase(Leg::Right),
-                self.teacher.phase(Leg::Left),
+                self.device.teacher.phase(Leg::Right),
+                self.device.teacher.phase(Leg::Left),
             ],
             student_heel_strike: self.heel_strikes[0],
             teacher_heel_strike: self.heel_strikes[1],
-            teacher_obstacle: self.teacher.in_obstacle_stride() as u8,
+            teacher_obstacle: self.device.teacher.in_obstacle_stride() as u8,
             safe: (self.canio.phase() == Phase::Safe) as u8,
         };
         self.heel_strikes = [0; 2];
