@@ -256,20 +256,25 @@ impl Ingest {
     /// The loop body: every sample due at `clock()` → published teacher
     /// angles stamped [`Stage::ImuIngest`]. Returns how many were published
     /// and a calibration refusal if one happened.
+    /// `on_latency` gets each published sample's age, ns: publish time
+    /// minus the time the suit took it (the ingest's stage latency).
     pub fn run_once(
         &mut self,
         source: &mut dyn ImuSource,
         out: &Pub<TeacherAngles>,
         clock: impl Fn() -> u64,
+        mut on_latency: impl FnMut(u64),
     ) -> (u32, Option<CalibrationError>) {
         let mut n = 0;
         let mut refused = None;
         while let Some(s) = source.next(clock()) {
             let (mut t, r) = self.step(&s);
             refused = refused.or(r);
-            t.header.stamp(Stage::ImuIngest, clock());
+            let now = clock();
+            t.header.stamp(Stage::ImuIngest, now);
             if out.publish(t).is_ok() {
                 n += 1;
+                on_latency(now.saturating_sub(s.stamp_ns));
             }
         }
         (n, refused)

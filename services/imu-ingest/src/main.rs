@@ -44,7 +44,10 @@ fn main() -> ExitCode {
     };
     while !shell.stopping() {
         source.wait(monotonic_ns(), IDLE_WAIT);
-        let (n, refused) = ingest.run_once(source.as_mut(), &out, monotonic_ns);
+        let latency = &mut shell.stage_latency;
+        let (n, refused) = ingest.run_once(source.as_mut(), &out, monotonic_ns, |ns| {
+            latency.record_ns(ns)
+        });
         if let Some(e) = refused {
             // Once, during the start-up calibration.
             eprintln!("imu-ingest: standing calibration refused, running uncalibrated: {e}");

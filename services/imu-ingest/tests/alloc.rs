@@ -44,7 +44,8 @@ fn the_sample_body_allocates_nothing_after_warm_up() {
     let mut per_publish = 0;
     for k in 0..200u64 {
         raw.publish(sample(k, 0x3f)).unwrap();
-        let ((n, _), allocs) = count_allocations(|| ingest.run_once(&mut source, &out, || 1));
+        let ((n, _), allocs) =
+            count_allocations(|| ingest.run_once(&mut source, &out, || 1, |_| {}));
         assert_eq!(n, 1);
         if k == 40 {
             per_publish = allocs;

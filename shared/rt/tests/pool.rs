@@ -39,3 +39,16 @@ fn blocks_freed_on_another_thread_stay_valid() {
     let again: Vec<Box<[u64; 4]>> = (0..100).map(|i| Box::new([i * 2; 4])).collect();
     assert_eq!(again[99][3], 198);
 }
+
+#[test]
+fn recording_latencies_never_allocates() {
+    let mut h = tandem_rt::latency::LatencyHistogram::new();
+    let (_, n) = count_system_allocations(|| {
+        for i in 0..100_000u64 {
+            h.record_ns(i * 997 % 50_000_000);
+        }
+        std::hint::black_box(h.percentiles())
+    });
+    assert_eq!(n, 0);
+    assert_eq!(h.percentiles().count, 100_000);
+}
