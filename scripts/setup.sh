@@ -4,7 +4,7 @@
 set -euo pipefail
 
 # Debian packages: fontconfig/freetype for the plots' text.
-TANDEM_APT_PACKAGES=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core)
+TANDEM_APT_PACKAGES=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core rt-tests stress-ng)
 
 tandem_missing_apt() {
     local missing=()

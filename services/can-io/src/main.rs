@@ -14,6 +14,7 @@ use tandem_contract::codes::ServiceId;
 use tandem_lockstep::canio_params;
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
+use tandem_rt::setup::page_faults;
 use tandem_service::Shell;
 
 /// Directory for the percentile files written at exit, when set.
@@ -39,6 +40,9 @@ fn run() -> Result<(), String> {
     let start = monotonic_ns();
     let mut lp = CanIoLoop::new(canio, bus, ports, start);
     let mut schedule = Schedule::new(start, TICK_NS);
+    // Faults taken before the loop (mapping, prefaulting) are start-up cost;
+    // the audit wants those of the loop alone.
+    let faults_at_start = page_faults();
 
     while !shell.stopping() {
         let wake = schedule.wait();
@@ -52,16 +56,19 @@ fn run() -> Result<(), String> {
     lp.stop_safely(monotonic_ns());
     lp.fill_status(shell.status_mut());
     shell.finish();
+    let faults_at_end = page_faults();
     summary("chain latency", &shell.stage_latency);
     summary("tick lateness", &lp.tick_lateness);
     if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
         let dir = std::path::Path::new(&dir);
-        for (file, h) in [
-            ("chain_latency.hgrm", &shell.stage_latency),
-            ("tick_lateness.hgrm", &lp.tick_lateness),
+        let counts = counts_json(&lp, &shell.stage_latency, faults_at_start, faults_at_end);
+        for (file, text) in [
+            ("chain_latency.hgrm", shell.stage_latency.hgrm()),
+            ("tick_lateness.hgrm", lp.tick_lateness.hgrm()),
+            ("can_io.json", counts),
         ] {
             let path = dir.join(file);
-            if let Err(err) = std::fs::write(&path, h.hgrm()) {
+            if let Err(err) = std::fs::write(&path, text) {
                 eprintln!(
                     "can-io: cannot write {} ({err}); check that {HGRM_DIR_ENV} names a writable directory",
                     path.display()
@@ -70,6 +77,36 @@ fn run() -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Cycles whose command arrived more than one control period after the
+/// cycle start: the 100 Hz deadline (architecture, "Timing").
+fn deadline_misses(chain: &LatencyHistogram) -> u64 {
+    chain.histogram().count_between(DEADLINE_NS + 1, u64::MAX)
+}
+
+/// One period of the 100 Hz chain, ns.
+const DEADLINE_NS: u64 = 10 * TICK_NS;
+
+/// The counters the audit reads next to the percentile files (one JSON
+/// object; page faults of the loop alone, from getrusage).
+fn counts_json(
+    lp: &CanIoLoop,
+    chain: &LatencyHistogram,
+    (maj0, min0): (u64, u64),
+    (maj1, min1): (u64, u64),
+) -> String {
+    format!(
+        "{{\"ticks\": {}, \"cycles\": {}, \"commands\": {}, \"missed_ticks\": {}, \"deadline_misses\": {}, \"foreign_commands\": {}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}\n",
+        lp.tick_lateness.histogram().len(),
+        lp.canio.counters.cycles,
+        chain.histogram().len(),
+        lp.counters.missed_ticks,
+        deadline_misses(chain),
+        lp.counters.foreign_commands,
+        maj1.saturating_sub(maj0),
+        min1.saturating_sub(min0),
+    )
 }
 
 fn summary(what: &str, h: &LatencyHistogram) {

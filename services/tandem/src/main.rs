@@ -9,6 +9,7 @@ use tandem_contract::codes::CommandKind;
 use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::ImpedanceParams;
 
+mod audit;
 mod bode;
 mod doctor;
 mod experiment;
@@ -56,6 +57,8 @@ enum Command {
     Resume,
     /// Safe state latched as `service_died` (for systemd's ExecStopPost).
     SafeStop,
+    /// Latency audit: the pipeline, cyclictest and the baselines side by side; writes histograms and a report.
+    Audit(audit::AuditArgs),
     /// Checks this host for realtime use (kernel, limits, CPUs, CAN buses).
     Doctor,
 }
@@ -212,6 +215,9 @@ fn main() -> ExitCode {
         Command::Estop => ops::estop(CommandKind::EStop),
         Command::Resume => ops::resume(),
         Command::SafeStop => ops::estop(CommandKind::SafeStop),
+        Command::Audit(a) => {
+            load_config(&cli.config).and_then(|c| audit::run(cli.config.as_deref(), &c, a))
+        }
         Command::Doctor => load_config(&cli.config).and_then(|c| doctor::run(&c)),
     };
     match result {

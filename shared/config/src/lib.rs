@@ -282,6 +282,21 @@ pub struct ServiceSched {
     pub cpu: usize,
 }
 
+/// Pass thresholds of `tandem audit` (the latency audit of a lab PC).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Audit {
+    /// 100 Hz cycles allowed whose command reached can-io later than one
+    /// control period (10 ms) after the cycle start; 0 for patient use.
+    pub max_deadline_misses: u64,
+    /// 1 kHz ticks allowed to be skipped (a wake-up a whole tick late).
+    pub max_missed_ticks: u64,
+    /// Chain latency p99 budget (state published → command in can-io), µs.
+    pub chain_p99_budget_us: f64,
+    /// Tick lateness p99 budget (actual wake − scheduled), µs.
+    pub tick_p99_budget_us: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Realtime {
@@ -307,6 +322,7 @@ pub struct Config {
     pub sim: Sim,
     pub supervisor: Supervisor,
     pub realtime: Realtime,
+    pub audit: Audit,
 }
 
 /// Process names the scheduling plan may name.
@@ -773,6 +789,29 @@ impl Config {
             self.supervisor.max_restarts as u64,
             0,
             100,
+        )?;
+
+        let a = &self.audit;
+        within_u(
+            "audit.max_deadline_misses",
+            a.max_deadline_misses,
+            0,
+            1_000_000,
+        )?;
+        within_u("audit.max_missed_ticks", a.max_missed_ticks, 0, 1_000_000)?;
+        within_open(
+            "audit.chain_p99_budget_us",
+            a.chain_p99_budget_us,
+            0.0,
+            10_000.0,
+            "µs",
+        )?;
+        within_open(
+            "audit.tick_p99_budget_us",
+            a.tick_p99_budget_us,
+            0.0,
+            1_000.0,
+            "µs",
         )?;
 
         let rt = &self.realtime;

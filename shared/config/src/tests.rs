@@ -558,3 +558,23 @@ fn each_frame_id_has_one_bus() {
     assert_eq!(c.bus_of(84), Some("can1"));
     assert_eq!(c.bus_of(999), None);
 }
+
+#[test]
+fn audit_thresholds_are_read_and_out_of_range_ones_refused() {
+    let c = Config::parse(
+        &edited("@chain_p99_budget_us", "chain_p99_budget_us = 750.0"),
+        "test.toml",
+    )
+    .unwrap();
+    assert_eq!(c.audit.chain_p99_budget_us, 750.0);
+    for (key, bad) in [
+        ("chain_p99_budget_us", "chain_p99_budget_us = 0.0"),
+        ("chain_p99_budget_us", "chain_p99_budget_us = nan"),
+        ("tick_p99_budget_us", "tick_p99_budget_us = -5.0"),
+        ("tick_p99_budget_us", "tick_p99_budget_us = 5000.0"),
+    ] {
+        let e = refused(&format!("@{key}"), bad);
+        let s = assert_one_line(&e);
+        assert!(s.contains(&format!("audit.{key}")), "{s}");
+    }
+}

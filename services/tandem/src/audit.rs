@@ -1,0 +1,967 @@
+//! `tandem audit`: the latency audit of a lab PC (issue 7, architecture
+//! "Timing"). Runs the simulated pipeline, cyclictest (the host's own
+//! wake-up floor, same priority and period as can-io) and the baselines
+//! side by side for the same duration, then writes one `.hgrm` per
+//! histogram, `summary.json`, `report.md` and a percentile plot.
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use clap::{Args, ValueEnum};
+use plotters::prelude::*;
+use serde_json::{Value, json};
+use tandem_config::{Audit, Config};
+use tandem_contract::codes::ServiceId;
+use tandem_contract::sample::Status;
+use tandem_contract::topic;
+use tandem_ipc::{Ipc, PREFIX_ENV};
+use tandem_rt::latency::{LatencyHistogram, Percentiles};
+
+/// The directory can-io writes its percentile files and counters into.
+const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
+/// can-io's SCHED_FIFO priority in the default plan; cyclictest runs at it.
+const CYCLICTEST_PRIORITY: u32 = 90;
+/// can-io's tick, µs; cyclictest's interval.
+const TICK_US: u32 = 1000;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Load {
+    None,
+    Cpu,
+    Io,
+    All,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct AuditArgs {
+    /// Seconds of measurement.
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Background load from stress-ng during the run.
+    #[arg(long, value_enum, default_value_t = Load::None)]
+    pub load: Load,
+    /// Output directory (created).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// A histogram's figures as the summary holds them, µs.
+fn dist_json(p: &Percentiles) -> Value {
+    json!({
+        "p50": p.p50_us, "p99": p.p99_us, "p999": p.p999_us,
+        "p9999": p.p9999_us, "max": p.max_us, "count": p.count,
+    })
+}
+
+/// Rebuilds a histogram from a `.hgrm` percentile file (values in µs).
+/// Counts come from the percentile column × the total, so the file's
+/// count column may be per-row or cumulative.
+pub fn parse_hgrm(text: &str) -> Result<LatencyHistogram, String> {
+    let mut rows = Vec::new();
+    let mut total: Option<u64> = None;
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.split("Total count").nth(1) {
+            let n = rest
+                .trim_start_matches(|c: char| c == '=' || c.is_whitespace())
+                .trim_end_matches(']')
+                .trim();
+            total = n.parse().ok();
+            continue;
+        }
+        if t.is_empty() || t.starts_with('#') || t.starts_with("Value") {
+            continue;
+        }
+        let mut f = t.split_whitespace();
+        let (Some(v), Some(q)) = (f.next(), f.next()) else {
+            return Err(format!("hgrm line `{t}`: need `value percentile ...`"));
+        };
+        let v: f64 = v
+            .parse()
+            .map_err(|_| format!("hgrm value `{v}` is not a number"))?;
+        let q: f64 = q
+            .parse()
+            .map_err(|_| format!("hgrm percentile `{q}` is not a number"))?;
+        if !(v.is_finite() && v >= 0.0 && (0.0..=1.0).contains(&q)) {
+            return Err(format!("hgrm line `{t}`: value or percentile out of range"));
+        }
+        rows.push((v, q));
+    }
+    let mut h = LatencyHistogram::new();
+    if rows.is_empty() {
+        return Ok(h);
+    }
+    let total = total.ok_or("hgrm without `Total count` footer")?;
+    let mut done = 0u64;
+    for (v, q) in rows {
+        let upto = (q * total as f64).round() as u64;
+        for _ in done..upto.max(done) {
+            h.record_ns((v * 1000.0).round() as u64);
+        }
+        done = done.max(upto);
+    }
+    Ok(h)
+}
+
+/// cyclictest's `-h` histogram (`latency_us count...` per line, one count
+/// column per thread) into a histogram; overflows are counted at the
+/// reported maximum.
+pub fn parse_cyclictest(text: &str) -> Result<LatencyHistogram, String> {
+    let mut h = LatencyHistogram::new();
+    let mut max_us: Option<u64> = None;
+    let mut overflows = 0u64;
+    let mut bins = 0usize;
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(v) = t.strip_prefix("# Max Latencies:") {
+            max_us = v.split_whitespace().filter_map(|x| x.parse().ok()).max();
+        } else if let Some(v) = t.strip_prefix("# Histogram Overflows:") {
+            overflows = v
+                .split_whitespace()
+                .filter_map(|x| x.parse::<u64>().ok())
+                .sum();
+        } else if t.starts_with(|c: char| c.is_ascii_digit()) {
+            let mut f = t.split_whitespace().map(str::parse::<u64>);
+            let Some(Ok(us)) = f.next() else {
+                return Err(format!("cyclictest line `{t}`: need `latency count...`"));
+            };
+            let mut n = 0u64;
+            for c in f {
+                n += c.map_err(|_| format!("cyclictest line `{t}`: counts must be integers"))?;
+            }
+            bins += 1;
+            for _ in 0..n {
+                h.record_ns(us * 1000);
+            }
+        }
+    }
+    if bins == 0 {
+        return Err("no histogram in cyclictest's output (run it with -h)".into());
+    }
+    if overflows > 0 {
+        let at = max_us.ok_or("cyclictest overflows without `# Max Latencies`")?;
+        for _ in 0..overflows {
+            h.record_ns(at * 1000);
+        }
+    }
+    Ok(h)
+}
+
+/// The e-stop latency from `tandem estop`'s answer line, ms.
+pub fn parse_estop_ms(text: &str) -> Option<f64> {
+    let i = text.find(" ms after")?;
+    text[..i].rsplit(' ').next()?.parse().ok()
+}
+
+/// The verdict of one run against the `[audit]` thresholds; `floor` is
+/// cyclictest's distribution when it ran.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    pub deadline_held: bool,
+    pub cadence_held: bool,
+    /// PASS/FAIL lines, then one line per miss saying whether the host's floor explains it.
+    pub lines: Vec<String>,
+}
+
+pub struct Figures {
+    pub tick: Percentiles,
+    pub chain: Percentiles,
+    pub deadline_misses: u64,
+    pub missed_ticks: u64,
+}
+
+pub fn verdict(th: &Audit, f: &Figures, floor: Option<&Percentiles>) -> Verdict {
+    let mut why = Vec::new();
+    let pf = |b: bool| if b { "PASS" } else { "FAIL" };
+    let explain = |what: &str, value_us: f64, floor_us: Option<f64>, name: &str| match floor_us {
+        Some(fl) if value_us <= fl => format!(
+            "{what}: {value_us:.1} µs is within the host's floor ({name} {fl:.1} µs): explained by the host's wake-up latency"
+        ),
+        Some(fl) => format!(
+            "{what}: {value_us:.1} µs exceeds the host's floor ({name} {fl:.1} µs) by {:.1} µs: not explained by the host",
+            value_us - fl
+        ),
+        None => format!("{what}: {value_us:.1} µs; cyclictest did not run, no floor to compare"),
+    };
+    let ct_max = floor.map(|p| p.max_us);
+    let ct_p99 = floor.map(|p| p.p99_us);
+    let misses_ok = f.deadline_misses <= th.max_deadline_misses;
+    let chain_ok = f.chain.p99_us <= th.chain_p99_budget_us && f.chain.count > 0;
+    if !misses_ok {
+        why.push(explain(
+            &format!("{} deadline misses (> 10 ms)", f.deadline_misses),
+            f.chain.max_us,
+            ct_max.map(|m| 3.0 * m),
+            "3 × cyclictest max",
+        ));
+    }
+    if !chain_ok {
+        why.push(explain(
+            &format!("chain p99 over the {} µs budget", th.chain_p99_budget_us),
+            f.chain.p99_us,
+            ct_p99.map(|p| 3.0 * p + 20.0),
+            "3 × cyclictest p99 + 20",
+        ));
+    }
+    let ticks_ok = f.missed_ticks <= th.max_missed_ticks;
+    let tick_ok = f.tick.p99_us <= th.tick_p99_budget_us && f.tick.count > 0;
+    if !ticks_ok {
+        why.push(explain(
+            &format!("{} missed ticks", f.missed_ticks),
+            f.tick.max_us,
+            ct_max,
+            "cyclictest max",
+        ));
+    }
+    if !tick_ok {
+        why.push(explain(
+            &format!(
+                "tick lateness p99 over the {} µs budget",
+                th.tick_p99_budget_us
+            ),
+            f.tick.p99_us,
+            ct_p99.map(|p| 1.2 * p),
+            "1.2 × cyclictest p99",
+        ));
+    }
+    let deadline_held = misses_ok && chain_ok;
+    let cadence_held = ticks_ok && tick_ok;
+    let mut lines = vec![
+        format!(
+            "{}: 100 Hz deadline held ({} misses, max {}; chain p99 {:.1} µs, budget {} µs)",
+            pf(deadline_held),
+            f.deadline_misses,
+            th.max_deadline_misses,
+            f.chain.p99_us,
+            th.chain_p99_budget_us
+        ),
+        format!(
+            "{}: 1 kHz cadence held ({} missed ticks, max {}; tick lateness p99 {:.1} µs, budget {} µs)",
+            pf(cadence_held),
+            f.missed_ticks,
+            th.max_missed_ticks,
+            f.tick.p99_us,
+            th.tick_p99_budget_us
+        ),
+    ];
+    lines.extend(why);
+    Verdict {
+        deadline_held,
+        cadence_held,
+        lines,
+    }
+}
+
+/// A histogram of the run with its name, or why it is missing.
+struct Series {
+    name: String,
+    hist: Result<LatencyHistogram, String>,
+}
+
+fn spawn_logged(mut cmd: Command, log: &Path) -> Result<Child, String> {
+    let f =
+        std::fs::File::create(log).map_err(|e| format!("cannot write {}: {e}", log.display()))?;
+    let f2 = f.try_clone().map_err(|e| e.to_string())?;
+    cmd.stdin(Stdio::null())
+        .stdout(f)
+        .stderr(f2)
+        .spawn()
+        .map_err(|e| format!("cannot start {:?}: {e}", cmd.get_program()))
+}
+
+fn have(tool: &str) -> bool {
+    Command::new("sh")
+        .arg("-c")
+        .arg(format!("command -v {tool} >/dev/null 2>&1"))
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// Installs rt-tests and stress-ng when missing; Ok when both are usable.
+fn ensure_tools() -> Result<(), String> {
+    if have("cyclictest") && have("stress-ng") {
+        return Ok(());
+    }
+    eprintln!("tandem audit: apt-get install -y rt-tests stress-ng");
+    let ok = Command::new("apt-get")
+        .args(["install", "-y", "rt-tests", "stress-ng"])
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok && have("cyclictest") {
+        Ok(())
+    } else {
+        Err("rt-tests could not be installed (apt-get install -y rt-tests stress-ng failed; run it as root)".into())
+    }
+}
+
+fn progress(tty: bool, t: f64, total: f64) {
+    if !tty {
+        return;
+    }
+    let frac = (t / total).clamp(0.0, 1.0);
+    let w = 40;
+    let n = (frac * w as f64) as usize;
+    print!(
+        "\r[{}{}] {:5.1}/{:.0} s",
+        "#".repeat(n),
+        ".".repeat(w - n),
+        t.min(total),
+        total
+    );
+    let _ = std::io::stdout().flush();
+}
+
+/// `tandem audit`.
+pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result<(), String> {
+    if !(a.duration.is_finite() && a.duration >= 2.0) {
+        return Err(format!(
+            "--duration {}: need at least 2 s (the e-stop is sent 1 s before the end)",
+            a.duration
+        ));
+    }
+    let out = &a.out;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let out = out
+        .canonicalize()
+        .map_err(|e| format!("{}: {e}", out.display()))?;
+    let tools = ensure_tools();
+    let prefix = format!("tdm_audit_{}_", std::process::id());
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find tandem: {e}"))?;
+    let bins = crate::run::bin_dir()?;
+    let secs = a.duration;
+    let dur_s = format!("{}", secs.ceil() as u64);
+    let mut notes: Vec<String> = Vec::new();
+
+    let mut stress = None;
+    if a.load != Load::None {
+        if have("stress-ng") {
+            let mut c = Command::new("stress-ng");
+            if matches!(a.load, Load::Cpu | Load::All) {
+                c.args(["--cpu", "2"]);
+            }
+            if matches!(a.load, Load::Io | Load::All) {
+                c.args(["--io", "2"]);
+            }
+            c.args(["--timeout", &format!("{}s", secs.ceil() as u64 + 5)]);
+            stress = Some(spawn_logged(c, &out.join("stress-ng.log"))?);
+        } else {
+            notes.push("load not applied: stress-ng is not installed".into());
+        }
+    }
+
+    let mut run_cmd = Command::new(&exe);
+    if let Some(p) = config_path {
+        run_cmd.arg("--config").arg(p);
+    }
+    run_cmd
+        .args(["run", "--sim", "--duration", &format!("{secs}")])
+        .env(PREFIX_ENV, &prefix)
+        .env(HGRM_DIR_ENV, &out);
+    let mut tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
+
+    let mut cyclictest = match &tools {
+        Ok(()) => {
+            let mut c = Command::new("cyclictest");
+            c.args([
+                "-m",
+                "-p",
+                &CYCLICTEST_PRIORITY.to_string(),
+                "-i",
+                &TICK_US.to_string(),
+                "-D",
+                &dur_s,
+                "-h",
+                "20000",
+                "-q",
+            ]);
+            match spawn_logged(c, &out.join("cyclictest.txt")) {
+                Ok(ch) => Ok(ch),
+                Err(e) => Err(e),
+            }
+        }
+        Err(e) => Err(e.clone()),
+    };
+
+    let mut baselines: Vec<(&str, Result<Child, String>)> = Vec::new();
+    for name in ["baseline_inproc", "baseline_uds"] {
+        let bin = bins.join(name);
+        let child = if bin.exists() {
+            let mut c = Command::new(&bin);
+            c.args(["--duration", &format!("{secs}")])
+                .arg("--out")
+                .arg(out.join(format!("{name}.hgrm")));
+            spawn_logged(c, &out.join(format!("{name}.log")))
+        } else {
+            Err(format!(
+                "{} not found (build it: cargo build --workspace --bins)",
+                bin.display()
+            ))
+        };
+        baselines.push((name, child));
+    }
+
+    // Statuses of the chain, from our own subscriber on the private prefix.
+    let tty = std::io::stdout().is_terminal();
+    let started = Instant::now();
+    let mut statuses: BTreeMap<u8, Status> = BTreeMap::new();
+    let mut sub = None;
+    let mut estop: Option<Child> = None;
+    let estop_at = secs - 1.0;
+    let tandem_exit = loop {
+        if let Some(st) = tandem.try_wait().map_err(|e| e.to_string())? {
+            break st;
+        }
+        let t = started.elapsed().as_secs_f64();
+        progress(tty, t, secs);
+        if sub.is_none()
+            && let Ok(cfg) = tandem_ipc::config_with_prefix(&prefix)
+            && let Ok(ipc) = Ipc::with_config("audit", &cfg)
+            && let Ok(s) = ipc.subscriber::<Status>(&topic::STATUS)
+        {
+            sub = Some((ipc, s));
+        }
+        if let Some((_, s)) = &sub {
+            while let Some(st) = s.next() {
+                statuses.insert(st.service, st);
+            }
+        }
+        if estop.is_none() && t >= estop_at {
+            let mut c = Command::new(&exe);
+            c.arg("estop")
+                .env(PREFIX_ENV, &prefix)
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped());
+            estop = c.spawn().ok();
+        }
+        if t > secs + 60.0 {
+            let _ = tandem.kill();
+            return Err("tandem run did not stop within 60 s of the end; see run.log".into());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    if tty {
+        println!();
+    }
+    drop(sub);
+    let estop_text = match estop {
+        Some(c) => c
+            .wait_with_output()
+            .map(|o| {
+                format!(
+                    "{}{}",
+                    String::from_utf8_lossy(&o.stdout),
+                    String::from_utf8_lossy(&o.stderr)
+                )
+            })
+            .unwrap_or_default(),
+        None => String::new(),
+    };
+    let estop_ms = parse_estop_ms(&estop_text);
+    if estop_ms.is_none() {
+        notes.push(format!(
+            "e-stop latency not measured: `{}`",
+            estop_text.trim()
+        ));
+    }
+    if let Ok(c) = &mut cyclictest {
+        let _ = c.wait();
+    }
+    let mut base_series = Vec::new();
+    for (name, child) in baselines {
+        let hist = match child {
+            Ok(mut c) => match c.wait() {
+                Ok(s) if s.success() => read_hgrm(&out.join(format!("{name}.hgrm"))),
+                Ok(s) => Err(format!("{name} failed ({s}); see {name}.log")),
+                Err(e) => Err(e.to_string()),
+            },
+            Err(e) => Err(e),
+        };
+        base_series.push(Series {
+            name: name.into(),
+            hist,
+        });
+    }
+    if let Some(mut s) = stress {
+        let _ = s.kill();
+        let _ = s.wait();
+    }
+    tandem_ipc::remove_shm_files(&prefix);
+    if !tandem_exit.success() {
+        notes.push(format!("tandem run exited with {tandem_exit}; see run.log"));
+    }
+
+    let tick = read_hgrm(&out.join("tick_lateness.hgrm"));
+    let chain = read_hgrm(&out.join("chain_latency.hgrm"));
+    let counts: Value = std::fs::read_to_string(out.join("can_io.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null);
+    let cyclic = match cyclictest {
+        Ok(_) => std::fs::read_to_string(out.join("cyclictest.txt"))
+            .map_err(|e| e.to_string())
+            .and_then(|t| parse_cyclictest(&t)),
+        Err(e) => Err(e),
+    };
+    if let Ok(h) = &cyclic {
+        write(&out.join("cyclictest.hgrm"), &h.hgrm())?;
+    }
+    let ros = "ROS 1 baseline not run: no ROS 1 relay is built into this audit yet (Debian bookworm carries ros-core 1.16 / python3-rospy 1.15, not installed by it)";
+
+    let zero = Percentiles::default();
+    fn p(h: &Result<LatencyHistogram, String>) -> Result<Percentiles, &String> {
+        h.as_ref().map(|h| h.percentiles())
+    }
+    let tick_p = p(&tick).unwrap_or(zero);
+    let chain_p = p(&chain).unwrap_or(zero);
+    let getu = |k: &str| counts.get(k).and_then(Value::as_u64).unwrap_or(0);
+    let figures = Figures {
+        tick: tick_p,
+        chain: chain_p,
+        deadline_misses: getu("deadline_misses"),
+        missed_ticks: getu("missed_ticks"),
+    };
+    let cyc_p = p(&cyclic).ok();
+    let v = verdict(&config.audit, &figures, cyc_p.as_ref());
+
+    let stage_ids = [
+        ("trajectory", ServiceId::Trajectory),
+        ("controller", ServiceId::Impedance),
+        ("wecc", ServiceId::Wecc),
+    ];
+    let mut stages = serde_json::Map::new();
+    for (name, id) in stage_ids {
+        let s = statuses.get(&id.code()).or_else(|| {
+            (id == ServiceId::Impedance)
+                .then(|| statuses.get(&ServiceId::Controller.code()))
+                .flatten()
+        });
+        // Status carries p50, p99, p99.9 and max: p99.99 is bounded by max.
+        let d = match s {
+            Some(s) => dist_json(&Percentiles {
+                p50_us: s.latency_us[0],
+                p99_us: s.latency_us[1],
+                p999_us: s.latency_us[2],
+                p9999_us: s.latency_us[3],
+                max_us: s.latency_us[3],
+                count: s.cycles,
+            }),
+            None => dist_json(&zero),
+        };
+        stages.insert(name.into(), d);
+    }
+    let mut base_json = serde_json::Map::new();
+    for s in &base_series {
+        base_json.insert(
+            s.name.clone(),
+            match &s.hist {
+                Ok(h) => dist_json(&h.percentiles()),
+                Err(e) => json!({ "not_run": e }),
+            },
+        );
+    }
+    base_json.insert("ros1".into(), json!({ "not_run": ros }));
+    let not_run = |h: &Result<LatencyHistogram, String>, what: &str| match h {
+        Ok(h) => dist_json(&h.percentiles()),
+        Err(e) => {
+            let mut d = dist_json(&zero);
+            d["not_run"] = json!(format!("{what} not run: {e}"));
+            d
+        }
+    };
+    let summary = json!({
+        "duration_s": secs,
+        "load": format!("{:?}", a.load).to_lowercase(),
+        "tick_lateness_us": not_run(&tick, "tandem tick lateness"),
+        "chain_latency_us": not_run(&chain, "tandem chain latency"),
+        "stage_latency_us": Value::Object(stages.clone()),
+        "cyclictest_us": not_run(&cyclic, "cyclictest"),
+        "baselines": Value::Object(base_json),
+        "deadline_misses": figures.deadline_misses,
+        "missed_ticks": figures.missed_ticks,
+        "estop_latency_ms": estop_ms,
+        "can_io": counts,
+        "verdict": {
+            "deadline_held": v.deadline_held,
+            "cadence_held": v.cadence_held,
+            "lines": v.lines,
+        },
+        "notes": notes,
+    });
+    write(
+        &out.join("summary.json"),
+        &serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?,
+    )?;
+
+    let mut all: Vec<Series> = vec![
+        Series {
+            name: "tandem tick lateness".into(),
+            hist: tick,
+        },
+        Series {
+            name: "tandem chain latency".into(),
+            hist: chain,
+        },
+        Series {
+            name: "cyclictest".into(),
+            hist: cyclic,
+        },
+    ];
+    all.extend(base_series);
+    let report = report_md(&summary, &all, &v, ros);
+    write(&out.join("report.md"), &report)?;
+    if let Err(e) = plot(&out.join("percentiles.png"), &all) {
+        eprintln!("tandem audit: plot not drawn: {e}");
+    }
+    for l in &v.lines {
+        println!("{l}");
+    }
+    println!("tandem audit: wrote {}", out.display());
+    Ok(())
+}
+
+fn read_hgrm(path: &Path) -> Result<LatencyHistogram, String> {
+    let t = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let h = parse_hgrm(&t).map_err(|e| format!("{}: {e}", path.display()))?;
+    if h.histogram().is_empty() {
+        return Err(format!("{} holds no samples", path.display()));
+    }
+    Ok(h)
+}
+
+fn write(path: &Path, text: &str) -> Result<(), String> {
+    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+fn ratio(a: f64, b: f64) -> String {
+    if b > 0.0 && a.is_finite() {
+        format!("{:.2}", a / b)
+    } else {
+        "–".into()
+    }
+}
+
+fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String {
+    let mut s = String::from("# tandem latency audit\n\n");
+    s.push_str(&format!(
+        "Duration {} s, load `{}`. Percentiles in µs.\n\n## Verdict\n\n",
+        summary["duration_s"],
+        summary["load"].as_str().unwrap_or("none")
+    ));
+    for l in &v.lines {
+        s.push_str(&format!("- {l}\n"));
+    }
+    s.push_str(&format!(
+        "\nDeadline misses (chain > 10 ms): {}; missed ticks: {}; e-stop latency: {}; can-io loop page faults (major/minor): {}/{}.\n",
+        summary["deadline_misses"],
+        summary["missed_ticks"],
+        summary["estop_latency_ms"]
+            .as_f64()
+            .map(|m| format!("{m:.2} ms"))
+            .unwrap_or_else(|| "not measured".into()),
+        summary["can_io"]["major_page_faults"],
+        summary["can_io"]["minor_page_faults"],
+    ));
+    s.push_str("\n## Histograms\n\n| series | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
+    for x in all {
+        match &x.hist {
+            Ok(h) => {
+                let p = h.percentiles();
+                s.push_str(&format!(
+                    "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} |\n",
+                    x.name, p.p50_us, p.p99_us, p.p999_us, p.p9999_us, p.max_us, p.count
+                ));
+            }
+            Err(e) => s.push_str(&format!("| {} | not run: {e} | | | | | |\n", x.name)),
+        }
+    }
+    s.push_str("\n## Stages (from the services' status; p99.99 column is the max)\n\n| stage | p50 | p99 | p99.9 | max | cycles |\n|---|---|---|---|---|---|\n");
+    if let Some(m) = summary["stage_latency_us"].as_object() {
+        for (k, d) in m {
+            s.push_str(&format!(
+                "| {k} | {} | {} | {} | {} | {} |\n",
+                d["p50"], d["p99"], d["p999"], d["max"], d["count"]
+            ));
+        }
+    }
+    let get = |name: &str| {
+        all.iter()
+            .find(|x| x.name == name)
+            .and_then(|x| x.hist.as_ref().ok())
+            .map(|h| h.percentiles())
+    };
+    s.push_str("\n## Ratios (p99 and max)\n\n| tandem ÷ | chain p99 | chain max | tick p99 | tick max |\n|---|---|---|---|---|\n");
+    let chain = get("tandem chain latency").unwrap_or_default();
+    let tick = get("tandem tick lateness").unwrap_or_default();
+    for x in all.iter().skip(2) {
+        if let Ok(h) = &x.hist {
+            let b = h.percentiles();
+            s.push_str(&format!(
+                "| {} | {} | {} | {} | {} |\n",
+                x.name,
+                ratio(chain.p99_us, b.p99_us),
+                ratio(chain.max_us, b.max_us),
+                ratio(tick.p99_us, b.p99_us),
+                ratio(tick.max_us, b.max_us)
+            ));
+        }
+    }
+    s.push_str("\n## Targets of the design\n\n");
+    if let Some(c) = get("cyclictest") {
+        let lim = 3.0 * c.p99_us + 20.0;
+        s.push_str(&format!(
+            "- chain p99 {:.1} µs vs 3 × cyclictest p99 + 20 = {lim:.1} µs: {}\n",
+            chain.p99_us,
+            if chain.p99_us <= lim {
+                "met".to_string()
+            } else {
+                format!("missed by {:.1} µs", chain.p99_us - lim)
+            }
+        ));
+        let lim = 1.2 * c.p99_us;
+        s.push_str(&format!(
+            "- tick lateness p99 {:.1} µs vs 1.2 × cyclictest p99 = {lim:.1} µs: {}\n",
+            tick.p99_us,
+            if tick.p99_us <= lim {
+                "met".to_string()
+            } else {
+                format!("missed by {:.1} µs", tick.p99_us - lim)
+            }
+        ));
+    } else {
+        s.push_str("- cyclictest not run: no host floor to compare against\n");
+    }
+    if let Some(b) = get("baseline_uds") {
+        s.push_str(&format!(
+            "- chain p99 {:.1} µs vs Unix-socket baseline p99 {:.1} µs: {}\n",
+            chain.p99_us,
+            b.p99_us,
+            if chain.p99_us < b.p99_us {
+                "below (met)".to_string()
+            } else {
+                format!("above by {:.1} µs (missed)", chain.p99_us - b.p99_us)
+            }
+        ));
+    }
+    s.push_str(&format!("- {ros}\n"));
+    if let Some(n) = summary["notes"].as_array()
+        && !n.is_empty()
+    {
+        s.push_str("\n## Notes\n\n");
+        for x in n {
+            s.push_str(&format!("- {}\n", x.as_str().unwrap_or("")));
+        }
+    }
+    s.push_str("\nPlot: `percentiles.png` (x: 1/(1 − percentile), log; y: µs, log).\n");
+    s
+}
+
+/// Percentile plot of every series, as HdrHistogram's plotter draws it.
+fn plot(path: &Path, all: &[Series]) -> Result<(), String> {
+    let bad = |e: &dyn std::fmt::Display| format!("plot {}: {e}", path.display());
+    let curves: Vec<(String, Vec<(f64, f64)>)> = all
+        .iter()
+        .filter_map(|x| x.hist.as_ref().ok().map(|h| (x.name.clone(), curve(h))))
+        .filter(|(_, c)| !c.is_empty())
+        .collect();
+    let x_hi = curves
+        .iter()
+        .flat_map(|(_, c)| c.iter().map(|p| p.0))
+        .fold(10.0f64, f64::max);
+    let (y_lo, y_hi) = curves
+        .iter()
+        .flat_map(|(_, c)| c.iter().map(|p| p.1))
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), y| {
+            (lo.min(y), hi.max(y))
+        });
+    let y_lo = if y_lo.is_finite() {
+        (y_lo * 0.8).max(0.01)
+    } else {
+        0.1
+    };
+    let y_hi = (y_hi * 1.5).max(y_lo * 10.0);
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| bad(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Latency by percentile", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d((1.0..x_hi * 1.2).log_scale(), (y_lo..y_hi).log_scale())
+        .map_err(|e| bad(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("1/(1 − percentile)  (10 = p90, 100 = p99, 1000 = p99.9)")
+        .y_desc("latency (µs)")
+        .draw()
+        .map_err(|e| bad(&e))?;
+    for (i, (name, c)) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).mix(1.0);
+        chart
+            .draw_series(LineSeries::new(c.iter().copied(), color.stroke_width(2)))
+            .map_err(|e| bad(&e))?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| bad(&e))?;
+    root.present().map_err(|e| bad(&e))?;
+    Ok(())
+}
+
+/// (1/(1−q), value µs) from p0 up to the resolution the count allows.
+fn curve(h: &LatencyHistogram) -> Vec<(f64, f64)> {
+    let n = h.histogram().len() as f64;
+    let mut out = Vec::new();
+    let mut k = 0;
+    loop {
+        let inv = 10f64.powf(k as f64 / 20.0);
+        if inv > n {
+            break;
+        }
+        let q = 1.0 - 1.0 / inv;
+        out.push((inv, h.histogram().value_at_quantile(q) as f64 / 1000.0));
+        k += 1;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hist(values_us: &[u64]) -> LatencyHistogram {
+        let mut h = LatencyHistogram::new();
+        for v in values_us {
+            h.record_ns(v * 1000);
+        }
+        h
+    }
+
+    #[test]
+    fn hgrm_round_trips_through_the_writer() {
+        let vals: Vec<u64> = (1..=2000).map(|i| (i * 37) % 997 + 3).collect();
+        let h = hist(&vals);
+        let back = parse_hgrm(&h.hgrm()).unwrap();
+        let (a, b) = (h.percentiles(), back.percentiles());
+        assert_eq!(a.count, b.count);
+        for (x, y) in [
+            (a.p50_us, b.p50_us),
+            (a.p99_us, b.p99_us),
+            (a.max_us, b.max_us),
+        ] {
+            assert!((x - y).abs() <= 0.01 * x + 0.01, "{a:?} vs {b:?}");
+        }
+    }
+
+    #[test]
+    fn hgrm_garbage_is_refused_with_the_line() {
+        let Err(e) = parse_hgrm("  abc 0.5 1 2\n") else {
+            panic!("a non-numeric value must be refused");
+        };
+        assert!(e.contains("abc"), "{e}");
+        assert!(parse_hgrm("  10.0 0.5 1 2\n").is_err(), "no footer");
+        assert!(parse_hgrm("").unwrap().histogram().is_empty());
+    }
+
+    #[test]
+    fn cyclictest_histogram_sums_threads_and_counts_overflows_at_max() {
+        let text = "# /dev/cpu_dma_latency set to 0us\n# Histogram\n000010 000003 000001\n000011 000000 000000\n000020 000002 000000\n# Total: 000000006\n# Min Latencies: 00010\n# Max Latencies: 00500 00020\n# Histogram Overflows: 00001 00000\n";
+        let h = parse_cyclictest(text).unwrap();
+        let p = h.percentiles();
+        assert_eq!(p.count, 7);
+        assert!((p.p50_us - 10.0).abs() < 0.1, "{p:?}");
+        assert!((p.max_us - 500.0).abs() < 1.0, "{p:?}");
+        assert!(parse_cyclictest("T: 0 ( 1) P:90 I:1000\n").is_err());
+    }
+
+    #[test]
+    fn estop_latency_is_read_from_the_answer_line() {
+        let line = "can-io: safe (estop) 3.25 ms after the estop was sent (send → can-io status showing safe); `tandem resume` clears it";
+        assert_eq!(parse_estop_ms(line), Some(3.25));
+        assert_eq!(parse_estop_ms("no can-io service answered"), None);
+    }
+
+    fn th() -> Audit {
+        Audit {
+            max_deadline_misses: 0,
+            max_missed_ticks: 0,
+            chain_p99_budget_us: 1000.0,
+            tick_p99_budget_us: 100.0,
+        }
+    }
+
+    fn figures(chain_p99: f64, tick_p99: f64, misses: u64, missed: u64) -> Figures {
+        let p = |p99: f64| Percentiles {
+            p50_us: p99 / 2.0,
+            p99_us: p99,
+            p999_us: p99,
+            p9999_us: p99,
+            max_us: p99 * 2.0,
+            count: 1000,
+        };
+        Figures {
+            tick: p(tick_p99),
+            chain: p(chain_p99),
+            deadline_misses: misses,
+            missed_ticks: missed,
+        }
+    }
+
+    #[test]
+    fn verdict_passes_within_thresholds_and_fails_each_one_alone() {
+        let ok = verdict(&th(), &figures(500.0, 50.0, 0, 0), None);
+        assert!(ok.deadline_held && ok.cadence_held);
+        assert!(ok.lines[0].starts_with("PASS: 100 Hz deadline held"));
+        assert!(ok.lines[1].starts_with("PASS: 1 kHz cadence held"));
+        assert_eq!(ok.lines.len(), 2, "no miss, nothing to explain");
+        let v = verdict(&th(), &figures(1500.0, 50.0, 0, 0), None);
+        assert!(!v.deadline_held && v.cadence_held);
+        assert!(v.lines[0].starts_with("FAIL"));
+        let v = verdict(&th(), &figures(500.0, 50.0, 1, 0), None);
+        assert!(!v.deadline_held);
+        let v = verdict(&th(), &figures(500.0, 50.0, 0, 2), None);
+        assert!(v.deadline_held && !v.cadence_held);
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None);
+        assert!(!v.cadence_held);
+    }
+
+    #[test]
+    fn each_miss_is_judged_against_the_hosts_floor() {
+        let floor = |p99: f64| Percentiles {
+            p99_us: p99,
+            max_us: p99 * 4.0,
+            count: 1000,
+            ..Percentiles::default()
+        };
+        // Tick p99 150 µs: a host whose own p99 is 200 µs explains it
+        // (1.2 × 200 = 240); one at 50 µs (60) does not.
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), Some(&floor(200.0)));
+        assert!(
+            v.lines
+                .iter()
+                .any(|l| l.contains("within the host's floor")),
+            "{:?}",
+            v.lines
+        );
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), Some(&floor(50.0)));
+        assert!(
+            v.lines.iter().any(|l| l.contains("not explained")),
+            "{:?}",
+            v.lines
+        );
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None);
+        assert!(v.lines.iter().any(|l| l.contains("did not run")));
+    }
+}
