@@ -330,7 +330,10 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         .canonicalize()
         .map_err(|e| format!("{}: {e}", out.display()))?;
     let tools = ensure_tools();
-    let prefix = format!("tdm_audit_{}_", std::process::id());
+    // Private to this audit, under the caller's prefix when one is set, so
+    // a running session is never touched and a test's cleanup finds ours.
+    let base = std::env::var(PREFIX_ENV).unwrap_or_else(|_| "tdm_".into());
+    let prefix = format!("{base}audit_{}_", std::process::id());
     let exe = std::env::current_exe().map_err(|e| format!("cannot find tandem: {e}"))?;
     let bins = crate::run::bin_dir()?;
     let secs = a.duration;

@@ -1,0 +1,89 @@
+//! A 10 s `tandem audit` with the real binaries: the outputs exist and are
+//! well formed. Figures are the host's; nothing here judges their size.
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::Value;
+
+const DIST_KEYS: [&str; 6] = ["p50", "p99", "p999", "p9999", "max", "count"];
+
+fn assert_dist(what: &str, d: &Value) {
+    for k in DIST_KEYS {
+        let v = d
+            .get(k)
+            .unwrap_or_else(|| panic!("{what}: no `{k}` in {d}"));
+        let x = v
+            .as_f64()
+            .unwrap_or_else(|| panic!("{what}.{k} is not a number: {v}"));
+        assert!(x.is_finite() && x >= 0.0, "{what}.{k} = {x}");
+    }
+}
+
+fn non_empty(dir: &Path, file: &str) -> String {
+    let p = dir.join(file);
+    let meta = std::fs::metadata(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert!(meta.len() > 0, "{} is empty", p.display());
+    std::fs::read_to_string(&p).unwrap_or_default()
+}
+
+#[test]
+fn a_short_audit_writes_every_output_well_formed() {
+    let prefix = format!("tdm_auditsmoke_{}_", std::process::id());
+    let out = std::env::temp_dir().join(format!("tandem_audit_smoke_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let result = Command::new(env!("CARGO_BIN_EXE_tandem"))
+        .args(["audit", "--duration", "10", "--out"])
+        .arg(&out)
+        .env("TANDEM_IPC_PREFIX", &prefix)
+        .output()
+        .expect("tandem audit starts");
+    tandem_ipc::remove_shm_files(&prefix);
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(
+        result.status.success(),
+        "audit failed: {}\nstdout: {stdout}\nstderr: {stderr}",
+        result.status
+    );
+    assert!(stdout.contains("100 Hz deadline held"), "{stdout}");
+    assert!(stdout.contains("1 kHz cadence held"), "{stdout}");
+
+    let summary: Value = serde_json::from_str(&non_empty(&out, "summary.json")).expect("JSON");
+    assert_dist("tick_lateness_us", &summary["tick_lateness_us"]);
+    assert_dist("chain_latency_us", &summary["chain_latency_us"]);
+    for stage in ["trajectory", "controller", "wecc"] {
+        assert_dist(stage, &summary["stage_latency_us"][stage]);
+    }
+    // cyclictest either ran (figures) or says why not; either way the keys hold numbers.
+    assert_dist("cyclictest_us", &summary["cyclictest_us"]);
+    if summary["cyclictest_us"]["count"].as_u64() == Some(0) {
+        let why = summary["cyclictest_us"]["not_run"].as_str().unwrap_or("");
+        assert!(why.starts_with("cyclictest not run: "), "{summary}");
+    }
+    let baselines = summary["baselines"].as_object().expect("baselines object");
+    for name in ["baseline_inproc", "baseline_uds", "ros1"] {
+        let b = &baselines[name];
+        if b.get("not_run").is_none() {
+            assert_dist(name, b);
+        } else {
+            assert!(
+                !b["not_run"].as_str().unwrap_or("").is_empty(),
+                "{name}: {b}"
+            );
+        }
+    }
+    assert!(summary["deadline_misses"].is_u64(), "{summary}");
+    assert!(summary["missed_ticks"].is_u64(), "{summary}");
+    assert!(summary["verdict"]["deadline_held"].is_boolean());
+    assert!(summary["verdict"]["cadence_held"].is_boolean());
+
+    let report = non_empty(&out, "report.md");
+    assert!(report.contains("100 Hz deadline held"), "{report}");
+    assert!(report.contains("1 kHz cadence held"), "{report}");
+    for hgrm in ["chain_latency.hgrm", "tick_lateness.hgrm"] {
+        assert!(non_empty(&out, hgrm).contains("Total count"), "{hgrm}");
+    }
+    let png = std::fs::read(out.join("percentiles.png")).expect("plot written");
+    assert!(png.starts_with(b"\x89PNG"), "percentiles.png is a PNG");
+    let _ = std::fs::remove_dir_all(&out);
+}
