@@ -254,6 +254,42 @@ pub fn verdict(th: &Audit, f: &Figures, floor: Option<&Percentiles>) -> Verdict 
     }
 }
 
+/// Baseline (c): the ROS 1 relay, run with Debian's rospy when installed.
+const ROS1_RELAY: &str = include_str!("../../../bench/ros1/relay.py");
+/// Debian's interpreter, where its rospy lives (not a virtualenv's).
+const SYSTEM_PYTHON: &str = "/usr/bin/python3";
+
+/// Why the ROS 1 baseline cannot run here, if it cannot.
+fn ros1_missing() -> Option<String> {
+    let ok = Command::new(SYSTEM_PYTHON)
+        .args(["-c", "import rospy, rosgraph, std_msgs.msg"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        return Some(format!(
+            "rospy is not importable by {SYSTEM_PYTHON} (apt-get install -y ros-core python3-rospy python3-std-msgs)"
+        ));
+    }
+    (!have("rosmaster")).then(|| "rosmaster is not installed (apt-get install -y ros-core)".into())
+}
+
+/// One latency per line, µs (the ROS 1 relay's output).
+pub fn parse_latency_lines(text: &str) -> Result<LatencyHistogram, String> {
+    let mut h = LatencyHistogram::new();
+    for l in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+        let v: f64 = l
+            .parse()
+            .map_err(|_| format!("latency line `{l}` is not a number"))?;
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(format!("latency line `{l}` is out of range"));
+        }
+        h.record_ns((v * 1000.0).round() as u64);
+    }
+    Ok(h)
+}
+
 /// A histogram of the run with its name, or why it is missing.
 struct Series {
     name: String,
@@ -408,6 +444,29 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         baselines.push((name, child));
     }
 
+    let ros1_out = out.join("ros1_latency_us.txt");
+    let ros1: Result<Child, String> = match ros1_missing() {
+        Some(why) => Err(why),
+        None => {
+            use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Reference};
+            let script = out.join("ros1_relay.py");
+            write(&script, ROS1_RELAY)?;
+            let sizes = format!(
+                "{},{},{},{}",
+                size_of::<JointState>(),
+                size_of::<Reference>(),
+                size_of::<InteractionTorque>(),
+                size_of::<DriveCommand>()
+            );
+            let mut c = Command::new(SYSTEM_PYTHON);
+            c.arg(&script)
+                .args(["--duration", &format!("{secs}"), "--sizes", &sizes])
+                .arg("--out")
+                .arg(&ros1_out);
+            spawn_logged(c, &out.join("ros1.log"))
+        }
+    };
+
     // Statuses of the chain, from our own subscriber on the private prefix.
     let tty = std::io::stdout().is_terminal();
     let started = Instant::now();
@@ -490,6 +549,34 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
             hist,
         });
     }
+    let ros1_hist = match ros1 {
+        Ok(mut c) => match c.wait() {
+            Ok(s) if s.success() => std::fs::read_to_string(&ros1_out)
+                .map_err(|e| format!("{}: {e}", ros1_out.display()))
+                .and_then(|t| parse_latency_lines(&t))
+                .and_then(|h| {
+                    if h.histogram().is_empty() {
+                        Err("the relay delivered no command; see ros1.log".into())
+                    } else {
+                        Ok(h)
+                    }
+                }),
+            Ok(s) => Err(format!("the relay failed ({s}); see ros1.log")),
+            Err(e) => Err(e.to_string()),
+        },
+        Err(e) => Err(e),
+    };
+    if let Ok(h) = &ros1_hist {
+        write(&out.join("baseline_ros1.hgrm"), &h.hgrm())?;
+    }
+    let ros = match &ros1_hist {
+        Ok(_) => "ROS 1 baseline: rospy relay (Debian's ros-core, python3-rospy), transport only, same sample sizes and fan-out".to_string(),
+        Err(e) => format!("ROS 1 baseline not run: {e}"),
+    };
+    base_series.push(Series {
+        name: "baseline_ros1".into(),
+        hist: ros1_hist.map_err(|e| format!("ROS 1 baseline not run: {e}")),
+    });
     if let Some(mut s) = stress {
         let _ = s.kill();
         let _ = s.wait();
@@ -514,7 +601,6 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     if let Ok(h) = &cyclic {
         write(&out.join("cyclictest.hgrm"), &h.hgrm())?;
     }
-    let ros = "ROS 1 baseline not run: no ROS 1 relay is built into this audit yet (Debian bookworm carries ros-core 1.16 / python3-rospy 1.15, not installed by it)";
 
     let zero = Percentiles::default();
     fn p(h: &Result<LatencyHistogram, String>) -> Result<Percentiles, &String> {
@@ -568,7 +654,6 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
             },
         );
     }
-    base_json.insert("ros1".into(), json!({ "not_run": ros }));
     let not_run = |h: &Result<LatencyHistogram, String>, what: &str| match h {
         Ok(h) => dist_json(&h.percentiles()),
         Err(e) => {
@@ -616,7 +701,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         },
     ];
     all.extend(base_series);
-    let report = report_md(&summary, &all, &v, ros);
+    let report = report_md(&summary, &all, &v, &ros);
     write(&out.join("report.md"), &report)?;
     if let Err(e) = plot(&out.join("percentiles.png"), &all) {
         eprintln!("tandem audit: plot not drawn: {e}");
@@ -684,6 +769,7 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
             Err(e) => s.push_str(&format!("| {} | not run: {e} | | | | | |\n", x.name)),
         }
     }
+    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` are taken where can-io takes a command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores.\n");
     s.push_str("\n## Stages (from the services' status; p99.99 column is the max)\n\n| stage | p50 | p99 | p99.9 | max | cycles |\n|---|---|---|---|---|---|\n");
     if let Some(m) = summary["stage_latency_us"].as_object() {
         for (k, d) in m {
@@ -740,9 +826,10 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
     } else {
         s.push_str("- cyclictest not run: no host floor to compare against\n");
     }
-    if let Some(b) = get("baseline_uds") {
+    for (name, what) in [("baseline_uds", "Unix-socket"), ("baseline_ros1", "ROS 1")] {
+        let Some(b) = get(name) else { continue };
         s.push_str(&format!(
-            "- chain p99 {:.1} µs vs Unix-socket baseline p99 {:.1} µs: {}\n",
+            "- chain p99 {:.1} µs vs {what} baseline p99 {:.1} µs: {}\n",
             chain.p99_us,
             b.p99_us,
             if chain.p99_us < b.p99_us {
@@ -887,6 +974,15 @@ mod tests {
         assert!((p.p50_us - 10.0).abs() < 0.1, "{p:?}");
         assert!((p.max_us - 500.0).abs() < 1.0, "{p:?}");
         assert!(parse_cyclictest("T: 0 ( 1) P:90 I:1000\n").is_err());
+    }
+
+    #[test]
+    fn latency_lines_are_read_and_garbage_refused() {
+        let h = parse_latency_lines("10.0\n20.5\n\n30\n").unwrap();
+        assert_eq!(h.percentiles().count, 3);
+        assert!((h.percentiles().max_us - 30.0).abs() < 0.1);
+        assert!(parse_latency_lines("10\nnan\n").is_err());
+        assert!(parse_latency_lines("x\n").is_err());
     }
 
     #[test]

@@ -61,7 +61,7 @@ fn a_short_audit_writes_every_output_well_formed() {
         assert!(why.starts_with("cyclictest not run: "), "{summary}");
     }
     let baselines = summary["baselines"].as_object().expect("baselines object");
-    for name in ["baseline_inproc", "baseline_uds", "ros1"] {
+    for name in ["baseline_inproc", "baseline_uds", "baseline_ros1"] {
         let b = &baselines[name];
         if b.get("not_run").is_none() {
             assert_dist(name, b);
