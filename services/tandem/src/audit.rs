@@ -796,8 +796,17 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
                 x.name,
                 ratio(chain.p99_us, b.p99_us),
                 ratio(chain.max_us, b.max_us),
-                ratio(tick.p99_us, b.p99_us),
-                ratio(tick.max_us, b.max_us)
+                // A baseline is a chain: only cyclictest compares with the tick.
+                if x.name == "cyclictest" {
+                    ratio(tick.p99_us, b.p99_us)
+                } else {
+                    "–".into()
+                },
+                if x.name == "cyclictest" {
+                    ratio(tick.max_us, b.max_us)
+                } else {
+                    "–".into()
+                },
             ));
         }
     }
