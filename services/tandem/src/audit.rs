@@ -172,7 +172,13 @@ pub struct Figures {
     pub missed_ticks: u64,
 }
 
-pub fn verdict(th: &Audit, f: &Figures, floor: Option<&Percentiles>) -> Verdict {
+/// `floor_late`: cyclictest's wake-ups at least one tick late.
+pub fn verdict(
+    th: &Audit,
+    f: &Figures,
+    floor: Option<&Percentiles>,
+    floor_late: Option<u64>,
+) -> Verdict {
     let mut why = Vec::new();
     let pf = |b: bool| if b { "PASS" } else { "FAIL" };
     let explain = |what: &str, value_us: f64, floor_us: Option<f64>, name: &str| match floor_us {
@@ -208,12 +214,23 @@ pub fn verdict(th: &Audit, f: &Figures, floor: Option<&Percentiles>) -> Verdict 
     let ticks_ok = f.missed_ticks <= th.max_missed_ticks;
     let tick_ok = f.tick.p99_us <= th.tick_p99_budget_us && f.tick.count > 0;
     if !ticks_ok {
-        why.push(explain(
-            &format!("{} missed ticks", f.missed_ticks),
-            f.tick.max_us,
-            ct_max,
-            "cyclictest max",
-        ));
+        // A skipped tick is a wake-up a whole tick late; the host explains
+        // it when cyclictest's own wake-ups were that late as often.
+        why.push(match floor_late {
+            Some(n) if n >= f.missed_ticks => format!(
+                "{} missed ticks: cyclictest woke a whole tick (1 ms) late {n} times in the same run: explained by the host's wake-up latency",
+                f.missed_ticks
+            ),
+            Some(n) => format!(
+                "{} missed ticks: cyclictest woke a whole tick late only {n} times: {} not explained by the host",
+                f.missed_ticks,
+                f.missed_ticks - n
+            ),
+            None => format!(
+                "{} missed ticks; cyclictest did not run, no floor to compare",
+                f.missed_ticks
+            ),
+        });
     }
     if !tick_ok {
         why.push(explain(
@@ -616,7 +633,11 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         missed_ticks: getu("missed_ticks"),
     };
     let cyc_p = p(&cyclic).ok();
-    let v = verdict(&config.audit, &figures, cyc_p.as_ref());
+    let late = cyclic.as_ref().ok().map(|h| {
+        h.histogram()
+            .count_between(u64::from(TICK_US) * 1000, u64::MAX)
+    });
+    let v = verdict(&config.audit, &figures, cyc_p.as_ref(), late);
 
     let stage_ids = [
         ("trajectory", ServiceId::Trajectory),
@@ -1029,19 +1050,19 @@ mod tests {
 
     #[test]
     fn verdict_passes_within_thresholds_and_fails_each_one_alone() {
-        let ok = verdict(&th(), &figures(500.0, 50.0, 0, 0), None);
+        let ok = verdict(&th(), &figures(500.0, 50.0, 0, 0), None, None);
         assert!(ok.deadline_held && ok.cadence_held);
         assert!(ok.lines[0].starts_with("PASS: 100 Hz deadline held"));
         assert!(ok.lines[1].starts_with("PASS: 1 kHz cadence held"));
         assert_eq!(ok.lines.len(), 2, "no miss, nothing to explain");
-        let v = verdict(&th(), &figures(1500.0, 50.0, 0, 0), None);
+        let v = verdict(&th(), &figures(1500.0, 50.0, 0, 0), None, None);
         assert!(!v.deadline_held && v.cadence_held);
         assert!(v.lines[0].starts_with("FAIL"));
-        let v = verdict(&th(), &figures(500.0, 50.0, 1, 0), None);
+        let v = verdict(&th(), &figures(500.0, 50.0, 1, 0), None, None);
         assert!(!v.deadline_held);
-        let v = verdict(&th(), &figures(500.0, 50.0, 0, 2), None);
+        let v = verdict(&th(), &figures(500.0, 50.0, 0, 2), None, None);
         assert!(v.deadline_held && !v.cadence_held);
-        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None);
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None, None);
         assert!(!v.cadence_held);
     }
 
@@ -1055,7 +1076,12 @@ mod tests {
         };
         // Tick p99 150 µs: a host whose own p99 is 200 µs explains it
         // (1.2 × 200 = 240); one at 50 µs (60) does not.
-        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), Some(&floor(200.0)));
+        let v = verdict(
+            &th(),
+            &figures(500.0, 150.0, 0, 0),
+            Some(&floor(200.0)),
+            Some(0),
+        );
         assert!(
             v.lines
                 .iter()
@@ -1063,13 +1089,43 @@ mod tests {
             "{:?}",
             v.lines
         );
-        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), Some(&floor(50.0)));
+        let v = verdict(
+            &th(),
+            &figures(500.0, 150.0, 0, 0),
+            Some(&floor(50.0)),
+            Some(0),
+        );
         assert!(
             v.lines.iter().any(|l| l.contains("not explained")),
             "{:?}",
             v.lines
         );
-        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None);
+        let v = verdict(&th(), &figures(500.0, 150.0, 0, 0), None, None);
         assert!(v.lines.iter().any(|l| l.contains("did not run")));
+        // Missed ticks: explained when the host itself woke a tick late as often.
+        let v = verdict(
+            &th(),
+            &figures(500.0, 50.0, 0, 3),
+            Some(&floor(50.0)),
+            Some(5),
+        );
+        assert!(
+            v.lines
+                .iter()
+                .any(|l| l.contains("explained by the host") && !l.contains("not explained")),
+            "{:?}",
+            v.lines
+        );
+        let v = verdict(
+            &th(),
+            &figures(500.0, 50.0, 0, 3),
+            Some(&floor(50.0)),
+            Some(1),
+        );
+        assert!(
+            v.lines.iter().any(|l| l.contains("2 not explained")),
+            "{:?}",
+            v.lines
+        );
     }
 }
