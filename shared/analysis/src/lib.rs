@@ -1,0 +1,688 @@
+//! The paper's "Data Recording and Analysis" (Methods): the 100 Hz signals
+//! of a session are segmented at the heel strikes of each leg, every step is
+//! expressed over 101 points of gait cycle, and the results are measured on
+//! the steps: transparency, effective stiffness, torque rate, teacher–student
+//! correlation, asymmetry and foot clearance.
+//!
+//! Pure functions over a [`Recording`]; a signal the recording lacks makes the
+//! metrics that need it absent (listed in [`Metrics::missing`]), never an
+//! error. Joints are reported per kind (`hip`, `knee`, `ankle`), pooling the
+//! steps of both legs, as the paper does; feet per leg (`left`, `right`).
+use serde_json::{Value, json};
+use tandem_contract::{JointArray, N_JOINTS};
+use tandem_lockstep::virtual_teacher::{HEEL_OFF, HEEL_ON, heel_strikes, normalize, strides};
+
+/// Points of a normalized gait cycle (0..100 %).
+pub const CYCLE_POINTS: usize = 101;
+/// Joint kinds as they appear in the outputs, index = `JointKind`.
+pub const JOINT_NAMES: [&str; 3] = ["hip", "knee", "ankle"];
+/// Legs as they appear in the outputs, index = `Leg` (right = 0, left = 1).
+pub const LEG_NAMES: [&str; 2] = ["right", "left"];
+
+/// The signals of one session at a fixed rate; every present vector has the
+/// length of `t_s`. Joint arrays in contract order (RH, RK, RA, LH, LK, LA),
+/// foot pairs as [right, left]; SI units, flexion / dorsiflexion positive.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Recording {
+    /// Time of each sample, s.
+    pub t_s: Vec<f64>,
+    /// Exoskeleton joint angles as measured, rad (the student's angles).
+    pub theta_act_rad: Option<Vec<JointArray>>,
+    /// Strain-gauge joint torques, Nm.
+    pub tau_joint_nm: Option<Vec<JointArray>>,
+    /// Gravity torques the WECC adds, Nm; joint torque minus this is the
+    /// interaction torque the strain gauges see.
+    pub tau_gravity_nm: Option<Vec<JointArray>>,
+    /// Impedance output τ_des, Nm.
+    pub tau_des_nm: Option<Vec<JointArray>>,
+    /// Impedance input θ_e = θ_des − θ_act, rad.
+    pub theta_e_rad: Option<Vec<JointArray>>,
+    /// Heel pressure, normalized 0..1, [right, left].
+    pub heel: Option<Vec<[f64; 2]>>,
+    /// Teacher joint angles from the IMU suit, rad.
+    pub teacher_rad: Option<Vec<JointArray>>,
+    /// Teacher heel strikes from the foot IMU: bit 0 right, bit 1 left, set
+    /// on the sample of the strike.
+    pub teacher_heel_strike: Option<Vec<u8>>,
+    /// Foot heights above ground, m, [right, left].
+    pub student_foot_m: Option<Vec<[f64; 2]>>,
+    pub teacher_foot_m: Option<Vec<[f64; 2]>>,
+    /// Non-zero while the teacher's stride steps over an obstacle.
+    pub teacher_obstacle: Option<Vec<u8>>,
+}
+
+/// How to analyse.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Body mass of the student, kg, for the Nm/kg metrics.
+    pub body_mass_kg: f64,
+    /// Seconds at the start left out (standing, engaging, settling), s.
+    pub skip_s: f64,
+}
+
+/// Mean and sample standard deviation of `n` values.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MeanSd {
+    pub mean: f64,
+    pub sd: f64,
+    pub n: usize,
+}
+
+impl MeanSd {
+    pub fn of(v: &[f64]) -> MeanSd {
+        let n = v.len();
+        if n == 0 {
+            return MeanSd {
+                mean: f64::NAN,
+                sd: f64::NAN,
+                n,
+            };
+        }
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let sd = if n > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        MeanSd { mean, sd, n }
+    }
+
+    fn json(&self) -> Value {
+        json!({"mean": finite(self.mean), "sd": finite(self.sd), "n": self.n})
+    }
+}
+
+fn finite(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// Mean ± SD of a signal over normalized steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cycle {
+    pub mean: [f64; CYCLE_POINTS],
+    pub sd: [f64; CYCLE_POINTS],
+    pub steps: usize,
+}
+
+/// Mean ± SD over 101 points of the steps `(a, b)` of one signal.
+pub fn cycle(signal: &[f64], steps: &[(usize, usize)]) -> Option<Cycle> {
+    if steps.is_empty() {
+        return None;
+    }
+    let norm: Vec<[f64; CYCLE_POINTS]> = steps
+        .iter()
+        .map(|&(a, b)| normalize(signal, a, b))
+        .collect();
+    let mut mean = [0.0; CYCLE_POINTS];
+    let mut sd = [0.0; CYCLE_POINTS];
+    for k in 0..CYCLE_POINTS {
+        let col: Vec<f64> = norm.iter().map(|n| n[k]).collect();
+        let m = MeanSd::of(&col);
+        mean[k] = m.mean;
+        sd[k] = m.sd;
+    }
+    Some(Cycle {
+        mean,
+        sd,
+        steps: steps.len(),
+    })
+}
+
+/// Steps of both legs, `[right, left]`, as sample index pairs (heel strike
+/// to next heel strike of the same leg).
+pub type LegSteps = [Vec<(usize, usize)>; 2];
+
+/// Student steps from the heel pressure (rising through `HEEL_ON` after
+/// falling below `HEEL_OFF`), starting at sample `first`.
+pub fn student_steps(heel: &[[f64; 2]], first: usize) -> LegSteps {
+    let per_leg = |leg: usize| {
+        let p: Vec<f64> = heel.iter().skip(first).map(|h| h[leg]).collect();
+        let s: Vec<usize> = heel_strikes(&p, HEEL_ON, HEEL_OFF)
+            .into_iter()
+            .map(|i| i + first)
+            .collect();
+        strides(&s)
+    };
+    [per_leg(0), per_leg(1)]
+}
+
+/// Teacher steps from the foot IMU's heel-strike flags, from sample `first`.
+pub fn teacher_steps(flags: &[u8], first: usize) -> LegSteps {
+    let per_leg = |leg: usize| {
+        let s: Vec<usize> = flags
+            .iter()
+            .enumerate()
+            .skip(first)
+            .filter(|(_, f)| *f & (1 << leg) != 0)
+            .map(|(i, _)| i)
+            .collect();
+        strides(&s)
+    };
+    [per_leg(0), per_leg(1)]
+}
+
+/// Slope of the least-squares line y = a + b·x; None for fewer than two
+/// points or no spread in x.
+pub fn ls_slope(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len().min(y.len());
+    if n < 2 {
+        return None;
+    }
+    let mx = x[..n].iter().sum::<f64>() / n as f64;
+    let my = y[..n].iter().sum::<f64>() / n as f64;
+    let sxy: f64 = (0..n).map(|i| (x[i] - mx) * (y[i] - my)).sum();
+    let sxx: f64 = (0..n).map(|i| (x[i] - mx).powi(2)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// Pearson correlation; None for fewer than two points or a constant side.
+pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len().min(y.len());
+    if n < 2 {
+        return None;
+    }
+    let mx = x[..n].iter().sum::<f64>() / n as f64;
+    let my = y[..n].iter().sum::<f64>() / n as f64;
+    let sxy: f64 = (0..n).map(|i| (x[i] - mx) * (y[i] - my)).sum();
+    let sxx: f64 = (0..n).map(|i| (x[i] - mx).powi(2)).sum();
+    let syy: f64 = (0..n).map(|i| (y[i] - my).powi(2)).sum();
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+fn joint(v: &[JointArray], j: usize) -> Vec<f64> {
+    v.iter().map(|a| a[j]).collect()
+}
+
+/// Foot clearance of one leg: the maximum height of every step.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Clearance {
+    pub per_step: MeanSd,
+    pub max_m: f64,
+    /// (start time s, max height m) per step.
+    pub steps: Vec<(f64, f64)>,
+    /// Steps during which the teacher stepped over an obstacle.
+    pub obstacle: MeanSd,
+    pub normal: MeanSd,
+}
+
+/// Everything [`analyze`] finds; `None` where the signals were missing or
+/// no complete step was found.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Metrics {
+    /// Complete steps [right, left].
+    pub student_steps: [usize; 2],
+    pub teacher_steps: [usize; 2],
+    /// Mean |interaction torque| per step, Nm/kg, per joint kind.
+    pub transparency: Option<[MeanSd; 3]>,
+    /// τ_des against θ_e, Nm/rad, per joint kind.
+    pub effective_stiffness_nm_per_rad: Option<[f64; 3]>,
+    /// Peak |dτ_des/dt| of the mean gait cycle, Nm/(kg·s), per joint kind.
+    pub max_torque_rate_nm_per_kg_s: Option<[f64; 3]>,
+    /// Peak |τ_des| of the mean gait cycle, Nm/kg (to compare torque rates
+    /// at equal peak torque).
+    pub peak_torque_nm_per_kg: Option<[f64; 3]>,
+    /// Per-step Pearson r of teacher against student angle, per joint kind.
+    pub correlation: Option<[MeanSd; 3]>,
+    /// Left − right peak flexion of the mean cycle, deg, per joint kind.
+    pub asymmetry_teacher_deg: Option<[f64; 3]>,
+    pub asymmetry_student_deg: Option<[f64; 3]>,
+    /// [right, left].
+    pub clearance_teacher: Option<[Clearance; 2]>,
+    pub clearance_student: Option<[Clearance; 2]>,
+    /// Mean ± SD cycles, per joint (contract order): student angle, teacher
+    /// angle, interaction torque (Nm/kg), τ_des and θ_e.
+    pub cycles_student_rad: Option<Vec<Cycle>>,
+    pub cycles_teacher_rad: Option<Vec<Cycle>>,
+    pub cycles_interaction_nm_per_kg: Option<Vec<Cycle>>,
+    pub cycles_tau_des_nm: Option<Vec<Cycle>>,
+    pub cycles_theta_e_rad: Option<Vec<Cycle>>,
+    /// One line per metric that could not be computed: what is missing.
+    pub missing: Vec<String>,
+}
+
+impl Metrics {
+    /// True when at least one metric was computed.
+    pub fn any(&self) -> bool {
+        self.transparency.is_some()
+            || self.effective_stiffness_nm_per_rad.is_some()
+            || self.max_torque_rate_nm_per_kg_s.is_some()
+            || self.correlation.is_some()
+            || self.asymmetry_teacher_deg.is_some()
+            || self.asymmetry_student_deg.is_some()
+            || self.clearance_teacher.is_some()
+            || self.clearance_student.is_some()
+    }
+
+    /// `metrics.json`: exactly the paper's metrics; a metric that could not be
+    /// computed is `null`, and `missing` says why.
+    pub fn to_json(&self) -> Value {
+        let per_joint = |v: &[f64; 3]| json!({"hip": finite(v[0]), "knee": finite(v[1]), "ankle": finite(v[2])});
+        let per_joint_msd = |v: &[MeanSd; 3]| json!({"hip": v[0].json(), "knee": v[1].json(), "ankle": v[2].json()});
+        let clearance = |c: &[Clearance; 2]| {
+            let leg = |c: &Clearance| {
+                json!({
+                    "mean": finite(c.per_step.mean), "sd": finite(c.per_step.sd),
+                    "n": c.per_step.n, "max": finite(c.max_m),
+                    "obstacle_steps": c.obstacle.json(), "normal_steps": c.normal.json(),
+                })
+            };
+            json!({"left": leg(&c[1]), "right": leg(&c[0])})
+        };
+        json!({
+            "steps": {
+                "student": {"left": self.student_steps[1], "right": self.student_steps[0]},
+                "teacher": {"left": self.teacher_steps[1], "right": self.teacher_steps[0]},
+            },
+            "transparency": self.transparency.as_ref().map(per_joint_msd),
+            "effective_stiffness_nm_per_rad": self.effective_stiffness_nm_per_rad.as_ref().map(per_joint),
+            "max_torque_rate_nm_per_kg_s": self.max_torque_rate_nm_per_kg_s.as_ref().map(per_joint),
+            "correlation": self.correlation.as_ref().map(per_joint_msd),
+            "asymmetry_deg": {
+                "teacher": self.asymmetry_teacher_deg.as_ref().map(per_joint),
+                "student": self.asymmetry_student_deg.as_ref().map(per_joint),
+            },
+            "foot_clearance_m": {
+                "teacher": self.clearance_teacher.as_ref().map(clearance),
+                "student": self.clearance_student.as_ref().map(clearance),
+            },
+            "missing": self.missing,
+        })
+    }
+}
+
+/// For each joint kind, the values of `f(leg, joint index, step)` over the
+/// steps of both legs.
+fn pooled(
+    steps: &LegSteps,
+    mut f: impl FnMut(usize, (usize, usize)) -> Option<f64>,
+) -> [Vec<f64>; 3] {
+    let mut out: [Vec<f64>; 3] = Default::default();
+    for (leg, st) in steps.iter().enumerate() {
+        for (kind, o) in out.iter_mut().enumerate() {
+            for &s in st {
+                if let Some(v) = f(leg * 3 + kind, s) {
+                    o.push(v);
+                }
+            }
+        }
+    }
+    out
+}
+
+fn cycles(signal: &[JointArray], steps: &LegSteps, scale: f64) -> Option<Vec<Cycle>> {
+    let mut out = Vec::with_capacity(N_JOINTS);
+    for j in 0..N_JOINTS {
+        let s: Vec<f64> = signal.iter().map(|a| a[j] * scale).collect();
+        out.push(cycle(&s, &steps[j / 3])?);
+    }
+    Some(out)
+}
+
+fn peak_flexion_asymmetry_deg(c: &[Cycle]) -> [f64; 3] {
+    let peak = |j: usize| c[j].mean.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // Left joints are 3..6, right 0..3 (contract order).
+    [0, 1, 2].map(|k| (peak(3 + k) - peak(k)).to_degrees())
+}
+
+fn clearance(
+    height: &[[f64; 2]],
+    steps: &LegSteps,
+    t: &[f64],
+    obstacle: Option<&[u8]>,
+) -> [Clearance; 2] {
+    [0, 1].map(|leg| {
+        let mut c = Clearance::default();
+        let (mut all, mut obs, mut normal) = (Vec::new(), Vec::new(), Vec::new());
+        for &(a, b) in &steps[leg] {
+            let m = height[a..=b]
+                .iter()
+                .map(|h| h[leg])
+                .fold(f64::NEG_INFINITY, f64::max);
+            all.push(m);
+            c.steps.push((t[a], m));
+            match obstacle {
+                Some(o) if o[a..=b].iter().any(|&x| x != 0) => obs.push(m),
+                _ => normal.push(m),
+            }
+        }
+        c.per_step = MeanSd::of(&all);
+        c.max_m = all.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        c.obstacle = MeanSd::of(&obs);
+        c.normal = MeanSd::of(&normal);
+        c
+    })
+}
+
+fn count(s: &LegSteps) -> [usize; 2] {
+    [s[0].len(), s[1].len()]
+}
+
+fn no_steps(s: &LegSteps) -> bool {
+    s[0].is_empty() && s[1].is_empty()
+}
+
+/// The analysis of one recording.
+pub fn analyze(r: &Recording, p: &Params) -> Metrics {
+    let mut m = Metrics::default();
+    let n = r.t_s.len();
+    let first = r
+        .t_s
+        .iter()
+        .position(|&t| t >= r.t_s.first().copied().unwrap_or(0.0) + p.skip_s)
+        .unwrap_or(n);
+    let dt = if n > 1 {
+        (r.t_s[n - 1] - r.t_s[0]) / (n - 1) as f64
+    } else {
+        0.01
+    };
+    let mass = p.body_mass_kg;
+
+    let student = r.heel.as_ref().map(|h| student_steps(h, first));
+    let teacher = r
+        .teacher_heel_strike
+        .as_ref()
+        .map(|f| teacher_steps(f, first));
+    match &student {
+        None => m.missing.push(
+            "student steps: no heel pressure (channel `state`, field `heel_pressure`); transparency, stiffness, torque rate, correlation and student asymmetry/clearance need it".into(),
+        ),
+        Some(s) if no_steps(s) => m.missing.push(format!(
+            "student steps: no complete step in {:.1} s after the first {} s (the heel pressure never rose through {HEEL_ON} twice)",
+            n as f64 * dt, p.skip_s
+        )),
+        Some(s) => m.student_steps = count(s),
+    }
+    match &teacher {
+        None => m.missing.push(
+            "teacher steps: no teacher heel-strike flags (channel `teacher`, field `heel_strike`); teacher asymmetry and clearance need them".into(),
+        ),
+        Some(s) if no_steps(s) => m.missing.push(format!(
+            "teacher steps: no complete teacher step after the first {} s",
+            p.skip_s
+        )),
+        Some(s) => m.teacher_steps = count(s),
+    }
+    let student = student.filter(|s| !no_steps(s));
+    let teacher = teacher.filter(|s| !no_steps(s));
+
+    let need = |m: &mut Metrics, what: &str, signals: &[(&str, bool)]| -> bool {
+        let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
+        if absent.is_empty() {
+            true
+        } else {
+            m.missing
+                .push(format!("{what}: missing {}", absent.join(", ")));
+            false
+        }
+    };
+
+    if let Some(st) = &student {
+        // Transparency: the interaction torque the strain gauges see.
+        if need(
+            &mut m,
+            "transparency",
+            &[
+                (
+                    "joint torque (`state.tau_joint_nm`)",
+                    r.tau_joint_nm.is_some(),
+                ),
+                (
+                    "gravity torque (`command.tau_gravity_nm`)",
+                    r.tau_gravity_nm.is_some(),
+                ),
+            ],
+        ) {
+            let tj = r.tau_joint_nm.as_ref().expect("checked");
+            let tg = r.tau_gravity_nm.as_ref().expect("checked");
+            let inter: Vec<JointArray> = tj
+                .iter()
+                .zip(tg)
+                .map(|(a, g)| std::array::from_fn(|j| a[j] - g[j]))
+                .collect();
+            let per = pooled(st, |j, (a, b)| {
+                let s: f64 = inter[a..=b].iter().map(|x| x[j].abs()).sum();
+                Some(s / (b - a + 1) as f64 / mass)
+            });
+            m.transparency = Some(per.map(|v| MeanSd::of(&v)));
+            m.cycles_interaction_nm_per_kg = cycles(&inter, st, 1.0 / mass);
+        }
+        if need(
+            &mut m,
+            "effective stiffness and torque rate",
+            &[
+                ("τ_des (`torque.tau_des_nm`)", r.tau_des_nm.is_some()),
+                ("θ_e (`torque.theta_e_rad`)", r.theta_e_rad.is_some()),
+            ],
+        ) {
+            let td = r.tau_des_nm.as_ref().expect("checked");
+            let te = r.theta_e_rad.as_ref().expect("checked");
+            let mut k = [f64::NAN; 3];
+            for (kind, kv) in k.iter_mut().enumerate() {
+                let (mut x, mut y) = (Vec::new(), Vec::new());
+                for (leg, steps) in st.iter().enumerate() {
+                    let j = leg * 3 + kind;
+                    for &(a, b) in steps {
+                        x.extend(te[a..=b].iter().map(|v| v[j]));
+                        y.extend(td[a..=b].iter().map(|v| v[j]));
+                    }
+                }
+                *kv = ls_slope(&x, &y).unwrap_or(f64::NAN);
+            }
+            m.effective_stiffness_nm_per_rad = Some(k);
+            m.cycles_tau_des_nm = cycles(td, st, 1.0);
+            m.cycles_theta_e_rad = cycles(te, st, 1.0);
+            if let Some(c) = &m.cycles_tau_des_nm {
+                // Rate and peak of the mean cycle: one step's time base is
+                // its own stride, so use the mean stride of that leg.
+                let stride_s = |leg: usize| {
+                    st[leg]
+                        .iter()
+                        .map(|&(a, b)| (b - a) as f64 * dt)
+                        .sum::<f64>()
+                        / st[leg].len().max(1) as f64
+                };
+                let mut rate = [0.0f64; 3];
+                let mut peak = [0.0f64; 3];
+                for j in 0..N_JOINTS {
+                    if st[j / 3].is_empty() {
+                        continue;
+                    }
+                    let h = stride_s(j / 3) / (CYCLE_POINTS - 1) as f64;
+                    let mc = &c[j].mean;
+                    let r = mc
+                        .windows(2)
+                        .map(|w| (w[1] - w[0]).abs() / h)
+                        .fold(0.0, f64::max);
+                    let pk = mc.iter().map(|v| v.abs()).fold(0.0, f64::max);
+                    rate[j % 3] = rate[j % 3].max(r / mass);
+                    peak[j % 3] = peak[j % 3].max(pk / mass);
+                }
+                m.max_torque_rate_nm_per_kg_s = Some(rate);
+                m.peak_torque_nm_per_kg = Some(peak);
+            }
+        }
+        if need(
+            &mut m,
+            "correlation",
+            &[
+                (
+                    "student angles (`state.theta_rad`)",
+                    r.theta_act_rad.is_some(),
+                ),
+                (
+                    "teacher angles (`teacher.theta_rad`)",
+                    r.teacher_rad.is_some(),
+                ),
+            ],
+        ) {
+            let s = r.theta_act_rad.as_ref().expect("checked");
+            let t = r.teacher_rad.as_ref().expect("checked");
+            let per = pooled(st, |j, (a, b)| {
+                pearson(&joint(&t[a..=b], j), &joint(&s[a..=b], j))
+            });
+            m.correlation = Some(per.map(|v| MeanSd::of(&v)));
+        }
+        if need(
+            &mut m,
+            "student asymmetry",
+            &[(
+                "student angles (`state.theta_rad`)",
+                r.theta_act_rad.is_some(),
+            )],
+        ) {
+            m.cycles_student_rad = cycles(r.theta_act_rad.as_ref().expect("checked"), st, 1.0);
+            m.asymmetry_student_deg = m
+                .cycles_student_rad
+                .as_deref()
+                .map(peak_flexion_asymmetry_deg);
+        }
+        if need(
+            &mut m,
+            "student foot clearance",
+            &[(
+                "student foot height (`truth.student_foot_m`)",
+                r.student_foot_m.is_some(),
+            )],
+        ) {
+            m.clearance_student = Some(clearance(
+                r.student_foot_m.as_ref().expect("checked"),
+                st,
+                &r.t_s,
+                r.teacher_obstacle.as_deref(),
+            ));
+        }
+    }
+    if let Some(tt) = &teacher {
+        if need(
+            &mut m,
+            "teacher asymmetry",
+            &[(
+                "teacher angles (`teacher.theta_rad`)",
+                r.teacher_rad.is_some(),
+            )],
+        ) {
+            m.cycles_teacher_rad = cycles(r.teacher_rad.as_ref().expect("checked"), tt, 1.0);
+            m.asymmetry_teacher_deg = m
+                .cycles_teacher_rad
+                .as_deref()
+                .map(peak_flexion_asymmetry_deg);
+        }
+        if need(
+            &mut m,
+            "teacher foot clearance",
+            &[(
+                "teacher foot height (`teacher.foot_m`)",
+                r.teacher_foot_m.is_some(),
+            )],
+        ) {
+            m.clearance_teacher = Some(clearance(
+                r.teacher_foot_m.as_ref().expect("checked"),
+                tt,
+                &r.t_s,
+                r.teacher_obstacle.as_deref(),
+            ));
+        }
+    }
+    m
+}
+
+/// `report.md` for one recording.
+pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let f = |x: f64, d: usize| {
+        if x.is_finite() {
+            format!("{x:.d$}")
+        } else {
+            "–".into()
+        }
+    };
+    let _ = writeln!(s, "# {title}\n");
+    let _ = writeln!(
+        s,
+        "Body mass {} kg; first {} s left out. Complete steps: student R {} / L {}, teacher R {} / L {}.\n",
+        p.body_mass_kg,
+        p.skip_s,
+        m.student_steps[0],
+        m.student_steps[1],
+        m.teacher_steps[0],
+        m.teacher_steps[1]
+    );
+    let _ = writeln!(s, "| metric | hip | knee | ankle |\n|---|---|---|---|");
+    let msd = |v: &Option<[MeanSd; 3]>, d: usize| match v {
+        Some(v) => v
+            .iter()
+            .map(|x| format!("{} ± {}", f(x.mean, d), f(x.sd, d)))
+            .collect::<Vec<_>>(),
+        None => vec!["–".into(); 3],
+    };
+    let num = |v: &Option<[f64; 3]>, d: usize| match v {
+        Some(v) => v.iter().map(|x| f(*x, d)).collect::<Vec<_>>(),
+        None => vec!["–".into(); 3],
+    };
+    for (name, cells) in [
+        (
+            "mean \\|interaction torque\\|, Nm/kg",
+            msd(&m.transparency, 3),
+        ),
+        (
+            "effective stiffness, Nm/rad",
+            num(&m.effective_stiffness_nm_per_rad, 1),
+        ),
+        (
+            "max torque rate (mean cycle), Nm/(kg·s)",
+            num(&m.max_torque_rate_nm_per_kg_s, 3),
+        ),
+        (
+            "peak \\|τ_des\\| (mean cycle), Nm/kg",
+            num(&m.peak_torque_nm_per_kg, 3),
+        ),
+        ("teacher–student correlation r", msd(&m.correlation, 2)),
+        (
+            "asymmetry L−R peak flexion, teacher, deg",
+            num(&m.asymmetry_teacher_deg, 1),
+        ),
+        (
+            "asymmetry L−R peak flexion, student, deg",
+            num(&m.asymmetry_student_deg, 1),
+        ),
+    ] {
+        let _ = writeln!(s, "| {name} | {} | {} | {} |", cells[0], cells[1], cells[2]);
+    }
+    let _ = writeln!(
+        s,
+        "\nFoot clearance (per-step maximum height, m):\n\n| who | leg | mean ± SD | max | obstacle steps | other steps |\n|---|---|---|---|---|---|"
+    );
+    for (who, c) in [
+        ("teacher", &m.clearance_teacher),
+        ("student", &m.clearance_student),
+    ] {
+        if let Some(c) = c {
+            for leg in [1, 0] {
+                let c = &c[leg];
+                let _ = writeln!(
+                    s,
+                    "| {who} | {} | {} ± {} | {} | {} (n={}) | {} (n={}) |",
+                    LEG_NAMES[leg],
+                    f(c.per_step.mean, 3),
+                    f(c.per_step.sd, 3),
+                    f(c.max_m, 3),
+                    f(c.obstacle.mean, 3),
+                    c.obstacle.n,
+                    f(c.normal.mean, 3),
+                    c.normal.n
+                );
+            }
+        }
+    }
+    if !m.missing.is_empty() {
+        let _ = writeln!(s, "\nNot computed:\n");
+        for x in &m.missing {
+            let _ = writeln!(s, "- {x}");
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests;

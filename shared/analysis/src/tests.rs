@@ -1,0 +1,214 @@
+use super::*;
+
+const STRIDE: usize = 100;
+const N: usize = 1050;
+/// Left heel strikes half a stride after the right.
+const OFFSET: [usize; 2] = [0, 50];
+
+/// Heel loaded for the first 60 % of each stride, strikes at k·STRIDE + offset.
+fn heel(i: usize, leg: usize) -> f64 {
+    let p = (i + STRIDE - OFFSET[leg]) % STRIDE;
+    if p < 60 { 1.0 } else { 0.0 }
+}
+
+fn phase(i: usize, leg: usize) -> f64 {
+    ((i + STRIDE - OFFSET[leg]) % STRIDE) as f64 / STRIDE as f64
+}
+
+/// Hip, knee, ankle of a gait: sines with per-kind amplitude, left scaled.
+fn angles(i: usize, left_scale: f64) -> JointArray {
+    std::array::from_fn(|j| {
+        let (leg, kind) = (j / 3, j % 3);
+        let amp = [0.4, 0.6, 0.2][kind] * if leg == 1 { left_scale } else { 1.0 };
+        amp * (2.0 * std::f64::consts::PI * phase(i, leg)).sin()
+    })
+}
+
+fn synthetic() -> Recording {
+    let t_s: Vec<f64> = (0..N).map(|i| i as f64 * 0.01).collect();
+    let theta: Vec<JointArray> = (0..N).map(|i| angles(i, 1.0)).collect();
+    let teacher: Vec<JointArray> = (0..N).map(|i| angles(i, 1.5)).collect();
+    let theta_e: Vec<JointArray> = teacher
+        .iter()
+        .zip(&theta)
+        .map(|(t, s)| std::array::from_fn(|j| t[j] - s[j]))
+        .collect();
+    Recording {
+        heel: Some((0..N).map(|i| [heel(i, 0), heel(i, 1)]).collect()),
+        teacher_heel_strike: Some(
+            (0..N)
+                .map(|i| {
+                    ((i % STRIDE == OFFSET[0]) as u8) | (((i % STRIDE == OFFSET[1]) as u8) << 1)
+                })
+                .collect(),
+        ),
+        tau_des_nm: Some(theta_e.iter().map(|e| e.map(|x| 80.0 * x)).collect()),
+        theta_e_rad: Some(theta_e),
+        tau_joint_nm: Some(
+            (0..N)
+                .map(|i| [if i % 2 == 0 { 7.0 } else { -7.0 }; 6])
+                .collect(),
+        ),
+        tau_gravity_nm: Some(vec![[0.0; 6]; N]),
+        theta_act_rad: Some(theta),
+        teacher_rad: Some(teacher),
+        student_foot_m: Some(
+            (0..N)
+                .map(|i| [0.1 * phase(i, 0), 0.2 * phase(i, 1)])
+                .collect(),
+        ),
+        teacher_foot_m: Some(
+            (0..N)
+                .map(|i| [0.3 * phase(i, 0), 0.3 * phase(i, 1)])
+                .collect(),
+        ),
+        teacher_obstacle: Some((0..N).map(|i| (500..600).contains(&i) as u8).collect()),
+        t_s,
+    }
+}
+
+const P: Params = Params {
+    body_mass_kg: 70.0,
+    skip_s: 0.0,
+};
+
+#[test]
+fn student_steps_start_at_the_known_heel_strikes() {
+    let r = synthetic();
+    let s = student_steps(r.heel.as_ref().unwrap(), 0);
+    // Right strikes at 100, 200, ... (sample 0 has no unloaded heel before it).
+    assert_eq!(s[0][0], (100, 200));
+    assert_eq!(s[0].len(), 9);
+    assert_eq!(s[1][0], (50, 150));
+    assert!(
+        s[1].iter()
+            .all(|&(a, b)| b - a == STRIDE && a % STRIDE == 50)
+    );
+}
+
+#[test]
+fn teacher_steps_follow_the_flags_and_skip() {
+    let r = synthetic();
+    let s = teacher_steps(r.teacher_heel_strike.as_ref().unwrap(), 250);
+    assert_eq!(s[0].first(), Some(&(300, 400)));
+    assert_eq!(s[1].first(), Some(&(250, 350)));
+}
+
+#[test]
+fn cycle_of_a_periodic_signal_has_its_shape_and_no_spread() {
+    let r = synthetic();
+    let s = student_steps(r.heel.as_ref().unwrap(), 0);
+    let hip = joint(r.theta_act_rad.as_ref().unwrap(), 0);
+    let c = cycle(&hip, &s[0]).unwrap();
+    for k in 0..CYCLE_POINTS {
+        let want = 0.4 * (2.0 * std::f64::consts::PI * k as f64 / 100.0).sin();
+        assert!(
+            (c.mean[k] - want).abs() < 1e-9,
+            "point {k}: {} vs {want}",
+            c.mean[k]
+        );
+        assert!(c.sd[k] < 1e-9);
+    }
+    assert!(cycle(&hip, &[]).is_none());
+}
+
+#[test]
+fn slope_and_correlation_match_hand_computation() {
+    // x = 0..3, y = 1,3,2,5: Sxy = 5.5, Sxx = 5, Syy = 8.75.
+    let x = [0.0, 1.0, 2.0, 3.0];
+    let y = [1.0, 3.0, 2.0, 5.0];
+    assert!((ls_slope(&x, &y).unwrap() - 1.1).abs() < 1e-12);
+    assert!((pearson(&x, &y).unwrap() - 5.5 / (5.0f64 * 8.75).sqrt()).abs() < 1e-12);
+    assert!(ls_slope(&[1.0, 1.0], &[0.0, 2.0]).is_none());
+    assert!(pearson(&x, &[2.0; 4]).is_none());
+    let neg: Vec<f64> = y.iter().map(|v| -2.0 * v + 3.0).collect();
+    assert!((pearson(&x, &neg).unwrap() + 5.5 / (5.0f64 * 8.75).sqrt()).abs() < 1e-12);
+}
+
+#[test]
+fn analysis_of_a_synthetic_session_recovers_what_was_built_in() {
+    let r = synthetic();
+    let m = analyze(&r, &P);
+    assert!(m.missing.is_empty(), "{:?}", m.missing);
+    assert_eq!(m.student_steps, [9, 9]);
+    let k = m.effective_stiffness_nm_per_rad.unwrap();
+    assert!(k.iter().all(|k| (k - 80.0).abs() < 1e-9), "{k:?}");
+    // |±7 Nm| / 70 kg everywhere.
+    let t = m.transparency.unwrap();
+    assert!(
+        t.iter()
+            .all(|x| (x.mean - 0.1).abs() < 1e-12 && x.sd < 1e-12 && x.n == 18)
+    );
+    // Teacher = 1.5 × student on the left and equal on the right: r = 1.
+    let c = m.correlation.unwrap();
+    assert!(c.iter().all(|x| (x.mean - 1.0).abs() < 1e-9));
+    // Teacher's left leg swings 1.5× farther: peak hip 0.6 vs 0.4 rad.
+    let a = m.asymmetry_teacher_deg.unwrap();
+    assert!((a[0] - 0.2f64.to_degrees()).abs() < 1e-6, "{a:?}");
+    assert!(
+        m.asymmetry_student_deg
+            .unwrap()
+            .iter()
+            .all(|x| x.abs() < 1e-9)
+    );
+    // Foot heights peak at 0.99 of their scale at the end of each step.
+    let cl = m.clearance_student.as_ref().unwrap();
+    assert!((cl[0].per_step.mean - 0.099).abs() < 1e-9);
+    assert!((cl[1].max_m - 0.198).abs() < 1e-9);
+    // Steps overlapping samples 500..600 are the obstacle steps.
+    assert_eq!(cl[0].obstacle.n, 2);
+    // Rate of the mean τ_des cycle: 80·(0.6−0.4)·2π/1 s at most for the left hip.
+    let rate = m.max_torque_rate_nm_per_kg_s.unwrap();
+    let bound = 80.0 * 0.3 * std::f64::consts::TAU / 70.0;
+    assert!(
+        rate[1] <= bound * 1.001 && rate[1] > 0.9 * bound,
+        "{rate:?} vs {bound}"
+    );
+    let j = m.to_json();
+    for key in [
+        "transparency",
+        "effective_stiffness_nm_per_rad",
+        "max_torque_rate_nm_per_kg_s",
+        "correlation",
+        "asymmetry_deg",
+        "foot_clearance_m",
+    ] {
+        assert!(!j[key].is_null(), "{key}");
+    }
+    assert!(j["foot_clearance_m"]["student"]["left"]["mean"].is_number());
+    assert!(j["correlation"]["hip"]["mean"].is_number());
+}
+
+#[test]
+fn missing_signals_are_named_and_the_rest_still_computed() {
+    let mut r = synthetic();
+    r.tau_des_nm = None;
+    r.teacher_heel_strike = None;
+    let m = analyze(&r, &P);
+    assert!(m.transparency.is_some() && m.correlation.is_some());
+    assert!(m.effective_stiffness_nm_per_rad.is_none());
+    assert!(
+        m.missing.iter().any(|x| x.contains("τ_des")),
+        "{:?}",
+        m.missing
+    );
+    assert!(m.missing.iter().any(|x| x.contains("teacher heel-strike")));
+    assert!(m.any());
+    assert!(m.to_json()["effective_stiffness_nm_per_rad"].is_null());
+}
+
+#[test]
+fn no_complete_step_is_said() {
+    let mut r = synthetic();
+    r.heel = Some(vec![[1.0, 1.0]; N]);
+    r.teacher_heel_strike = Some(vec![0; N]);
+    let m = analyze(&r, &P);
+    assert!(!m.any());
+    assert!(
+        m.missing.iter().any(|x| x.contains("no complete step")),
+        "{:?}",
+        m.missing
+    );
+    let md = report_md("t", &m, &P);
+    assert!(md.contains("no complete step"));
+}
