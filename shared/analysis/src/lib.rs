@@ -540,7 +540,7 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             &mut m,
             "student foot clearance",
             &[(
-                "student foot height (`truth.student_foot_m`)",
+                "student foot height (`student_truth.foot_m`)",
                 r.student_foot_m.is_some(),
             )],
         ) {

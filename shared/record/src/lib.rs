@@ -1,1 +1,346 @@
-//! Recordings as MCAP.
+//! Recordings as MCAP (<https://mcap.dev>): one channel per signal group,
+//! JSON Schema + JSON messages so Foxglove and PlotJuggler open a file
+//! without plug-ins, chunked and zstd-compressed, summary at the end.
+//!
+//! Joint arrays are JSON objects keyed by the device abbreviation
+//! (`{"RH": .., "RK": .., .., "LA": ..}`), foot pairs `{"right": .., "left": ..}`;
+//! SI units in every field name. Message log time = the sample's time, ns.
+//!
+//! A file cut short (a crash before the summary) still reads up to its last
+//! complete chunk: [`read`] reports it as truncated. `mcap recover IN -o OUT`
+//! (the official mcap CLI) rewrites such a file with a summary.
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+use mcap::read::Options;
+use mcap::records::{MessageHeader, Metadata, Record};
+use mcap::{Compression, WriteOptions, Writer};
+use serde_json::{Map, Value, json};
+use tandem_analysis::Recording;
+use tandem_contract::{Joint, JointArray};
+use tandem_lockstep::Row;
+
+/// The channels of a session and the fields of each.
+pub const CHANNELS: &[(&str, &[(&str, Kind)])] = &[
+    (
+        "state",
+        &[
+            ("theta_rad", Kind::Joints),
+            ("omega_rad_s", Kind::Joints),
+            ("tau_joint_nm", Kind::Joints),
+            ("heel_pressure", Kind::Feet),
+            ("toe_pressure", Kind::Feet),
+            ("safe", Kind::Scalar),
+        ],
+    ),
+    (
+        "reference",
+        &[
+            ("theta_des_rad", Kind::Joints),
+            ("gain", Kind::Scalar),
+            ("source", Kind::Scalar),
+            ("active", Kind::Scalar),
+        ],
+    ),
+    (
+        "torque",
+        &[("theta_e_rad", Kind::Joints), ("tau_des_nm", Kind::Joints)],
+    ),
+    (
+        "command",
+        &[
+            ("tau_interaction_nm", Kind::Joints),
+            ("tau_gravity_nm", Kind::Joints),
+            ("duty_pct", Kind::Joints),
+            ("stance", Kind::Scalar),
+        ],
+    ),
+    (
+        "teacher",
+        &[
+            ("theta_rad", Kind::Joints),
+            ("heel_strike", Kind::Scalar),
+            ("foot_m", Kind::Feet),
+            ("obstacle", Kind::Scalar),
+            ("theta_true_rad", Kind::Joints),
+            ("phase", Kind::Feet),
+        ],
+    ),
+    (
+        "student_truth",
+        &[
+            ("theta_rad", Kind::Joints),
+            ("intended_rad", Kind::Joints),
+            ("tau_cuff_nm", Kind::Joints),
+            ("foot_m", Kind::Feet),
+            ("phase", Kind::Feet),
+            ("heel_strike", Kind::Scalar),
+        ],
+    ),
+];
+
+/// Shape of a field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Scalar,
+    /// Six joints, contract order.
+    Joints,
+    /// [right, left].
+    Feet,
+}
+
+fn schema(fields: &[(&str, Kind)]) -> Value {
+    let num = json!({"type": "number"});
+    let obj = |keys: &[&str]| {
+        let props: Map<String, Value> = keys.iter().map(|k| (k.to_string(), num.clone())).collect();
+        json!({"type": "object", "properties": props})
+    };
+    let joints: Vec<&str> = Joint::ALL.iter().map(|j| j.abbreviation()).collect();
+    let props: Map<String, Value> = fields
+        .iter()
+        .map(|&(name, kind)| {
+            let v = match kind {
+                Kind::Scalar => num.clone(),
+                Kind::Joints => obj(&joints),
+                Kind::Feet => obj(&["right", "left"]),
+            };
+            (name.to_string(), v)
+        })
+        .collect();
+    json!({"type": "object", "properties": props})
+}
+
+fn joints(a: &JointArray) -> Value {
+    Value::Object(
+        Joint::ALL
+            .iter()
+            .map(|j| (j.abbreviation().to_string(), json!(a[j.index()])))
+            .collect(),
+    )
+}
+
+fn feet(a: &[f64; 2]) -> Value {
+    json!({"right": a[0], "left": a[1]})
+}
+
+/// Writes a lockstep run's rows as a session recording.
+pub struct SessionWriter<W: Write + Seek> {
+    w: Writer<W>,
+    ids: Vec<u16>,
+    seq: u32,
+}
+
+impl<W: Write + Seek> SessionWriter<W> {
+    /// Starts the file; `metadata` (e.g. experiment, speed, body mass) goes
+    /// into a `tandem` metadata record.
+    pub fn new(out: W, metadata: &BTreeMap<String, String>) -> Result<Self, String> {
+        let mut w = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .profile("")
+            .library("tandem-record")
+            .create(out)
+            .map_err(|e| format!("cannot start the MCAP file: {e}"))?;
+        let mut ids = Vec::new();
+        for &(topic, fields) in CHANNELS {
+            let s = serde_json::to_vec(&schema(fields)).expect("schema is JSON");
+            let sid = w
+                .add_schema(&format!("tandem.{topic}"), "jsonschema", &s)
+                .map_err(|e| e.to_string())?;
+            ids.push(
+                w.add_channel(sid, topic, "json", &BTreeMap::new())
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        w.write_metadata(&Metadata {
+            name: "tandem".into(),
+            metadata: metadata.clone(),
+        })
+        .map_err(|e| e.to_string())?;
+        Ok(SessionWriter { w, ids, seq: 0 })
+    }
+
+    /// One 100 Hz row: one message per channel.
+    pub fn write(&mut self, r: &Row) -> Result<(), String> {
+        let msgs = [
+            json!({"theta_rad": joints(&r.theta_act_rad), "omega_rad_s": joints(&r.omega_rad_s),
+                   "tau_joint_nm": joints(&r.tau_joint_nm), "heel_pressure": feet(&r.heel),
+                   "toe_pressure": feet(&r.toe), "safe": r.safe}),
+            json!({"theta_des_rad": joints(&r.theta_des_rad), "gain": r.gain,
+                   "source": r.source, "active": r.active}),
+            json!({"theta_e_rad": joints(&r.theta_e_rad), "tau_des_nm": joints(&r.tau_des_nm)}),
+            json!({"tau_interaction_nm": joints(&r.tau_interaction_nm),
+                   "tau_gravity_nm": joints(&r.tau_gravity_nm), "duty_pct": joints(&r.duty_pct),
+                   "stance": r.stance}),
+            json!({"theta_rad": joints(&r.teacher_imu_rad), "heel_strike": r.teacher_heel_strike,
+                   "foot_m": feet(&r.teacher_foot_m), "obstacle": r.teacher_obstacle,
+                   "theta_true_rad": joints(&r.teacher_true_rad), "phase": feet(&r.teacher_phase)}),
+            json!({"theta_rad": joints(&r.student_rad), "intended_rad": joints(&r.student_intended_rad),
+                   "tau_cuff_nm": joints(&r.tau_cuff_nm), "foot_m": feet(&r.student_foot_m),
+                   "phase": feet(&r.student_phase), "heel_strike": r.student_heel_strike}),
+        ];
+        let t_ns = (r.t_s * 1e9).round() as u64;
+        for (id, m) in self.ids.iter().zip(msgs) {
+            let data = serde_json::to_vec(&m).expect("message is JSON");
+            self.w
+                .write_to_known_channel(
+                    &MessageHeader {
+                        channel_id: *id,
+                        sequence: self.seq,
+                        log_time: t_ns,
+                        publish_time: t_ns,
+                    },
+                    &data,
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        self.seq = self.seq.wrapping_add(1);
+        Ok(())
+    }
+
+    /// Writes the summary and hands back the output.
+    pub fn finish(mut self) -> Result<W, String> {
+        self.w.finish().map_err(|e| e.to_string())?;
+        Ok(self.w.into_inner())
+    }
+}
+
+/// A file read back: messages per topic, the metadata, and what went wrong.
+#[derive(Debug, Default)]
+pub struct Decoded {
+    /// topic → (log time ns, message).
+    pub topics: BTreeMap<String, Vec<(u64, Value)>>,
+    pub metadata: BTreeMap<String, String>,
+    /// Set when the file ended early or a record was damaged; says where.
+    pub truncated: Option<String>,
+}
+
+/// Reads every JSON message of an MCAP file, as far as it is intact.
+pub fn read(bytes: &[u8]) -> Result<Decoded, String> {
+    let mut d = Decoded::default();
+    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
+        return Err("not an MCAP file (no MCAP magic at the start)".into());
+    }
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    let mut n = 0usize;
+    for m in stream {
+        match m {
+            Ok(m) => {
+                n += 1;
+                if m.channel.message_encoding != "json" {
+                    continue;
+                }
+                if let Ok(v) = serde_json::from_slice::<Value>(&m.data) {
+                    d.topics
+                        .entry(m.channel.topic.clone())
+                        .or_default()
+                        .push((m.log_time, v));
+                }
+            }
+            Err(e) => {
+                d.truncated = Some(format!(
+                    "the file is damaged or cut short after {n} messages ({e})"
+                ));
+                break;
+            }
+        }
+    }
+    if d.truncated.is_none() && mcap::read::footer(bytes).is_err() {
+        d.truncated = Some(format!(
+            "the file has no footer (cut short after {n} messages)"
+        ));
+    }
+    let records = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    for rec in records {
+        match rec {
+            Ok(Record::Metadata(m)) if m.name == "tandem" => d.metadata = m.metadata,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    Ok(d)
+}
+
+fn get_joints(v: &Value, field: &str) -> Option<JointArray> {
+    let o = v.get(field)?;
+    let mut a = [0.0; 6];
+    for j in Joint::ALL {
+        a[j.index()] = o.get(j.abbreviation())?.as_f64()?;
+    }
+    Some(a)
+}
+
+fn get_feet(v: &Value, field: &str) -> Option<[f64; 2]> {
+    let o = v.get(field)?;
+    Some([o.get("right")?.as_f64()?, o.get("left")?.as_f64()?])
+}
+
+fn get_u8(v: &Value, field: &str) -> Option<u8> {
+    v.get(field)?.as_u64().map(|x| x as u8)
+}
+
+/// The analysis' view of a decoded session; `notes` names every channel or
+/// field that was absent. Samples are aligned on the `state` channel's
+/// times (the 100 Hz cycle); a field is present only if every sample has it.
+pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
+    let mut notes = Vec::new();
+    let mut rec = Recording::default();
+    let Some(state) = d.topics.get("state") else {
+        notes.push("channel `state` is missing (joint angles, torques, foot pressure)".into());
+        return (rec, notes);
+    };
+    rec.t_s = state.iter().map(|(t, _)| *t as f64 * 1e-9).collect();
+    let times: Vec<u64> = state.iter().map(|(t, _)| *t).collect();
+    let n = times.len();
+    let aligned = |topic: &str, notes: &mut Vec<String>| -> Option<Vec<&Value>> {
+        let Some(msgs) = d.topics.get(topic) else {
+            notes.push(format!("channel `{topic}` is missing"));
+            return None;
+        };
+        let by_t: BTreeMap<u64, &Value> = msgs.iter().map(|(t, v)| (*t, v)).collect();
+        let v: Vec<&Value> = times.iter().filter_map(|t| by_t.get(t).copied()).collect();
+        if v.len() < n {
+            notes.push(format!(
+                "channel `{topic}` has {} of the {n} samples of `state`; its fields are left out",
+                v.len()
+            ));
+            return None;
+        }
+        Some(v)
+    };
+    fn field<T>(
+        msgs: &Option<Vec<&Value>>,
+        topic: &str,
+        name: &str,
+        get: fn(&Value, &str) -> Option<T>,
+        notes: &mut Vec<String>,
+    ) -> Option<Vec<T>> {
+        let msgs = msgs.as_ref()?;
+        let v: Option<Vec<T>> = msgs.iter().map(|m| get(m, name)).collect();
+        if v.is_none() {
+            notes.push(format!("field `{topic}.{name}` is missing or not a number"));
+        }
+        v
+    }
+    let st = Some(state.iter().map(|(_, v)| v).collect::<Vec<_>>());
+    rec.theta_act_rad = field(&st, "state", "theta_rad", get_joints, &mut notes);
+    rec.tau_joint_nm = field(&st, "state", "tau_joint_nm", get_joints, &mut notes);
+    rec.heel = field(&st, "state", "heel_pressure", get_feet, &mut notes);
+    let cmd = aligned("command", &mut notes);
+    rec.tau_gravity_nm = field(&cmd, "command", "tau_gravity_nm", get_joints, &mut notes);
+    let tq = aligned("torque", &mut notes);
+    rec.tau_des_nm = field(&tq, "torque", "tau_des_nm", get_joints, &mut notes);
+    rec.theta_e_rad = field(&tq, "torque", "theta_e_rad", get_joints, &mut notes);
+    let te = aligned("teacher", &mut notes);
+    rec.teacher_rad = field(&te, "teacher", "theta_rad", get_joints, &mut notes);
+    rec.teacher_heel_strike = field(&te, "teacher", "heel_strike", get_u8, &mut notes);
+    rec.teacher_foot_m = field(&te, "teacher", "foot_m", get_feet, &mut notes);
+    rec.teacher_obstacle = field(&te, "teacher", "obstacle", get_u8, &mut notes);
+    let tr = aligned("student_truth", &mut notes);
+    rec.student_foot_m = field(&tr, "student_truth", "foot_m", get_feet, &mut notes);
+    (rec, notes)
+}
+
+#[cfg(test)]
+mod tests;
