@@ -35,7 +35,7 @@ fn row(i: u64) -> Row {
         teacher_phase: p(20.0),
         student_heel_strike: (i % 3) as u8,
         teacher_heel_strike: (i % 2) as u8,
-        teacher_obstacle: (i % 5 == 0) as u8,
+        teacher_obstacle: i.is_multiple_of(5) as u8,
         safe: 0,
     }
 }
