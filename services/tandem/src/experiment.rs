@@ -1,6 +1,10 @@
 //! `tandem experiment` and `tandem virtual-teacher`: the paper's protocols in
-//! lockstep simulation, written as a CSV of every signal at 100 Hz.
-use std::io::Write;
+//! lockstep simulation, written as a CSV and an MCAP recording of every
+//! signal at 100 Hz, then analysed (`tandem analyze`) into the same directory.
+//! `tandem experiment all` runs every protocol of the paper and writes one
+//! report beside the paper's numbers.
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use clap::Args;
@@ -10,7 +14,8 @@ use tandem_lockstep::{Experiment, Scenario, virtual_teacher};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// transparency, playback, coupling, asymmetric or obstacles.
+    /// transparency, playback, coupling, asymmetric, obstacles, or `all`
+    /// (every protocol of the paper, one report).
     name: String,
     /// Treadmill speed, km/h (the paper: 0.5, 0.7, 1.1, 1.5).
     #[arg(long, default_value_t = 1.1)]
@@ -18,9 +23,9 @@ pub struct ExperimentArgs {
     /// Impedance profile from the config (Z_zero, Z_soft, Z_stiff, Z_constant, Z_designed, Z1..Z6).
     #[arg(long, default_value = "Z_stiff")]
     profile: String,
-    /// Simulated duration, s.
-    #[arg(long, default_value_t = 60.0)]
-    duration: f64,
+    /// Simulated duration, s (default 60; 180 for `all`, as in the paper).
+    #[arg(long)]
+    duration: Option<f64>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Output directory (created).
@@ -36,30 +41,115 @@ pub struct ExperimentArgs {
 /// stands for 2 s, the chain engages at 3 s, the gait settles after that.
 const SETTLE_S: f64 = 8.0;
 
-fn write_run(config: &Config, s: &Scenario, path: &Path) -> Result<tandem_lockstep::World, String> {
-    let file =
-        std::fs::File::create(path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "{}", csv::header()).map_err(|e| e.to_string())?;
+/// Runs a scenario into `path` (CSV) and, when given, `mcap` (the recording).
+fn write_run(
+    config: &Config,
+    s: &Scenario,
+    path: Option<&Path>,
+    mcap: Option<&Path>,
+) -> Result<tandem_lockstep::World, String> {
+    let mut w = match path {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            let mut w = std::io::BufWriter::new(file);
+            writeln!(w, "{}", csv::header()).map_err(|e| e.to_string())?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut rec = match mcap {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+            let meta = BTreeMap::from([
+                ("experiment".to_string(), s.experiment.name().to_string()),
+                ("speed_kmh".to_string(), s.speed_kmh.to_string()),
+                ("profile".to_string(), s.profile.clone()),
+                ("seed".to_string(), s.seed.to_string()),
+                ("duration_s".to_string(), s.duration_s.to_string()),
+                (
+                    "body_mass_kg".to_string(),
+                    config.patient.body_mass_kg.to_string(),
+                ),
+                ("skip_s".to_string(), SETTLE_S.to_string()),
+            ]);
+            Some(
+                tandem_record::SessionWriter::new(std::io::BufWriter::new(f), &meta)
+                    .map_err(|e| format!("{}: {e}", p.display()))?,
+            )
+        }
+        None => None,
+    };
     let mut io_err = None;
     let world = tandem_lockstep::run(config, s, |row| {
         if io_err.is_none()
-            && let Err(e) = csv::write_row(&mut w, row)
+            && let Some(w) = w.as_mut()
+            && let Err(e) = csv::write_row(w, row)
+        {
+            io_err = Some(e.to_string());
+        }
+        if io_err.is_none()
+            && let Some(r) = rec.as_mut()
+            && let Err(e) = r.write(row)
         {
             io_err = Some(e);
         }
     })?;
+    let name = path
+        .or(mcap)
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
     if let Some(e) = io_err {
-        return Err(format!("{}: {e}", path.display()));
+        return Err(format!("{name}: {e}"));
     }
-    w.flush().map_err(|e| format!("{}: {e}", path.display()))?;
+    if let Some(mut w) = w {
+        w.flush().map_err(|e| format!("{name}: {e}"))?;
+    }
+    if let (Some(r), Some(p)) = (rec, mcap) {
+        r.finish()
+            .and_then(|mut b| b.flush().map_err(|e| e.to_string()))
+            .map_err(|e| format!("{}: {e}", p.display()))?;
+    }
     Ok(world)
 }
 
+/// A playback run's virtual teacher: the average of a transparent run at the
+/// same speed and seed (paper: "the average of the trajectories recorded by
+/// the student while walking in transparent mode").
+fn virtual_teacher_from_run(
+    config: &Config,
+    speed: f64,
+    profile: &str,
+    seed: u64,
+    out: &Path,
+) -> Result<tandem_control::selector::VirtualTeacher, String> {
+    let base = Scenario {
+        experiment: Experiment::Transparency,
+        speed_kmh: speed,
+        profile: profile.to_string(),
+        duration_s: 60.0,
+        seed,
+        virtual_teacher: None,
+    };
+    let path = out.join("transparency_for_playback.csv");
+    write_run(config, &base, Some(&path), None)?;
+    let text = std::fs::read_to_string(&path).map_err(|e| e.to_string())?;
+    let vt = virtual_teacher::from_table(&Table::parse(&text)?, SETTLE_S)?;
+    let vt_path = out.join("virtual_teacher.csv");
+    let mut f = std::fs::File::create(&vt_path).map_err(|e| e.to_string())?;
+    virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
+    Ok(vt)
+}
+
 pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
+    if a.name == "all" {
+        return crate::paper::run_all(config, a.duration.unwrap_or(180.0), a.seed, &a.out);
+    }
+    let duration = a.duration.unwrap_or(60.0);
     let experiment = Experiment::from_name(&a.name).ok_or_else(|| {
         format!(
-            "unknown experiment `{}`; choose transparency, playback, coupling, asymmetric or obstacles",
+            "unknown experiment `{}`; choose transparency, playback, coupling, asymmetric, obstacles or all",
             a.name
         )
     })?;
@@ -69,10 +159,9 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
             a.speed
         ));
     }
-    if !(a.duration > 0.0 && a.duration <= 3600.0) {
+    if !(duration > 0.0 && duration <= 3600.0) {
         return Err(format!(
-            "--duration {} s: give 0 < duration <= 3600",
-            a.duration
+            "--duration {duration} s: give 0 < duration <= 3600"
         ));
     }
     config.profile(&a.profile)?;
@@ -87,48 +176,64 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
                     std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
                 virtual_teacher::read(&text).map_err(|e| format!("{}: {e}", p.display()))?
             }
-            None => {
-                let base = Scenario {
-                    experiment: Experiment::Transparency,
-                    speed_kmh: a.speed,
-                    profile: a.profile.clone(),
-                    duration_s: 60.0,
-                    seed: a.seed,
-                    virtual_teacher: None,
-                };
-                let path = a.out.join("transparency_for_playback.csv");
-                write_run(config, &base, &path)?;
-                let text = std::fs::read_to_string(&path).map_err(|e| e.to_string())?;
-                let vt = virtual_teacher::from_table(&Table::parse(&text)?, SETTLE_S)?;
-                let vt_path = a.out.join("virtual_teacher.csv");
-                let mut f = std::fs::File::create(&vt_path).map_err(|e| e.to_string())?;
-                virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
-                vt
-            }
+            None => virtual_teacher_from_run(config, a.speed, &a.profile, a.seed, &a.out)?,
         });
     }
     let s = Scenario {
         experiment,
         speed_kmh: a.speed,
         profile: a.profile.clone(),
-        duration_s: a.duration,
+        duration_s: duration,
         seed: a.seed,
         virtual_teacher,
     };
     let path = a.out.join(format!("{}.csv", experiment.name()));
-    let world = write_run(config, &s, &path)?;
+    let mcap = a.out.join(format!("{}.mcap", experiment.name()));
+    let world = write_run(config, &s, Some(&path), Some(&mcap))?;
+    let (_, notes) = crate::analyze::analyze_file(&mcap, &a.out, None, None, config)?;
+    for n in notes {
+        eprintln!("tandem experiment: {n}");
+    }
     println!(
-        "{}: {} s at {} km/h with {}, seed {}: {} cycles, {} safe-state entries -> {}",
+        "{}: {} s at {} km/h with {}, seed {}: {} cycles, {} safe-state entries -> {}, {}",
         experiment.name(),
-        a.duration,
+        duration,
         a.speed,
         a.profile,
         a.seed,
         world.counters.cycles,
         world.canio().counters.safe_entries,
-        path.display()
+        mcap.display(),
+        a.out.join("report.md").display()
     );
     Ok(())
+}
+
+/// One run of `experiment all`: into `out`, analysed there.
+pub fn run_one(
+    config: &Config,
+    s: &Scenario,
+    out: &Path,
+) -> Result<tandem_analysis::Metrics, String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut s = s.clone();
+    if s.experiment == Experiment::Playback && s.virtual_teacher.is_none() {
+        s.virtual_teacher = Some(virtual_teacher_from_run(
+            config,
+            s.speed_kmh,
+            &s.profile,
+            s.seed,
+            out,
+        )?);
+    }
+    let mcap = out.join(format!("{}.mcap", s.experiment.name()));
+    write_run(config, &s, None, Some(&mcap))?;
+    crate::analyze::analyze_file(&mcap, out, None, None, config).map(|(m, _)| m)
+}
+
+/// True when progress should be shown (stderr is a terminal).
+pub fn progress_on() -> bool {
+    std::io::stderr().is_terminal()
 }
 
 #[derive(Args)]

@@ -9,12 +9,14 @@ use tandem_contract::codes::CommandKind;
 use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::ImpedanceParams;
 
+mod analyze;
 mod bode;
 mod doctor;
 mod experiment;
 mod filter;
 mod gravity;
 mod ops;
+mod paper;
 mod run;
 
 #[derive(Parser)]
@@ -39,8 +41,10 @@ enum Command {
     Filter(ImpedanceArgs),
     /// The gravity torques the WECC would add, one line of JSON.
     Gravity(gravity::GravityArgs),
-    /// Runs one of the paper's protocols in lockstep simulation; writes a CSV of every signal.
+    /// Runs one of the paper's protocols (or `all`) in lockstep simulation; records and analyses it.
     Experiment(experiment::ExperimentArgs),
+    /// The paper's analysis of a recording (MCAP): metrics.json, report.md, cycles.csv.
+    Analyze(analyze::AnalyzeArgs),
     /// Makes a virtual teacher (average gait cycle) from a transparent run's CSV.
     VirtualTeacher(experiment::VirtualTeacherArgs),
     /// Starts the services, shows their status, stops them in the safe order.
@@ -203,6 +207,7 @@ fn main() -> ExitCode {
         Command::Filter(a) => run_filter(a),
         Command::Gravity(a) => load_config(&cli.config).and_then(|c| gravity::run(&c, a)),
         Command::Experiment(a) => load_config(&cli.config).and_then(|c| experiment::run(&c, a)),
+        Command::Analyze(a) => load_config(&cli.config).and_then(|c| analyze::run(&c, a)),
         Command::VirtualTeacher(a) => experiment::make_virtual_teacher(a),
         Command::Run(a) => {
             load_config(&cli.config).and_then(|c| run::run(cli.config.as_deref(), &c, a))
