@@ -41,12 +41,13 @@ fi
 
 tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"
 
-# Python packages: the iceoryx2 bindings for the Python plug-in controller.
+# Python packages: the iceoryx2 bindings for the Python plug-in controller
+# and the mcap reader the recording test opens our files with.
 # Installed for python3 when it accepts packages, else into .venv (Debian's
 # python3 is "externally managed"); TANDEM_PYTHON names the interpreter.
-if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2' >/dev/null 2>&1; then
+if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2, mcap' >/dev/null 2>&1; then
     export TANDEM_PYTHON="$PWD/.venv/bin/python"
-elif ! python3 -c 'import iceoryx2' >/dev/null 2>&1; then
+elif ! python3 -c 'import iceoryx2, mcap' >/dev/null 2>&1; then
     command -v python3 >/dev/null || tandem_apt_install python3
     echo "setup: installing Python packages (services/controller-py/requirements.txt)" >&2
     if ! python3 -m pip install -q -r services/controller-py/requirements.txt 2>/dev/null; then
