@@ -190,9 +190,14 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
     let path = a.out.join(format!("{}.csv", experiment.name()));
     let mcap = a.out.join(format!("{}.mcap", experiment.name()));
     let world = write_run(config, &s, Some(&path), Some(&mcap))?;
-    let (_, notes) = crate::analyze::analyze_file(&mcap, &a.out, None, None, config)?;
-    for n in notes {
-        eprintln!("tandem experiment: {n}");
+    // A run too short for complete steps is still a run: say so, keep it.
+    match crate::analyze::analyze_file(&mcap, &a.out, None, None, config) {
+        Ok((m, notes)) => {
+            for n in notes.iter().chain(&m.missing) {
+                eprintln!("tandem experiment: {n}");
+            }
+        }
+        Err(e) => eprintln!("tandem experiment: {e}"),
     }
     println!(
         "{}: {} s at {} km/h with {}, seed {}: {} cycles, {} safe-state entries -> {}, {}",
