@@ -13,6 +13,7 @@ mod analyze;
 mod bode;
 mod doctor;
 mod experiment;
+mod figures;
 mod filter;
 mod gravity;
 mod ops;

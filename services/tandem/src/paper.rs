@@ -10,6 +10,7 @@ use tandem_config::Config;
 use tandem_lockstep::{Experiment, Scenario};
 
 use crate::experiment::{progress_on, run_one};
+use crate::figures::{Panel, Series, draw};
 
 const SPEEDS: [f64; 3] = [0.5, 1.1, 1.5];
 
@@ -98,6 +99,7 @@ pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Resul
         seed,
         config.patient.body_mass_kg,
     );
+    figures(&list, &results, out)?;
     let path = out.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     println!(
@@ -341,6 +343,10 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
     }
     let _ = writeln!(
         s,
+        "\nFigures: `fig4_transparency`, `fig5_impedance`, `fig6_asymmetry`, `fig7_obstacles` (.png and .svg); right leg unless named."
+    );
+    let _ = writeln!(
+        s,
         "\nWhy the simulation may differ from the paper: the student is a model (joint springs pulling toward its own gait pattern, \
          a phase that is pulled toward the exoskeleton's, a slow adaptation), not a person who can choose to relax or follow; \
          its cuffs, strain gauges and friction are models with parameters from the literature and the device's data, not identified on the paper's device; \
@@ -349,4 +355,155 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
          The paper reports one session of one pair; these are single seeded runs."
     );
     s
+}
+
+fn gait_x() -> Vec<f64> {
+    (0..tandem_analysis::CYCLE_POINTS)
+        .map(|k| k as f64)
+        .collect()
+}
+
+fn cycle_series(name: &str, c: &tandem_analysis::Cycle, scale: f64, color: usize) -> Series {
+    Series {
+        name: name.to_string(),
+        x: gait_x(),
+        y: c.mean.iter().map(|v| v * scale).collect(),
+        band: Some(c.sd.iter().map(|v| v * scale).collect()),
+        color,
+        points: false,
+    }
+}
+
+fn panel(title: String, x: &str, y: &str, series: Vec<Series>) -> Panel {
+    Panel {
+        title,
+        x_label: x.into(),
+        y_label: y.into(),
+        series,
+    }
+}
+
+/// Fig. 4–7 of the paper, from our runs.
+fn figures(list: &[Run], res: &[Metrics], out: &Path) -> Result<(), String> {
+    let deg = 180.0 / std::f64::consts::PI;
+    let kinds = ["hip", "knee", "ankle"];
+    let mut p4 = Vec::new();
+    for sp in SPEEDS {
+        let m = find(list, res, Experiment::Transparency, sp, "Z_zero");
+        let mut t = Vec::new();
+        let mut a = Vec::new();
+        for k in 0..3 {
+            if let Some(c) = &m.cycles_interaction_nm_per_kg {
+                t.push(cycle_series(kinds[k], &c[k], 1.0, k));
+            }
+            if let Some(c) = &m.cycles_student_rad {
+                a.push(cycle_series(kinds[k], &c[k], deg, k));
+            }
+        }
+        p4.push(panel(
+            format!("{sp} km/h: interaction torque"),
+            "gait cycle, %",
+            "Nm/kg",
+            t,
+        ));
+        p4.push(panel(
+            format!("{sp} km/h: joint angle"),
+            "gait cycle, %",
+            "deg",
+            a,
+        ));
+    }
+    draw(&out.join("fig4_transparency"), &p4, 2)?;
+
+    let mut p5 = Vec::new();
+    for sp in SPEEDS {
+        let mut series = Vec::new();
+        for (i, prof) in ["Z_constant", "Z_designed"].iter().enumerate() {
+            let m = find(list, res, Experiment::Playback, sp, prof);
+            if let (Some(td), Some(te)) = (&m.cycles_tau_des_nm, &m.cycles_theta_e_rad) {
+                let x: Vec<f64> = te[0].mean.to_vec();
+                series.push(Series {
+                    name: format!("{prof} mean cycle"),
+                    x: x.clone(),
+                    y: td[0].mean.to_vec(),
+                    band: None,
+                    color: i,
+                    points: true,
+                });
+                if let Some(k) = m.effective_stiffness_nm_per_rad {
+                    let (lo, hi) = x
+                        .iter()
+                        .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+                    series.push(Series {
+                        name: format!("{prof} fit {:.0} Nm/rad", k[0]),
+                        x: vec![lo, hi],
+                        y: vec![k[0] * lo, k[0] * hi],
+                        band: None,
+                        color: i,
+                        points: false,
+                    });
+                }
+            }
+        }
+        p5.push(panel(
+            format!("{sp} km/h, hip"),
+            "θ_e, rad",
+            "τ_des, Nm",
+            series,
+        ));
+    }
+    draw(&out.join("fig5_impedance"), &p5, 3)?;
+
+    let m = find(list, res, Experiment::Asymmetric, 0.7, "Z_stiff");
+    let mut p6 = Vec::new();
+    for k in 0..3 {
+        let mut series = Vec::new();
+        if let Some(c) = &m.cycles_teacher_rad {
+            series.push(cycle_series("teacher left", &c[3 + k], deg, 0));
+            series.push(cycle_series("teacher right", &c[k], deg, 1));
+        }
+        if let Some(c) = &m.cycles_student_rad {
+            series.push(cycle_series("student left", &c[3 + k], deg, 2));
+            series.push(cycle_series("student right", &c[k], deg, 3));
+        }
+        p6.push(panel(
+            format!("asymmetric gait: {}", kinds[k]),
+            "gait cycle, %",
+            "deg",
+            series,
+        ));
+    }
+    draw(&out.join("fig6_asymmetry"), &p6, 3)?;
+
+    let m = find(list, res, Experiment::Obstacles, 0.7, "Z_stiff");
+    let mut series = Vec::new();
+    for (i, (who, c)) in [
+        ("teacher", &m.clearance_teacher),
+        ("student", &m.clearance_student),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if let Some(c) = c {
+            for (over, label) in [(false, "step"), (true, "obstacle step")] {
+                let st: Vec<&(f64, f64, bool)> =
+                    c[0].steps.iter().filter(|s| s.2 == over).collect();
+                series.push(Series {
+                    name: format!("{who} {label}"),
+                    x: st.iter().map(|s| s.0).collect(),
+                    y: st.iter().map(|s| s.1 * 100.0).collect(),
+                    band: None,
+                    color: 2 * i + over as usize,
+                    points: true,
+                });
+            }
+        }
+    }
+    let p7 = [panel(
+        "obstacles: right foot clearance per step".into(),
+        "time, s",
+        "max foot height, cm",
+        series,
+    )];
+    draw(&out.join("fig7_obstacles"), &p7, 1)
 }

@@ -198,8 +198,8 @@ fn joint(v: &[JointArray], j: usize) -> Vec<f64> {
 pub struct Clearance {
     pub per_step: MeanSd,
     pub max_m: f64,
-    /// (start time s, max height m) per step.
-    pub steps: Vec<(f64, f64)>,
+    /// (start time s, max height m, an obstacle step) per step.
+    pub steps: Vec<(f64, f64, bool)>,
     /// Steps during which the teacher stepped over an obstacle.
     pub obstacle: MeanSd,
     pub normal: MeanSd,
@@ -339,10 +339,12 @@ fn clearance(
                 .map(|h| h[leg])
                 .fold(f64::NEG_INFINITY, f64::max);
             all.push(m);
-            c.steps.push((t[a], m));
-            match obstacle {
-                Some(o) if o[a..=b].iter().any(|&x| x != 0) => obs.push(m),
-                _ => normal.push(m),
+            let over = obstacle.is_some_and(|o| o[a..=b].iter().any(|&x| x != 0));
+            c.steps.push((t[a], m, over));
+            if over {
+                obs.push(m);
+            } else {
+                normal.push(m);
             }
         }
         c.per_step = MeanSd::of(&all);
