@@ -4,6 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup.sh
+# The Python packages were installed by setup: a missing one is a failure, not a skip.
+export TANDEM_REQUIRE_PY_MCAP=1
 
 echo "== cargo fmt"
 cargo fmt --all -- --check

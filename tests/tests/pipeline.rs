@@ -12,6 +12,13 @@ use tandem_e2e::{Observer, Prefix, Running, bin_path, service_pid};
 
 const UP: Duration = Duration::from_secs(20);
 
+/// One pipeline at a time: each is seven SCHED_FIFO processes on two cores,
+/// and several at once starve each other into timeouts that test nothing.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn is_state(s: &tandem_contract::sample::Status, state: ServiceState) -> bool {
     s.state == state.code()
 }
@@ -53,6 +60,7 @@ fn stop(mut run: Running) -> String {
 
 #[test]
 fn the_chain_runs_at_100_hz_and_every_cycle_is_commanded() {
+    let _serial = serial();
     let (_prefix, run, obs) = start("chain", &[]);
     let states = obs
         .ipc()
@@ -102,6 +110,7 @@ fn the_chain_runs_at_100_hz_and_every_cycle_is_commanded() {
 
 #[test]
 fn a_second_run_refuses_to_start() {
+    let _serial = serial();
     let (prefix, run, _obs) = start("second", &[]);
     let o = tandem_cli(&prefix, &["run", "--sim", "--duration", "1"]);
     assert!(!o.status.success());
@@ -115,6 +124,7 @@ fn a_second_run_refuses_to_start() {
 
 #[test]
 fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
+    let _serial = serial();
     for name in [
         "tandem-trajectory",
         "tandem-impedance",
@@ -155,6 +165,7 @@ fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
 
 #[test]
 fn estop_reaches_can_io_and_resume_restores_the_chain() {
+    let _serial = serial();
     let (prefix, run, mut obs) = start("estop", &[]);
     let o = tandem_cli(&prefix, &["estop"]);
     let text = String::from_utf8_lossy(&o.stdout).to_string();
@@ -180,6 +191,7 @@ fn estop_reaches_can_io_and_resume_restores_the_chain() {
 
 #[test]
 fn a_stalled_controller_degrades_wecc_and_it_recovers() {
+    let _serial = serial();
     let (prefix, run, mut obs) = start("stall", &[]);
     let pid = service_pid("tandem-impedance", &prefix).unwrap();
     // SAFETY: our own child's child.
@@ -206,6 +218,7 @@ fn a_stalled_controller_degrades_wecc_and_it_recovers() {
 
 #[test]
 fn a_stale_teacher_fades_to_transparent_and_back() {
+    let _serial = serial();
     let (prefix, run, obs) = start("stale", &[]);
     let o = tandem_cli(&prefix, &["set", "mode", "imu"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -250,6 +263,7 @@ fn a_stale_teacher_fades_to_transparent_and_back() {
 
 #[test]
 fn without_realtime_privileges_it_still_runs_and_says_so() {
+    let _serial = serial();
     let prefix = Prefix::new("nort");
     // Without the capabilities and limits for realtime: no CAP_SYS_NICE or
     // CAP_IPC_LOCK, RLIMIT_RTPRIO 0, a small RLIMIT_MEMLOCK.
@@ -382,6 +396,7 @@ fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
 
 #[test]
 fn the_rust_plug_in_controller_runs_against_the_simulator() {
+    let _serial = serial();
     plug_in(
         "plugrs",
         "pd",
@@ -391,6 +406,7 @@ fn the_rust_plug_in_controller_runs_against_the_simulator() {
 
 #[test]
 fn the_python_plug_in_controller_runs_against_the_simulator() {
+    let _serial = serial();
     if std::env::var("TANDEM_SKIP_PYTHON").is_ok() {
         return;
     }
