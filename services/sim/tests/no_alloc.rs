@@ -57,6 +57,7 @@ fn the_tick_body_allocates_nothing_of_its_own_after_warm_up() {
                 scheduled_ns: t,
                 woke_ns: t + 1_000,
                 missed: 0,
+                awaited_ns: t,
             };
             let before = sim.counters.samples_published;
             let (_, n) = count_allocations(|| sim.tick(&wake));

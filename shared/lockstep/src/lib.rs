@@ -263,7 +263,9 @@ impl World {
         let now_s = self.time_s();
 
         // Simulator: the MC takes the PC's frames, the plant moves, telemetry streams.
+        let refused_before = self.device.bus_tx_errors;
         self.device.step(now_s, 1, &mut self.sim_bus);
+        self.counters.bus_full += self.device.bus_tx_errors - refused_before;
         for leg in Leg::ALL {
             if self.device.plant.student().heel_strike(leg) {
                 self.heel_strikes[0] |= 1 << leg as u8;

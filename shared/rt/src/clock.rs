@@ -57,12 +57,17 @@ pub struct Wake {
     pub woke_ns: u64,
     /// Ticks skipped because the wake-up came a whole period late or more.
     pub missed: u64,
+    /// Scheduled time of the tick the caller slept for, ns (earlier than
+    /// `scheduled_ns` when ticks were skipped).
+    pub awaited_ns: u64,
 }
 
 impl Wake {
-    /// Actual wake − scheduled, ns (the tick lateness of the audit).
+    /// Actual wake − the time the caller slept for, ns: the tick lateness of
+    /// the audit. Measured against the awaited tick, not the one served, so a
+    /// 5 ms stall reads as 5 ms late (and 4 missed), not as under 1 ms.
     pub fn lateness_ns(&self) -> u64 {
-        self.woke_ns.saturating_sub(self.scheduled_ns)
+        self.woke_ns.saturating_sub(self.awaited_ns)
     }
 }
 
@@ -87,6 +92,7 @@ impl Schedule {
 
     /// Accounts for a wake-up at `now_ns` (the pure part of [`Schedule::wait`]).
     pub fn woke(&mut self, now_ns: u64) -> Wake {
+        let awaited_ns = self.start_ns + self.next * self.period_ns;
         let due = now_ns.saturating_sub(self.start_ns) / self.period_ns;
         let missed = due.saturating_sub(self.next);
         let tick = self.next + missed;
@@ -96,6 +102,7 @@ impl Schedule {
             scheduled_ns: self.start_ns + tick * self.period_ns,
             woke_ns: now_ns,
             missed,
+            awaited_ns,
         }
     }
 }
@@ -122,6 +129,8 @@ mod tests {
         assert_eq!((w.tick, w.missed, w.lateness_ns()), (1, 0, 5));
         let w = s.woke(1_530);
         assert_eq!((w.tick, w.missed, w.scheduled_ns), (5, 3, 1_500));
+        // Late against the tick slept for (tick 2 at 1_200), not the one served.
+        assert_eq!(w.lateness_ns(), 330);
         assert_eq!(s.woke(1_601).tick, 6);
     }
 }
