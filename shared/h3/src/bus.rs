@@ -97,6 +97,44 @@ impl fmt::Display for BusError {
 
 impl std::error::Error for BusError {}
 
+impl BusState {
+    /// How bad the state is, for picking the worst of several buses:
+    /// Ok 0 < ErrorWarning < ErrorPassive < BusOff < Down 4.
+    pub const fn severity(self) -> u8 {
+        self as u8
+    }
+
+    /// The state's name, as `ip -details link` spells the controller states.
+    pub const fn name(self) -> &'static str {
+        match self {
+            BusState::Ok => "error-active",
+            BusState::ErrorWarning => "error-warning",
+            BusState::ErrorPassive => "error-passive",
+            BusState::BusOff => "bus-off",
+            BusState::Down => "down",
+        }
+    }
+}
+
+/// What a bus backend saw on the wire besides data frames, cumulative
+/// since it was opened. Kept apart from [`BusHealth`] so that backends
+/// without these notions (the in-process buses) need not fill them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WireCounters {
+    /// Error frames that signalled a problem (bus errors, controller
+    /// warnings, bus-off, missing ACK, transceiver faults); the recovery
+    /// notices (restarted, back to error-active) are not counted.
+    pub error_frames: u64,
+    /// Frames received that are not classic standard data frames (extended
+    /// IDs, remote requests, a DLC over 8): ignored.
+    pub malformed: u64,
+    /// Frames `send` refused because no bus carries their ID.
+    pub unrouted: u64,
+    /// Ticks on which a bus still had frames when the per-tick receive
+    /// budget ran out (a flood): the rest waits for the next tick.
+    pub rx_budget_exhausted: u64,
+}
+
 /// A CAN bus endpoint. No method may block or wait.
 pub trait CanBus {
     /// Queues `frame` for transmission, or says why it could not.
@@ -105,6 +143,25 @@ pub trait CanBus {
     fn recv(&mut self) -> Option<CanFrame>;
     /// The bus's current state and counters.
     fn health(&self) -> BusHealth;
+
+    /// [`CanBus::recv`] with the frame's receive time, CLOCK_MONOTONIC ns,
+    /// when the backend knows it (the kernel's timestamp for SocketCAN);
+    /// `None` when the caller should use its own clock.
+    fn recv_timed(&mut self) -> Option<(CanFrame, Option<u64>)> {
+        self.recv().map(|f| (f, None))
+    }
+
+    /// Called once per tick before the receive drain, at CLOCK_MONOTONIC
+    /// `now_ns`: a backend renews its per-tick receive budget, samples its
+    /// clock offsets and retries a lost interface here. Never blocks.
+    fn poll(&mut self, now_ns: u64) {
+        let _ = now_ns;
+    }
+
+    /// Error frames, malformed and unrouted frames, receive-budget overruns.
+    fn wire_counters(&self) -> WireCounters {
+        WireCounters::default()
+    }
 }
 
 /// One slot of a ring: the frame packed into two atomics, so the ring is

@@ -17,7 +17,7 @@ pub mod codec;
 pub mod frame;
 
 pub use assembler::{TelemetryAssembler, TelemetryCounters, TelemetrySet};
-pub use bus::{BusError, BusHealth, BusState, CanBus, MemoryBus, memory_bus_pair};
+pub use bus::{BusError, BusHealth, BusState, CanBus, MemoryBus, WireCounters, memory_bus_pair};
 pub use codec::{
     CommMode, Command, ExoStatus, FootBattery, LegQuantity, Telemetry, TriggerOut, decode_command,
     decode_telemetry, encode_communication_mode, encode_control_type, encode_duty,
