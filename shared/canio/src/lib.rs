@@ -12,17 +12,29 @@
 //!
 //! Safe state: control type 5 ("stopped": the MC holds the current angle),
 //! never a limp leg under a patient's weight, and no duty frames.
-//! Transient faults (command or telemetry timeout) recover by themselves
-//! when fresh data returns; latched faults (e-stop, ROM exceeded, a dead
-//! service) need an operator `resume`.
+//! Transient faults (command or telemetry timeout, a bus fault) recover by
+//! themselves when fresh data returns or the bus is healthy again; latched
+//! faults (e-stop, ROM exceeded, a dead service) need an operator `resume`.
+//!
+//! Bus faults ([`CanIo::on_bus`], each tick before [`CanIo::tick`]): a bus
+//! down, bus-off or error-passive, error frames within the hold time, or
+//! frames refused as transmit-queue-full since the last tick put the motors
+//! into the safe state in that same tick (`fault::BUS_ERROR`); it clears once
+//! the bus has been healthy for the hold time. Error-warning alone is
+//! reported in the status, not a reason to stop.
+//!
+//! Motors disabled ([`CanIo::set_motors_disabled`], `tandem audit --real`
+//! on a lab's buses with nobody in the exoskeleton): control type 0
+//! (disabled) every cycle instead of open loop or stopped, never a duty
+//! frame; everything else runs as usual.
 use tandem_contract::codes::{ControlType, fault};
 use tandem_contract::sample::{DriveCommand, Header, JointState};
 use tandem_contract::{Leg, N_JOINTS};
 use tandem_control::safety::RomLimits;
 use tandem_control::wecc::{FrictionParams, friction_duty, saturate_duty};
 use tandem_h3::{
-    CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut, encode_communication_mode,
-    encode_control_type, encode_duty,
+    BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut,
+    WireCounters, encode_communication_mode, encode_control_type, encode_duty,
 };
 
 /// Frames can-io may send in one tick (mode, control type, two duty frames).
@@ -92,7 +104,13 @@ pub struct CanIoCounters {
     pub rejected_values: u64,
     pub safe_entries: u64,
     pub telemetry_sets: u64,
+    /// Times the bus fault (`fault::BUS_ERROR`) was raised.
+    pub bus_faults: u64,
 }
+
+/// How long a bus must stay healthy before its fault clears, unless the
+/// config's `[can] bus_error_hold_ms` says otherwise, s.
+pub const DEFAULT_BUS_ERROR_HOLD_S: f64 = 0.050;
 
 /// The can-io state machine. Allocation-free after construction.
 pub struct CanIo {
@@ -113,6 +131,17 @@ pub struct CanIo {
     tick: u64,
     next_cycle: u64,
     start_ns: Option<u64>,
+    /// Bus fault hold, ns.
+    bus_hold_ns: u64,
+    /// Last time the bus was seen faulty, CLOCK_MONOTONIC ns.
+    bus_bad_ns: Option<u64>,
+    /// Counters of the previous [`CanIo::on_bus`], to see what is new.
+    seen_tx_dropped: u64,
+    seen_error_frames: u64,
+    /// The latest bus health and wire counters, for the status.
+    pub bus: BusHealth,
+    pub wire: WireCounters,
+    motors_disabled: bool,
     pub counters: CanIoCounters,
 }
 
@@ -135,8 +164,70 @@ impl CanIo {
             tick: 0,
             next_cycle: 0,
             start_ns: None,
+            bus_hold_ns: (DEFAULT_BUS_ERROR_HOLD_S * NS_PER_S) as u64,
+            bus_bad_ns: None,
+            seen_tx_dropped: 0,
+            seen_error_frames: 0,
+            bus: BusHealth {
+                state: BusState::Ok,
+                tx_error_count: 0,
+                rx_error_count: 0,
+                tx_dropped: 0,
+                rx_overruns: 0,
+            },
+            wire: WireCounters::default(),
+            motors_disabled: false,
             counters: CanIoCounters::default(),
         }
+    }
+
+    /// How long the bus must be healthy before its fault clears, s
+    /// (negative or non-finite: 0, the fault clears with the bus).
+    pub fn set_bus_error_hold_s(&mut self, hold_s: f64) {
+        let s = if hold_s.is_finite() {
+            hold_s.max(0.0)
+        } else {
+            0.0
+        };
+        self.bus_hold_ns = (s * NS_PER_S) as u64;
+    }
+
+    /// Never drive the motors: control type 0 (disabled) every cycle, no
+    /// duty frames, in every phase.
+    pub fn set_motors_disabled(&mut self, disabled: bool) {
+        self.motors_disabled = disabled;
+    }
+
+    pub fn motors_disabled(&self) -> bool {
+        self.motors_disabled
+    }
+
+    /// The bus's health and wire counters at CLOCK_MONOTONIC `now_ns`, once
+    /// per tick before [`CanIo::tick`] (which then acts on it in the same
+    /// tick). Counters are cumulative; what grew since the last call is new.
+    pub fn on_bus(&mut self, h: &BusHealth, w: &WireCounters, now_ns: u64) {
+        let state_bad = matches!(
+            h.state,
+            BusState::Down | BusState::BusOff | BusState::ErrorPassive
+        );
+        let tx_full = h.tx_dropped > self.seen_tx_dropped;
+        let errors = w.error_frames > self.seen_error_frames;
+        self.seen_tx_dropped = h.tx_dropped;
+        self.seen_error_frames = w.error_frames;
+        self.bus = *h;
+        self.wire = *w;
+        let bad = state_bad || tx_full || errors;
+        if bad {
+            self.bus_bad_ns = Some(now_ns);
+        }
+        let held = self
+            .bus_bad_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < self.bus_hold_ns);
+        let on = bad || held;
+        if on && self.transient & fault::BUS_ERROR == 0 {
+            self.counters.bus_faults += 1;
+        }
+        self.set_transient(fault::BUS_ERROR, on);
     }
 
     pub fn phase(&self) -> Phase {
@@ -290,6 +381,15 @@ impl CanIo {
         }
 
         match self.phase {
+            _ if self.motors_disabled => {
+                if self.control_sent != Some(ControlType::Disabled) || cycle_start {
+                    self.push(
+                        &mut out,
+                        encode_control_type([ControlType::Disabled; N_JOINTS]),
+                    );
+                    self.control_sent = Some(ControlType::Disabled);
+                }
+            }
             Phase::Active => {
                 if self.control_sent != Some(ControlType::OpenLoop) {
                     self.push(

@@ -355,3 +355,315 @@ proptest! {
         }
     }
 }
+
+// --- Wire faults -----------------------------------------------------------
+
+use tandem_h3::{BusHealth, BusState, CanBus, MemoryBus, WireCounters, memory_bus_pair};
+
+/// The service's tick over a real bus pair: the device end streams a
+/// telemetry set every tick while `stream`; the host drains, reports the
+/// bus, ticks and writes its frames, as can-io's loop does.
+struct Wire {
+    c: CanIo,
+    host: MemoryBus,
+    device: MemoryBus,
+    tick: u64,
+}
+
+impl Wire {
+    fn new(capacity: usize) -> Wire {
+        let (host, device) = memory_bus_pair(capacity);
+        Wire {
+            c: CanIo::new(params()),
+            host,
+            device,
+            tick: 0,
+        }
+    }
+
+    /// One tick; returns the output and whether the device's frames were accepted.
+    fn step(&mut self, stream: bool) -> TickOutput {
+        let now = self.tick * MS;
+        if stream {
+            for f in telemetry([10.0; 6], [0.0; 6], 0) {
+                let _ = self.device.send(&f);
+            }
+        }
+        // The device end takes what the host sent (it would decode it).
+        while self.device.recv().is_some() {}
+        self.host.poll(now);
+        while let Some((f, t)) = self.host.recv_timed() {
+            self.c.on_frame(&f, t.unwrap_or(now));
+        }
+        self.c
+            .on_bus(&self.host.health(), &self.host.wire_counters(), now);
+        let out = self.c.tick(now);
+        for f in out.frames() {
+            let _ = self.host.send(f);
+        }
+        if let Some(s) = out.state {
+            self.c.on_command(&command(s.header.cycle, 5.0));
+        }
+        self.tick += 1;
+        out
+    }
+
+    fn run(&mut self, ticks: u64, stream: bool) {
+        for _ in 0..ticks {
+            self.step(stream);
+        }
+    }
+}
+
+fn health(state: BusState, tx_dropped: u64) -> BusHealth {
+    BusHealth {
+        state,
+        tx_error_count: 0,
+        rx_error_count: 0,
+        tx_dropped,
+        rx_overruns: 0,
+    }
+}
+
+fn wire(error_frames: u64) -> WireCounters {
+    WireCounters {
+        error_frames,
+        ..WireCounters::default()
+    }
+}
+
+/// Ticks `c` with fresh telemetry and commands from `from` for `n` ticks,
+/// reporting `h`/`w` each tick; returns the ticks at which it was safe.
+fn run_with_bus(c: &mut CanIo, from: u64, n: u64, h: BusHealth, w: WireCounters) -> Vec<u64> {
+    let mut safe = Vec::new();
+    for k in from..from + n {
+        let now = k * MS;
+        feed(c, &telemetry([10.0; 6], [0.0; 6], 0), now);
+        c.on_bus(&h, &w, now);
+        let out = c.tick(now);
+        if c.phase() == Phase::Safe {
+            assert!(duties(&out).is_none(), "no duty in the safe state");
+            safe.push(k);
+        }
+        if let Some(s) = out.state {
+            c.on_command(&command(s.header.cycle, 5.0));
+        }
+    }
+    safe
+}
+
+#[test]
+fn a_bus_going_down_is_safe_in_the_same_tick_and_recovers_when_it_returns() {
+    let mut w = Wire::new(64);
+    w.run(30, true);
+    assert_eq!(w.c.phase(), Phase::Active);
+    w.host.set_state(BusState::Down);
+    let out = w.step(true);
+    assert_eq!(
+        w.c.phase(),
+        Phase::Safe,
+        "safe within the tick the bus went down"
+    );
+    assert!(duties(&out).is_none());
+    assert_eq!(w.c.last_safe_reason(), fault::BUS_ERROR);
+    // Over a down bus no telemetry arrives: the telemetry watchdog fires too.
+    w.run(30, true);
+    assert_ne!(w.c.faults() & fault::TELEMETRY_TIMEOUT, 0);
+    assert_ne!(w.c.faults() & fault::BUS_ERROR, 0);
+    assert_eq!(w.c.bus.state, BusState::Down);
+    // The bus returns: healthy for the hold time, telemetry fresh → active.
+    w.host.set_state(BusState::Ok);
+    w.run(100, true);
+    assert_eq!(w.c.phase(), Phase::Active);
+    assert_eq!(w.c.faults(), 0);
+    assert_eq!(w.c.counters.bus_faults, 1);
+}
+
+#[test]
+fn bus_off_and_error_passive_are_safe_error_warning_only_reported() {
+    for bad in [BusState::BusOff, BusState::ErrorPassive] {
+        let mut c = CanIo::new(params());
+        run(&mut c, 0, 30, 0.0, 5.0);
+        let safe = run_with_bus(&mut c, 30, 10, health(bad, 0), wire(0));
+        assert_eq!(safe, (30..40).collect::<Vec<_>>(), "{bad:?}");
+        assert_eq!(c.last_safe_reason(), fault::BUS_ERROR);
+        // Healthy again from tick 40: held until 50 ms after the last bad
+        // report (tick 39), then active.
+        let safe = run_with_bus(&mut c, 40, 100, health(BusState::Ok, 0), wire(0));
+        assert_eq!(safe, (40..89).collect::<Vec<_>>(), "{bad:?}");
+        assert_eq!(c.phase(), Phase::Active);
+    }
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 30, 0.0, 5.0);
+    let safe = run_with_bus(&mut c, 30, 50, health(BusState::ErrorWarning, 0), wire(0));
+    assert!(safe.is_empty(), "error-warning alone does not stop");
+    assert_eq!(c.bus.state, BusState::ErrorWarning, "but it is reported");
+}
+
+#[test]
+fn error_frames_hold_the_safe_state_for_the_hold_time_after_the_last_one() {
+    let mut c = CanIo::new(params());
+    c.set_bus_error_hold_s(0.030);
+    run(&mut c, 0, 30, 0.0, 5.0);
+    let ok = health(BusState::Ok, 0);
+    assert!(run_with_bus(&mut c, 30, 5, ok, wire(0)).is_empty());
+    // One error frame at tick 35, another at 40.
+    assert_eq!(run_with_bus(&mut c, 35, 1, ok, wire(1)), vec![35]);
+    assert_eq!(run_with_bus(&mut c, 36, 4, ok, wire(1)).len(), 4);
+    assert_eq!(run_with_bus(&mut c, 40, 1, ok, wire(2)), vec![40]);
+    let safe = run_with_bus(&mut c, 41, 60, ok, wire(2));
+    // The fault holds until 30 ms after tick 40; the phase follows it.
+    assert_eq!(safe, (41..70).collect::<Vec<_>>());
+    assert_eq!(c.faults(), 0);
+    assert_eq!(c.counters.bus_faults, 1, "one fault, held, not two");
+    assert_eq!(c.last_safe_reason(), fault::BUS_ERROR);
+}
+
+#[test]
+fn a_full_transmit_queue_is_safe_on_the_next_tick_and_counted() {
+    let mut c = CanIo::new(params());
+    run(&mut c, 0, 30, 0.0, 5.0);
+    assert!(run_with_bus(&mut c, 30, 1, health(BusState::Ok, 0), wire(0)).is_empty());
+    // The frames of tick 30 were refused; the next on_bus sees it.
+    assert_eq!(
+        run_with_bus(&mut c, 31, 1, health(BusState::Ok, 3), wire(0)),
+        vec![31]
+    );
+    assert_eq!(c.last_safe_reason(), fault::BUS_ERROR);
+    // No more refusals: held until 50 ms after tick 31.
+    let safe = run_with_bus(&mut c, 32, 100, health(BusState::Ok, 3), wire(0));
+    assert_eq!(safe, (32..81).collect::<Vec<_>>());
+    assert_eq!(c.phase(), Phase::Active);
+
+    // A bus that refuses everything (capacity 0): faults, never panics.
+    let mut w = Wire::new(0);
+    w.run(60, false);
+    assert_ne!(w.c.faults() & fault::BUS_ERROR, 0);
+    assert!(w.host.health().tx_dropped > 0);
+    assert!(w.c.bus.tx_dropped > 0);
+}
+
+#[test]
+fn telemetry_silence_on_a_healthy_bus_is_the_telemetry_timeout() {
+    let mut w = Wire::new(64);
+    w.run(30, true);
+    assert_eq!(w.c.phase(), Phase::Active);
+    w.run(30, false);
+    assert_eq!(w.c.phase(), Phase::Safe);
+    assert_eq!(w.c.last_safe_reason(), fault::TELEMETRY_TIMEOUT);
+    assert_eq!(w.c.faults() & fault::BUS_ERROR, 0);
+    w.run(30, true);
+    assert_eq!(w.c.phase(), Phase::Active);
+}
+
+#[test]
+fn malformed_frames_are_counted_and_ignored() {
+    let mut w = Wire::new(20_000);
+    w.run(30, true);
+    let before = w.c.telemetry_counters();
+    // Wrong DLC on a telemetry ID, an unknown ID, an out-of-range DLC, a
+    // bad identifier beyond 11 bits.
+    for f in [
+        CanFrame {
+            id: 50,
+            dlc: 3,
+            data: [0; 8],
+        },
+        CanFrame {
+            id: 59,
+            dlc: 0,
+            data: [0; 8],
+        },
+        CanFrame {
+            id: 0x123,
+            dlc: 8,
+            data: [0xff; 8],
+        },
+        CanFrame {
+            id: 52,
+            dlc: 200,
+            data: [0xff; 8],
+        },
+        CanFrame {
+            id: 0xFFFF,
+            dlc: 6,
+            data: [0; 8],
+        },
+    ] {
+        w.device.send(&f).unwrap();
+    }
+    w.step(true);
+    let after = w.c.telemetry_counters();
+    assert_eq!(after.malformed - before.malformed, 3, "{after:?}");
+    assert_eq!(after.unknown_id - before.unknown_id, 2, "{after:?}");
+    assert_eq!(w.c.phase(), Phase::Active, "ignored: the loop goes on");
+}
+
+#[test]
+fn a_flood_of_ten_thousand_frames_is_survived() {
+    let mut w = Wire::new(20_000);
+    w.run(30, true);
+    for k in 0..10_000u32 {
+        let f = CanFrame {
+            id: (k % 2048) as u16,
+            dlc: (k % 12) as u8,
+            data: k.to_le_bytes().repeat(2).try_into().unwrap(),
+        };
+        w.device.send(&f).unwrap();
+    }
+    w.run(30, true);
+    let t = w.c.telemetry_counters();
+    assert!(t.malformed + t.unknown_id > 9_000, "{t:?}");
+    assert_eq!(w.host.rx_pending(), 0);
+    // The flood's frames 50..59 may scramble a set; the sets after it are clean.
+    w.run(30, true);
+    assert_eq!(w.c.faults() & !fault::ROM_EXCEEDED, 0);
+}
+
+#[test]
+fn impossible_values_reach_the_safe_state_not_a_panic() {
+    let mut w = Wire::new(64);
+    w.run(30, true);
+    // Angles of ±3276.7°, velocities at the field's limit.
+    for f in telemetry([3276.7; 6], [-3276.8; 6], 255) {
+        w.device.send(&f).unwrap();
+    }
+    let out = w.step(false);
+    assert_eq!(w.c.phase(), Phase::Safe);
+    assert!(duties(&out).is_none());
+    assert_ne!(w.c.faults() & fault::ROM_EXCEEDED, 0);
+}
+
+#[test]
+fn motors_disabled_never_drives_and_sends_disabled_every_cycle() {
+    let mut c = CanIo::new(params());
+    c.set_motors_disabled(true);
+    let outs = run(&mut c, 0, 60, 20.0, 30.0);
+    assert_eq!(c.phase(), Phase::Active, "the chain runs as usual");
+    let mut disabled = 0;
+    for o in &outs {
+        assert!(duties(o).is_none());
+        for cmd in commands(o) {
+            match cmd {
+                Command::Duty { .. } => panic!("duty sent with motors disabled"),
+                Command::ControlType(t) => {
+                    assert_eq!(t, [ControlType::Disabled; 6]);
+                    disabled += 1;
+                }
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(disabled, 6, "once per cycle");
+    assert_eq!(
+        outs[50].state.unwrap().control_type,
+        ControlType::Disabled.code()
+    );
+    c.estop();
+    let out = c.tick(60 * MS);
+    assert!(
+        commands(&out)
+            .iter()
+            .all(|c| !matches!(c, Command::ControlType(t) if *t != [ControlType::Disabled; 6]))
+    );
+}
