@@ -213,7 +213,24 @@ pub struct Can {
     pub bitrate: u32,
     pub telemetry_rate_hz: u32,
     pub pressure_full_scale: u8,
+    /// A bus fault (down, bus-off, error-passive, error frames, a full
+    /// transmit queue) holds the safe state until the bus has been healthy
+    /// this long, ms (default 50).
+    #[serde(default = "default_bus_error_hold_ms")]
+    pub bus_error_hold_ms: f64,
+    /// Frames one bus may deliver per 1 kHz tick; a flood beyond it waits
+    /// for the next tick and is counted (default 256).
+    #[serde(default = "default_max_rx_per_tick")]
+    pub max_rx_per_tick: u32,
     pub bus: Vec<Bus>,
+}
+
+fn default_bus_error_hold_ms() -> f64 {
+    50.0
+}
+
+fn default_max_rx_per_tick() -> u32 {
+    256
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -709,6 +726,19 @@ impl Config {
                 "= 0 would divide by zero; set the raw byte that reads as full contact (255 by default)".into(),
             ));
         }
+        within(
+            "can.bus_error_hold_ms",
+            can.bus_error_hold_ms,
+            0.0,
+            10_000.0,
+            "ms",
+        )?;
+        within_u(
+            "can.max_rx_per_tick",
+            u64::from(can.max_rx_per_tick),
+            16,
+            100_000,
+        )?;
         if can.bus.is_empty() || can.bus.len() > 2 {
             return Err((
                 "can.bus".into(),

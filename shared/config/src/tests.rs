@@ -416,6 +416,20 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "full contact",
     ),
     (
+        "bus_error_hold_ms = 50.0",
+        "bus_error_hold_ms = -1.0",
+        "can.bus_error_hold_ms",
+        "-1",
+        "ms",
+    ),
+    (
+        "max_rx_per_tick = 256",
+        "max_rx_per_tick = 0",
+        "can.max_rx_per_tick",
+        "0",
+        "within [16, 100000]",
+    ),
+    (
         "name = \"can1\"",
         "name = \"\"",
         "can.bus[1].name",
@@ -577,4 +591,20 @@ fn audit_thresholds_are_read_and_out_of_range_ones_refused() {
         let s = assert_one_line(&e);
         assert!(s.contains(&format!("audit.{key}")), "{s}");
     }
+}
+
+#[test]
+fn can_fault_keys_default_when_an_older_config_omits_them() {
+    let text = edited("bus_error_hold_ms = 50.0\n", "");
+    let text = text.replace("max_rx_per_tick = 256\n", "");
+    assert!(!text.contains("max_rx_per_tick ="));
+    let c = Config::parse(&text, "old.toml").unwrap();
+    assert_eq!(c.can.bus_error_hold_ms, 50.0);
+    assert_eq!(c.can.max_rx_per_tick, 256);
+    let c = Config::parse(
+        &edited("bus_error_hold_ms = 50.0", "bus_error_hold_ms = 120.0"),
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(c.can.bus_error_hold_ms, 120.0);
 }
