@@ -1,21 +1,25 @@
 //! can-io's loop body: the 1 kHz clock master around the pure
 //! [`tandem_canio::CanIo`] step.
 //!
-//! Per tick (architecture, "Timing"): drain the bus into the telemetry
-//! assembler, take the chain's `DriveCommand`s (recording the chain latency
+//! Per tick (architecture, "Timing"): poll the bus (renews its receive
+//! budget), drain it into the telemetry assembler (with the kernel's
+//! receive time when the backend has one), hand the bus health to the step,
+//! take the chain's `DriveCommand`s (recording the chain latency
 //! `take − cycle_start`), tick the step at the scheduled time, write its
 //! frames and end the bus's tick, and, every 10th tick, stamp and publish
 //! the cycle's `JointState`. Nothing here allocates, locks or logs; what
-//! went wrong is counted and reported in `Status`.
+//! went wrong is counted and reported in `Status` and the exit summary.
 use tandem_canio::{CanIo, Phase};
+use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, ServiceState, fault};
 use tandem_contract::sample::{DriveCommand, JointState, OperatorCommand, Stage, Status};
 use tandem_contract::topic;
-use tandem_h3::CanBus;
+use tandem_h3::{BusState, CanBus};
 use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub, Sub};
 use tandem_rt::clock::{Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
+use tandem_socketcan::{BusSpec, End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -27,6 +31,12 @@ pub trait TickBus: CanBus {
     /// Called once per tick after the tick's frames were sent; returns the
     /// shared-memory samples it published (0 or 1).
     fn end_tick(&mut self, now_ns: u64) -> u64;
+
+    /// The interface that is not error-active, the worst first, for the
+    /// report; `None` when all are (or the backend has no names).
+    fn failing(&self) -> Option<(&str, BusState)> {
+        None
+    }
 }
 
 impl TickBus for ShmBus {
@@ -35,19 +45,78 @@ impl TickBus for ShmBus {
     }
 }
 
+impl TickBus for MultiBus<SocketCanBus> {
+    fn end_tick(&mut self, _now_ns: u64) -> u64 {
+        0
+    }
+
+    fn failing(&self) -> Option<(&str, BusState)> {
+        MultiBus::failing(self)
+    }
+}
+
 /// Which bus can-io drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
     /// The simulator over shared memory (`tandem/sim/can_*`).
     Simulated,
+    /// The config's `[[can.bus]]` interfaces over SocketCAN.
+    SocketCan,
 }
 
+/// The `--bus` values.
+pub const BUS_CHOICES: &str = "shm or socketcan";
+
 impl Backend {
-    /// Opens the backend's bus, before the loop starts.
-    pub fn open(self, ipc: &Ipc) -> Result<Box<dyn TickBus>, IpcError> {
-        match self {
-            Backend::Simulated => Ok(Box::new(ShmBus::host(ipc)?)),
+    /// From `--bus shm|socketcan` (absent: shm, the simulator).
+    pub fn from_arg(v: Option<&str>) -> Result<Backend, String> {
+        match v {
+            None | Some("shm") => Ok(Backend::Simulated),
+            Some("socketcan") => Ok(Backend::SocketCan),
+            Some(other) => Err(format!(
+                "can-io: --bus {other:?} is not a bus backend; use {BUS_CHOICES}"
+            )),
         }
+    }
+
+    /// Opens the backend's bus, before the loop starts. SocketCAN checks
+    /// every interface first: missing or down → one line with the fix.
+    pub fn open(self, ipc: &Ipc, config: &Config) -> Result<Box<dyn TickBus>, String> {
+        match self {
+            Backend::Simulated => Ok(Box::new(
+                ShmBus::host(ipc).map_err(|e: IpcError| format!("can-io: {e}"))?,
+            )),
+            Backend::SocketCan => {
+                let specs: Vec<BusSpec<'_>> = config
+                    .can
+                    .bus
+                    .iter()
+                    .map(|b| BusSpec {
+                        name: &b.name,
+                        ids: &b.ids,
+                    })
+                    .collect();
+                let bus = tandem_socketcan::open_buses(
+                    &specs,
+                    config.can.bitrate,
+                    End::Host,
+                    config.can.max_rx_per_tick as usize,
+                )
+                .map_err(|e| format!("can-io: {e}"))?;
+                Ok(Box::new(bus))
+            }
+        }
+    }
+}
+
+/// From `--motors-disabled true|false` (absent: false).
+pub fn motors_disabled_arg(v: Option<&str>) -> Result<bool, String> {
+    match v {
+        None | Some("false" | "no" | "0") => Ok(false),
+        Some("true" | "yes" | "1") => Ok(true),
+        Some(other) => Err(format!(
+            "can-io: --motors-disabled {other:?} is not a yes/no; use --motors-disabled true or false"
+        )),
     }
 }
 
@@ -76,7 +145,7 @@ pub struct LoopCounters {
     pub foreign_commands: u64,
     /// `Resume` refused because a joint is still outside the ROM.
     pub refused_resumes: u64,
-    /// Frames the bus refused (queue full, down, bus-off).
+    /// Frames the bus refused (queue full, down, bus-off, unrouted).
     pub bus_tx_errors: u64,
     /// `JointState` samples that could not be published.
     pub publish_failures: u64,
@@ -133,9 +202,17 @@ impl CanIoLoop {
     /// One tick; returns the cycle's `JointState` when this tick started a
     /// cycle. `chain` records the chain latency (command take − cycle start).
     pub fn tick(&mut self, wake: &Wake, chain: &mut LatencyHistogram) -> Option<JointState> {
-        while let Some(f) = self.bus.recv() {
-            self.canio.on_frame(&f, wake.woke_ns);
+        self.bus.poll(wake.woke_ns);
+        while let Some((f, t)) = self.bus.recv_timed() {
+            // The kernel's receive time when known; never later than now.
+            let at = t.map_or(wake.woke_ns, |t| t.min(wake.woke_ns));
+            self.canio.on_frame(&f, at);
         }
+        self.canio.on_bus(
+            &self.bus.health(),
+            &self.bus.wire_counters(),
+            wake.scheduled_ns,
+        );
         while let Some(cmd) = self.ports.drive.next() {
             let now = monotonic_ns();
             let start = cmd.header.cycle_start_ns;
@@ -202,6 +279,34 @@ impl CanIoLoop {
             + c.rejected_values
             + self.counters.foreign_commands
             + self.counters.refused_resumes
-            + t.malformed;
+            + t.malformed
+            + self.bus.wire_counters().malformed;
+    }
+
+    /// The bus in one line, for the exit summary: state (and which
+    /// interface fails), and every wire counter.
+    pub fn bus_summary(&self) -> String {
+        let h = self.bus.health();
+        let w = self.bus.wire_counters();
+        let t = self.canio.telemetry_counters();
+        let failing = match self.bus.failing() {
+            Some((name, state)) => format!(" ({name} {})", state.name()),
+            None => String::new(),
+        };
+        format!(
+            "bus {}{failing}, bus faults {}, tx refused {} (queue full {}, unrouted {}), error frames {}, rx overruns {}, malformed {} (wire {}, telemetry dlc {}, unknown id {}), rx budget exhausted {}",
+            h.state.name(),
+            self.canio.counters.bus_faults,
+            self.counters.bus_tx_errors,
+            h.tx_dropped,
+            w.unrouted,
+            w.error_frames,
+            h.rx_overruns,
+            w.malformed + t.malformed + t.unknown_id,
+            w.malformed,
+            t.malformed,
+            t.unknown_id,
+            w.rx_budget_exhausted,
+        )
     }
 }

@@ -3,12 +3,16 @@
 //!
 //! Inputs: the bus (telemetry), `drive_command`, `operator_command`.
 //! Outputs: the bus (mode, control type, duty), `joint_state`, `status`.
+//!
+//! Options: `--bus shm|socketcan` (default shm: the simulator's shared
+//! memory; socketcan: the config's `[[can.bus]]` interfaces), and
+//! `--motors-disabled true` (control type 0 only, never a duty frame).
 #[global_allocator]
 static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
 
 use std::process::ExitCode;
 
-use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS};
+use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, motors_disabled_arg};
 use tandem_canio::CanIo;
 use tandem_contract::codes::ServiceId;
 use tandem_lockstep::canio_params;
@@ -31,12 +35,19 @@ fn main() -> ExitCode {
 }
 
 fn run() -> Result<(), String> {
-    let mut shell = Shell::start("can-io", ServiceId::CanIo)?;
+    let (mut shell, args) =
+        Shell::start_with_args("can-io", ServiceId::CanIo, &["--bus", "--motors-disabled"])?;
     let e = |e: tandem_ipc::IpcError| format!("can-io: {e}");
-    // SocketCAN joins this choice as a second backend.
-    let bus = Backend::Simulated.open(&shell.ipc).map_err(e)?;
+    let backend = Backend::from_arg(args.get("--bus"))?;
+    let motors_disabled = motors_disabled_arg(args.get("--motors-disabled"))?;
+    let bus = backend.open(&shell.ipc, &shell.config)?;
     let ports = Ports::open(&shell.ipc).map_err(e)?;
-    let canio = CanIo::new(canio_params(&shell.config));
+    let mut canio = CanIo::new(canio_params(&shell.config));
+    canio.set_bus_error_hold_s(shell.config.can.bus_error_hold_ms * 1e-3);
+    canio.set_motors_disabled(motors_disabled);
+    if motors_disabled {
+        eprintln!("can-io: motors disabled: control type 0 only, no duty frames");
+    }
     let start = monotonic_ns();
     let mut lp = CanIoLoop::new(canio, bus, ports, start);
     let mut schedule = Schedule::new(start, TICK_NS);
@@ -59,6 +70,7 @@ fn run() -> Result<(), String> {
     let faults_at_end = page_faults();
     summary("chain latency", &shell.stage_latency);
     summary("tick lateness", &lp.tick_lateness);
+    eprintln!("can-io: {}", lp.bus_summary());
     if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
         let dir = std::path::Path::new(&dir);
         let counts = counts_json(&lp, &shell.stage_latency, faults_at_start, faults_at_end);

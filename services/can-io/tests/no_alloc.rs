@@ -48,7 +48,7 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
     {
         let ipc = Ipc::new("can-io-alloc").unwrap();
         let config = tandem_config::Config::embedded();
-        let bus = Backend::Simulated.open(&ipc).unwrap();
+        let bus = Backend::Simulated.open(&ipc, &config).unwrap();
         let ports = Ports::open(&ipc).unwrap();
         let start = monotonic_ns();
         let mut lp = CanIoLoop::new(

@@ -16,7 +16,8 @@
 //!   mode 3), active while it streams, degraded while the MC's open-loop
 //!   command watchdog holds the motors (the host stopped sending duty).
 //! - `faults`: `COMMAND_TIMEOUT` while that watchdog holds (the exo state
-//!   byte of frame 59 then reads 19, all joints blocked, as on the device).
+//!   byte of frame 59 then reads 19, all joints blocked, as on the device);
+//!   `BUS_ERROR` while its bus is not error-active (SocketCAN).
 //! - `mode`: bit `i` set = joint `i` is driven open loop by duty now (the
 //!   plant sees the host's duty); 0 = every joint held or free.
 //! - `cycles`: ticks; `deadline_misses`: missed ticks; `rejected_inputs`:
@@ -26,7 +27,7 @@ use tandem_config::Config;
 use tandem_contract::codes::{ServiceState, fault};
 use tandem_contract::sample::{Header, ImuSample, Status};
 use tandem_contract::topic;
-use tandem_h3::CommMode;
+use tandem_h3::{BusState, CanBus, CommMode};
 use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub};
 use tandem_rt::clock::{Wake, monotonic_ns};
@@ -34,6 +35,7 @@ use tandem_service::ExtraArgs;
 use tandem_sim::device::Device;
 use tandem_sim::mc::DriveMode;
 use tandem_sim::teacher::GaitMode;
+use tandem_socketcan::{BusSpec, End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -42,7 +44,86 @@ const TICK_S: f64 = 1e-3;
 pub const MAX_CATCHUP_STEPS: u64 = 10;
 
 /// The options `tandem-sim` takes besides `--config`.
-pub const EXTRA_ARGS: &[&str] = &["--speed", "--teacher", "--seed"];
+pub const EXTRA_ARGS: &[&str] = &["--speed", "--teacher", "--seed", "--bus"];
+
+/// The emulated main controller's bus: the non-blocking [`CanBus`] plus
+/// the end of a tick (the shared-memory bus publishes the tick's frames as
+/// one batch; SocketCAN writes each frame at once).
+pub trait DeviceBus: CanBus {
+    /// After the tick's frames were sent; the samples published (0 or 1).
+    fn end_tick(&mut self, now_ns: u64) -> u64;
+    /// The bus as the device step takes it.
+    fn as_can(&mut self) -> &mut dyn CanBus;
+}
+
+impl DeviceBus for ShmBus {
+    fn end_tick(&mut self, now_ns: u64) -> u64 {
+        u64::from(self.flush(now_ns) > 0)
+    }
+    fn as_can(&mut self) -> &mut dyn CanBus {
+        self
+    }
+}
+
+impl DeviceBus for MultiBus<SocketCanBus> {
+    fn end_tick(&mut self, _now_ns: u64) -> u64 {
+        0
+    }
+    fn as_can(&mut self) -> &mut dyn CanBus {
+        self
+    }
+}
+
+/// Where the emulated MC sits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimBus {
+    /// Shared memory with can-io (`tandem run --sim`).
+    Shm,
+    /// The config's `[[can.bus]]` interfaces, as the device end (a vcan
+    /// test or a hardware-in-the-loop bench).
+    SocketCan,
+}
+
+impl SimBus {
+    /// From `--bus shm|socketcan` (absent: shm).
+    pub fn from_arg(v: Option<&str>) -> Result<SimBus, String> {
+        match v {
+            None | Some("shm") => Ok(SimBus::Shm),
+            Some("socketcan") => Ok(SimBus::SocketCan),
+            Some(other) => Err(format!(
+                "sim: --bus {other:?} is not a bus backend; use shm or socketcan"
+            )),
+        }
+    }
+
+    /// Opens the device end; SocketCAN checks each interface first.
+    pub fn open(self, ipc: &Ipc, config: &Config) -> Result<Box<dyn DeviceBus>, String> {
+        match self {
+            SimBus::Shm => Ok(Box::new(
+                ShmBus::device(ipc).map_err(|e| format!("sim: {e}"))?,
+            )),
+            SimBus::SocketCan => {
+                let specs: Vec<BusSpec<'_>> = config
+                    .can
+                    .bus
+                    .iter()
+                    .map(|b| BusSpec {
+                        name: &b.name,
+                        ids: &b.ids,
+                    })
+                    .collect();
+                let bus = tandem_socketcan::open_buses(
+                    &specs,
+                    config.can.bitrate,
+                    End::Device,
+                    config.can.max_rx_per_tick as usize,
+                )
+                .map_err(|e| format!("sim: {e}"))?;
+                Ok(Box::new(bus))
+            }
+        }
+    }
+}
 
 /// What the simulated session is: treadmill speed, the teacher's gait, the seed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,7 +200,7 @@ pub struct SimCounters {
 pub struct Simulator {
     /// The shared device step (also what the lockstep experiments run).
     pub device: Device,
-    bus: ShmBus,
+    bus: Box<dyn DeviceBus>,
     imu: Pub<ImuSample>,
     start_ns: u64,
     /// The plant's own time, ticks since start.
@@ -130,13 +211,25 @@ pub struct Simulator {
 }
 
 impl Simulator {
-    /// The device at power-on at `start_ns`; the student from the config's
-    /// patient, student and teacher at `o.speed_kmh`.
+    /// The device at power-on at `start_ns` on the shared-memory bus; the
+    /// student from the config's patient, student and teacher at `o.speed_kmh`.
     pub fn new(
         config: &Config,
         o: &SimOptions,
         ipc: &Ipc,
         start_ns: u64,
+    ) -> Result<Simulator, String> {
+        let bus = SimBus::Shm.open(ipc, config)?;
+        Simulator::with_bus(config, o, ipc, start_ns, bus)
+    }
+
+    /// [`Simulator::new`] on the given bus.
+    pub fn with_bus(
+        config: &Config,
+        o: &SimOptions,
+        ipc: &Ipc,
+        start_ns: u64,
+        bus: Box<dyn DeviceBus>,
     ) -> Result<Simulator, String> {
         let device = config
             .sim_device(o.speed_kmh, o.gait, o.seed)
@@ -144,7 +237,7 @@ impl Simulator {
         let ipc_err = |e: IpcError| format!("sim: {e}");
         Ok(Simulator {
             device,
-            bus: ShmBus::device(ipc).map_err(ipc_err)?,
+            bus,
             imu: ipc
                 .publisher::<ImuSample>(&topic::IMU_RAW)
                 .map_err(ipc_err)?,
@@ -169,7 +262,8 @@ impl Simulator {
         self.counters.plant_steps_skipped += behind - steps;
         self.plant_ticks = tick + 1;
         let errors_before = self.device.bus_tx_errors;
-        let step = self.device.step(now_s, steps, &mut self.bus);
+        self.bus.poll(wake.woke_ns);
+        let step = self.device.step(now_s, steps, self.bus.as_can());
         self.counters.bus_tx_errors += self.device.bus_tx_errors - errors_before;
         self.command_timeout = step.drive.command_timeout;
         self.duty_mask = step
@@ -179,9 +273,7 @@ impl Simulator {
             .enumerate()
             .filter(|(_, m)| matches!(m, DriveMode::Duty(_)))
             .fold(0, |acc, (i, _)| acc | 1 << i);
-        if self.bus.flush(monotonic_ns()) > 0 {
-            self.counters.samples_published += 1;
-        }
+        self.counters.samples_published += self.bus.end_tick(monotonic_ns());
 
         if let Some(frame) = self.device.teacher_step(now_s) {
             self.counters.imu_samples += 1;
@@ -221,6 +313,9 @@ impl Simulator {
         } else {
             0
         };
+        if self.bus.health().state != BusState::Ok {
+            s.faults |= fault::BUS_ERROR;
+        }
         s.mode = self.duty_mask;
         s.cycles = self.counters.ticks;
         s.deadline_misses = self.counters.missed_ticks;

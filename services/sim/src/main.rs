@@ -2,7 +2,9 @@
 //! suit, in real time (docs/services.md).
 //!
 //! Inputs: the simulated bus (the PC's frames). Outputs: the simulated bus
-//! (telemetry), `imu_raw`, `status`.
+//! (telemetry), `imu_raw`, `status`. `--bus socketcan` puts the emulated
+//! main controller on the config's `[[can.bus]]` interfaces instead of
+//! shared memory.
 #[global_allocator]
 static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
 
@@ -11,7 +13,7 @@ use std::process::ExitCode;
 use tandem_contract::codes::ServiceId;
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_service::Shell;
-use tandem_sim_service::{EXTRA_ARGS, SimOptions, Simulator, TICK_NS};
+use tandem_sim_service::{EXTRA_ARGS, SimBus, SimOptions, Simulator, TICK_NS};
 
 fn main() -> ExitCode {
     match run() {
@@ -27,7 +29,8 @@ fn run() -> Result<(), String> {
     let (mut shell, args) = Shell::start_with_args("sim", ServiceId::Sim, EXTRA_ARGS)?;
     let options = SimOptions::from_args(&args)?;
     let start = monotonic_ns();
-    let mut sim = Simulator::new(&shell.config, &options, &shell.ipc, start)?;
+    let bus = SimBus::from_arg(args.get("--bus"))?.open(&shell.ipc, &shell.config)?;
+    let mut sim = Simulator::with_bus(&shell.config, &options, &shell.ipc, start, bus)?;
     let mut schedule = Schedule::new(start, TICK_NS);
 
     while !shell.stopping() {
