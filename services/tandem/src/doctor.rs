@@ -330,6 +330,30 @@ pub struct CanRead {
 /// A bus of the config's `[[can.bus]]`: present, up, at the config's bitrate.
 pub fn check_can(name: &str, wanted_bitrate: u32, r: &CanRead) -> Check {
     let title = format!("CAN {name}");
+    // A virtual bus (the VM test, a bench without hardware) has no bitrate.
+    if name.starts_with("vcan") {
+        let fix = tandem_socketcan::bring_up_command(name, wanted_bitrate);
+        return match (r.present, r.operstate.as_deref().map(str::trim)) {
+            (false, _) => check(
+                &title,
+                Level::Fail,
+                "no such interface (not needed for `tandem run --sim`)",
+                format!("`{fix}`"),
+            ),
+            (true, Some("down") | None) => check(
+                &title,
+                Level::Fail,
+                "virtual CAN, the link is down",
+                format!("`ip link set {name} up`"),
+            ),
+            (true, Some(s)) => check(
+                &title,
+                Level::Pass,
+                format!("virtual CAN, operstate {s}"),
+                "",
+            ),
+        };
+    }
     let up = format!(
         "`ip link set {name} down; ip link set {name} up type can bitrate {wanted_bitrate}`"
     );
@@ -637,6 +661,30 @@ mod tests {
         assert_eq!(
             parse_ip_bitrate("3: can0: <NOARP,ECHO> mtu 16 state DOWN"),
             None
+        );
+    }
+
+    #[test]
+    fn a_virtual_bus_needs_no_bitrate_and_gets_the_vcan_commands() {
+        let read = |present, oper: Option<&str>| CanRead {
+            present,
+            operstate: oper.map(String::from),
+            ip_details: None,
+        };
+        let c = check_can("vcan0", 1_000_000, &read(false, None));
+        assert_eq!(c.level, Level::Fail);
+        assert!(
+            c.fix
+                .contains("ip link add dev vcan0 type vcan; ip link set vcan0 up"),
+            "{}",
+            c.fix
+        );
+        let c = check_can("vcan1", 1_000_000, &read(true, Some("down\n")));
+        assert_eq!(c.level, Level::Fail);
+        assert!(c.fix.contains("ip link set vcan1 up"), "{}", c.fix);
+        assert_eq!(
+            check_can("vcan1", 1_000_000, &read(true, Some("unknown\n"))).level,
+            Level::Pass
         );
     }
 

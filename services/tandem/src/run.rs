@@ -55,6 +55,25 @@ pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 /// How long the supervisor waits for a new service's first status.
 const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// Which CAN backend can-io (and the simulator) use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BusKind {
+    /// The simulator's shared memory (needs --sim).
+    Shm,
+    /// The config's `[[can.bus]]` interfaces over SocketCAN.
+    Socketcan,
+}
+
+impl BusKind {
+    /// The value of the services' `--bus` option.
+    pub fn arg(self) -> &'static str {
+        match self {
+            BusKind::Shm => "shm",
+            BusKind::Socketcan => "socketcan",
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Teacher {
     Normal,
@@ -76,6 +95,50 @@ pub struct RunArgs {
     /// Simulated teacher's gait (with --sim).
     #[arg(long, value_enum, requires = "sim")]
     pub teacher: Option<Teacher>,
+    /// CAN backend: shm (the simulator over shared memory; the default with
+    /// --sim) or socketcan (the config's [[can.bus]] interfaces; the only
+    /// choice without --sim; with --sim the simulator is the device on them).
+    #[arg(long, value_enum)]
+    pub bus: Option<BusKind>,
+    /// can-io never drives the motors: control type 0 (disabled) every
+    /// cycle, no duty frames; everything else runs (telemetry, chain, status).
+    #[arg(long)]
+    pub motors_disabled: bool,
+}
+
+/// The backend a run uses: `--bus`, else shm with --sim and socketcan without.
+pub fn resolve_bus(sim: bool, bus: Option<BusKind>) -> Result<BusKind, String> {
+    match (sim, bus) {
+        (false, Some(BusKind::Shm)) => Err(
+            "--bus shm is the simulator's bus: add --sim, or use the real buses with --bus socketcan"
+                .into(),
+        ),
+        (false, _) => Ok(BusKind::Socketcan),
+        (true, b) => Ok(b.unwrap_or(BusKind::Shm)),
+    }
+}
+
+/// Every `[[can.bus]]` interface exists and is up, read under the sysfs
+/// network directory `net_dir`; else the first that is not, in one line
+/// with the command that brings it up.
+pub fn preflight_buses(config: &Config, net_dir: &Path) -> Result<(), String> {
+    for b in &config.can.bus {
+        tandem_socketcan::check_interface_in(net_dir, &b.name, config.can.bitrate)
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// The options a service gets besides `--config`.
+pub fn service_args(id: ServiceId, bus: BusKind, motors_disabled: bool) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    if matches!(id, ServiceId::CanIo | ServiceId::Sim) && bus == BusKind::Socketcan {
+        v.extend(["--bus", bus.arg()]);
+    }
+    if id == ServiceId::CanIo && motors_disabled {
+        v.extend(["--motors-disabled", "true"]);
+    }
+    v
 }
 
 /// What the supervisor does about a child that exited on its own.
@@ -206,6 +269,8 @@ struct Supervisor {
     services: Vec<Service>,
     config_path: Option<PathBuf>,
     sim_env: Vec<(&'static str, String)>,
+    bus: BusKind,
+    motors_disabled: bool,
     tty: bool,
     line_shown: bool,
 }
@@ -225,6 +290,7 @@ impl Supervisor {
         if let Some(c) = &self.config_path {
             cmd.arg("--config").arg(c);
         }
+        cmd.args(service_args(s.id, self.bus, self.motors_disabled));
         if s.id == ServiceId::Sim {
             cmd.envs(self.sim_env.iter().map(|(k, v)| (k, v)));
         }
@@ -288,13 +354,7 @@ fn stop_one(sup: &mut Supervisor, i: usize) -> bool {
 
 /// `tandem run`.
 pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
-    if !a.sim {
-        let buses: Vec<&str> = config.can.bus.iter().map(|b| b.name.as_str()).collect();
-        return Err(format!(
-            "the SocketCAN backend of can-io (real buses {}) is not built yet; run the simulation with `tandem run --sim`",
-            buses.join(", ")
-        ));
-    }
+    let bus = resolve_bus(a.sim, a.bus)?;
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -306,6 +366,11 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
         return Err(format!(
             "--speed {v}: give a walking speed in km/h, 0 < speed <= 6"
         ));
+    }
+    // Before anything starts: a missing or down interface is refused here,
+    // with the command that brings it up, not by a can-io stuck safe.
+    if bus == BusKind::Socketcan {
+        preflight_buses(config, Path::new("/sys/class/net"))?;
     }
     let prefix = ipc_prefix();
     let _lock = RunLock::acquire(&prefix)?;
@@ -353,6 +418,8 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
         services,
         config_path: config_path.map(Path::to_path_buf),
         sim_env,
+        bus,
+        motors_disabled: a.motors_disabled,
         tty: std::io::stdout().is_terminal(),
         line_shown: false,
     };
@@ -567,6 +634,61 @@ mod tests {
     use super::*;
     use tandem_contract::codes::{ServiceState, fault};
     use tandem_contract::sample::Header;
+
+    #[test]
+    fn the_bus_follows_sim_and_shm_needs_the_simulator() {
+        assert_eq!(resolve_bus(true, None), Ok(BusKind::Shm));
+        assert_eq!(
+            resolve_bus(true, Some(BusKind::Socketcan)),
+            Ok(BusKind::Socketcan)
+        );
+        assert_eq!(resolve_bus(false, None), Ok(BusKind::Socketcan));
+        let e = resolve_bus(false, Some(BusKind::Shm)).unwrap_err();
+        assert!(e.contains("--sim"), "{e}");
+    }
+
+    #[test]
+    fn services_get_the_bus_and_the_motor_switch() {
+        assert!(service_args(ServiceId::CanIo, BusKind::Shm, false).is_empty());
+        assert_eq!(
+            service_args(ServiceId::CanIo, BusKind::Socketcan, true),
+            vec!["--bus", "socketcan", "--motors-disabled", "true"]
+        );
+        assert_eq!(
+            service_args(ServiceId::Sim, BusKind::Socketcan, true),
+            vec!["--bus", "socketcan"]
+        );
+        assert_eq!(
+            service_args(ServiceId::CanIo, BusKind::Shm, true),
+            vec!["--motors-disabled", "true"]
+        );
+        assert!(service_args(ServiceId::Wecc, BusKind::Socketcan, true).is_empty());
+    }
+
+    #[test]
+    fn preflight_refuses_a_missing_or_down_interface_with_the_fix() {
+        let text = tandem_config::EMBEDDED_DEFAULT
+            .replacen("name = \"can0\"", "name = \"vcan0\"", 1)
+            .replacen("name = \"can1\"", "name = \"vcan1\"", 1);
+        let config = Config::parse(&text, "vm.toml").unwrap();
+        let net = std::env::temp_dir().join(format!("tandem-run-preflight-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&net);
+        std::fs::create_dir_all(net.join("vcan0")).unwrap();
+        std::fs::write(net.join("vcan0/flags"), "0xc1\n").unwrap();
+        let e = preflight_buses(&config, &net).unwrap_err();
+        assert!(e.contains("vcan1 does not exist"), "{e}");
+        assert!(
+            e.contains("ip link add dev vcan1 type vcan; ip link set vcan1 up"),
+            "{e}"
+        );
+        std::fs::create_dir_all(net.join("vcan1")).unwrap();
+        std::fs::write(net.join("vcan1/flags"), "0x80\n").unwrap();
+        let e = preflight_buses(&config, &net).unwrap_err();
+        assert!(e.contains("vcan1 is down"), "{e}");
+        std::fs::write(net.join("vcan1/flags"), "0x40c1\n").unwrap();
+        assert_eq!(preflight_buses(&config, &net), Ok(()));
+        let _ = std::fs::remove_dir_all(&net);
+    }
 
     #[test]
     fn on_failure_restarts_failures_up_to_the_limit_only() {

@@ -427,11 +427,26 @@ fn without_services_commands_say_what_is_missing() {
     // Validation happens before anything is sent.
     let bad = w.cmd(&["set", "profile", "Z9"]).output().unwrap();
     assert!(text(&bad.stderr).contains("unknown impedance profile `Z9`"));
-    let real = w.cmd(&["run"]).output().unwrap();
-    assert!(!real.status.success());
-    let err = text(&real.stderr);
-    assert!(err.contains("SocketCAN") && err.contains("--sim"), "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
+    // The real buses: this host has no can0, so the preflight refuses
+    // before anything starts, naming the interface and the fix.
+    if !Path::new("/sys/class/net/can0").exists() {
+        for args in [&["run"][..], &["run", "--sim", "--bus", "socketcan"]] {
+            let real = w.cmd(args).output().unwrap();
+            assert!(!real.status.success());
+            let err = text(&real.stderr);
+            assert!(
+                err.contains("CAN interface can0 does not exist")
+                    && err.contains("ip link set can0 up type can bitrate 1000000"),
+                "{err}"
+            );
+            assert_eq!(err.lines().count(), 1, "{err}");
+        }
+        assert!(w.log().is_empty(), "nothing was started");
+    }
+    let shm = w.cmd(&["run", "--bus", "shm"]).output().unwrap();
+    assert!(!shm.status.success());
+    let err = text(&shm.stderr);
+    assert!(err.contains("--bus shm") && err.contains("--sim"), "{err}");
 }
 
 #[test]
