@@ -11,6 +11,7 @@
 //!   (exists, up), refusing with the command that brings the interface up.
 //! - [`decode_error_frame`]: `linux/can/error.h`, pure.
 pub mod errframe;
+pub mod link;
 pub mod multi;
 pub mod preflight;
 pub mod socket;

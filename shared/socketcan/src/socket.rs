@@ -3,12 +3,10 @@ use std::mem::{size_of, size_of_val, zeroed};
 use std::os::fd::AsRawFd;
 
 use socketcan::{CanFilter, CanSocket, Socket, SocketOptions};
-use tandem_h3::{BusError, BusHealth, BusState, CanBus, CanFrame, WireCounters};
+use tandem_h3::{BusError, BusHealth, CanBus, CanFrame, WireCounters};
 
-use crate::errframe::{
-    CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_ERR_MASK, CAN_RTR_FLAG, CAN_SFF_MASK, decode_error_frame,
-    state_from_counters,
-};
+use crate::errframe::{CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_ERR_MASK, CAN_RTR_FLAG, CAN_SFF_MASK};
+use crate::link::Link;
 use crate::preflight::bring_up_command;
 
 /// How often a vanished interface (unplugged adapter, deleted vcan) is
@@ -100,17 +98,7 @@ pub struct SocketCanBus {
     bitrate: u32,
     read_ids: Vec<u16>,
     sock: Option<CanSocket>,
-    /// The link is down (ENETDOWN seen, or the flags say so).
-    link_down: bool,
-    /// The controller state from error frames (never Down).
-    ctrl: BusState,
-    tec: u8,
-    rec: u8,
-    tx_dropped: u64,
-    rx_overruns: u64,
-    /// The socket's last `SO_RXQ_OVFL` value (cumulative per socket).
-    ovfl_seen: u32,
-    wire: WireCounters,
+    link: Link,
     /// CLOCK_REALTIME − CLOCK_MONOTONIC, ns, sampled once per poll.
     realtime_offset_ns: i128,
     last_open_try_ns: u64,
@@ -163,14 +151,7 @@ impl SocketCanBus {
             bitrate,
             read_ids: ids.iter().copied().filter(|&id| end.reads(id)).collect(),
             sock: None,
-            link_down: false,
-            ctrl: BusState::Ok,
-            tec: 0,
-            rec: 0,
-            tx_dropped: 0,
-            rx_overruns: 0,
-            ovfl_seen: 0,
-            wire: WireCounters::default(),
+            link: Link::default(),
             realtime_offset_ns: 0,
             last_open_try_ns: 0,
             reads_per_tick: max_rx_per_tick.max(1),
@@ -180,7 +161,9 @@ impl SocketCanBus {
         };
         bus.sample_clock();
         bus.sock = Some(bus.open_socket()?);
-        bus.link_down = !bus.interface_up().unwrap_or(true);
+        if bus.interface_up() == Some(false) {
+            bus.link.down = true;
+        }
         Ok(bus)
     }
 
@@ -247,51 +230,7 @@ impl SocketCanBus {
     /// The interface is gone: close the socket; `poll` looks for it again.
     fn vanished(&mut self) {
         self.sock = None;
-        self.link_down = true;
-        self.ovfl_seen = 0;
-    }
-
-    fn went_down(&mut self) {
-        self.link_down = true;
-    }
-
-    fn back_up(&mut self) {
-        if self.link_down {
-            self.link_down = false;
-            // A CAN interface that comes up starts error-active.
-            self.ctrl = BusState::Ok;
-            self.tec = 0;
-            self.rec = 0;
-        }
-    }
-
-    fn on_error_frame(&mut self, can_id: u32, data: &[u8; 8]) {
-        let Some(e) = decode_error_frame(can_id, data) else {
-            return;
-        };
-        if e.problem {
-            self.wire.error_frames += 1;
-        }
-        if e.rx_overflow {
-            self.rx_overruns += 1;
-        }
-        if let Some((tec, rec)) = e.counters {
-            self.tec = tec;
-            self.rec = rec;
-        }
-        match e.state {
-            Some(s) => self.ctrl = s,
-            // Counters alone can only lower a warning/passive state.
-            None if e.counters.is_some() && self.ctrl != BusState::BusOff => {
-                self.ctrl = state_from_counters(self.tec, self.rec);
-            }
-            None => {}
-        }
-    }
-
-    fn on_ovfl(&mut self, v: u32) {
-        self.rx_overruns += u64::from(v.wrapping_sub(self.ovfl_seen));
-        self.ovfl_seen = v;
+        self.link.vanished();
     }
 
     /// One `recvmsg`: `Ok(None)` when nothing is queued.
@@ -337,15 +276,15 @@ impl SocketCanBus {
                         stamp = u64::try_from(mono).ok().filter(|_| real > 0);
                     } else if h.cmsg_type == libc::SO_RXQ_OVFL {
                         let v: u32 = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast());
-                        self.on_ovfl(v);
+                        self.link.rxq_ovfl(v);
                     }
                 }
                 c = libc::CMSG_NXTHDR(&msg, c);
             }
         }
         if (n as usize) < size_of::<RawFrame>() {
-            // Not a classic frame (cannot happen with CAN FD off): ignore it.
-            self.wire.malformed += 1;
+            // Not a classic frame (cannot happen with CAN FD off): marked
+            // extended, so the caller counts it as malformed and skips it.
             return Ok(Some((
                 RawFrame {
                     can_id: CAN_EFF_FLAG,
@@ -360,7 +299,7 @@ impl SocketCanBus {
 
 impl CanBus for SocketCanBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        if self.ctrl == BusState::BusOff {
+        if self.link.bus_off() {
             return Err(BusError::BusOff);
         }
         let Some(sock) = &self.sock else {
@@ -385,25 +324,14 @@ impl CanBus for SocketCanBus {
             )
         };
         if n == size_of::<RawFrame>() as isize {
-            // The kernel refuses writes to a down interface, so this one is up.
-            self.back_up();
+            self.link.sent();
             return Ok(());
         }
-        match errno() {
-            libc::EAGAIN | libc::ENOBUFS => {
-                self.tx_dropped += 1;
-                Err(BusError::TxQueueFull)
-            }
-            libc::ENETDOWN => {
-                self.went_down();
-                Err(BusError::Down)
-            }
-            libc::ENODEV | libc::ENXIO => {
-                self.vanished();
-                Err(BusError::Down)
-            }
-            e => Err(BusError::Io(e)),
+        let e = self.link.send_failed(errno());
+        if self.link.gone {
+            self.sock = None;
         }
+        Err(e)
     }
 
     fn recv(&mut self) -> Option<CanFrame> {
@@ -415,7 +343,7 @@ impl CanBus for SocketCanBus {
             if self.reads_left == 0 {
                 if !self.budget_hit {
                     self.budget_hit = true;
-                    self.wire.rx_budget_exhausted += 1;
+                    self.link.budget_exhausted();
                 }
                 return None;
             }
@@ -423,29 +351,23 @@ impl CanBus for SocketCanBus {
             let (raw, stamp) = match self.read_raw() {
                 Ok(Some(x)) => x,
                 Ok(None) => return None,
-                Err(libc::ENETDOWN) => {
-                    self.went_down();
+                Err(e) => {
+                    self.link.recv_failed(e);
+                    if self.link.gone {
+                        self.sock = None;
+                    }
                     return None;
                 }
-                Err(libc::ENODEV | libc::ENXIO) => {
-                    self.vanished();
-                    return None;
-                }
-                Err(_) => return None,
             };
             if raw.can_id & CAN_ERR_FLAG != 0 {
-                self.on_error_frame(raw.can_id, &raw.data);
+                self.link.error_frame(raw.can_id, &raw.data);
                 continue;
             }
             if raw.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG) != 0 || raw.len > 8 {
-                self.wire.malformed += 1;
+                self.link.malformed();
                 continue;
             }
-            // A frame arrived: the link is up, and a bus-off controller is back.
-            self.back_up();
-            if self.ctrl == BusState::BusOff {
-                self.ctrl = BusState::Ok;
-            }
+            self.link.frame_received();
             let frame = CanFrame {
                 id: (raw.can_id & CAN_SFF_MASK) as u16,
                 dlc: raw.len,
@@ -467,33 +389,23 @@ impl CanBus for SocketCanBus {
                 if let Ok(s) = self.open_socket() {
                     self.sock = Some(s);
                     self.reopens += 1;
-                    self.link_down = true;
+                    self.link.reopened();
                     if self.interface_up() == Some(true) {
-                        self.back_up();
+                        self.link.up();
                     }
                 }
             }
-        } else if self.link_down && self.interface_up() == Some(true) {
-            self.back_up();
+        } else if self.link.down && self.interface_up() == Some(true) {
+            self.link.up();
         }
     }
 
     fn health(&self) -> BusHealth {
-        BusHealth {
-            state: if self.sock.is_none() || self.link_down {
-                BusState::Down
-            } else {
-                self.ctrl
-            },
-            tx_error_count: u16::from(self.tec),
-            rx_error_count: u16::from(self.rec),
-            tx_dropped: self.tx_dropped,
-            rx_overruns: self.rx_overruns,
-        }
+        self.link.health()
     }
 
     fn wire_counters(&self) -> WireCounters {
-        self.wire
+        self.link.wire
     }
 }
 
@@ -503,7 +415,7 @@ impl std::fmt::Debug for SocketCanBus {
             .field("name", &self.name)
             .field("read_ids", &self.read_ids)
             .field("health", &self.health())
-            .field("wire", &self.wire)
+            .field("wire", &self.link.wire)
             .finish()
     }
 }
