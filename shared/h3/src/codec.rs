@@ -75,14 +75,19 @@ pub fn int8_from_value(v: f64) -> i8 {
     v.round().clamp(f64::from(i8::MIN), f64::from(i8::MAX)) as i8
 }
 
-/// An unsigned byte of `v · scale`: rounded, saturated at 0..=255,
-/// non-finite → 0 (battery voltage × 10, raw pressure).
+/// An unsigned byte of `v · scale`: rounded, saturated at 0..=255; a
+/// non-finite `v` or `scale` → 0 (battery voltage × 10, raw pressure).
+///
+/// Finiteness is checked on the inputs, not the product: a finite value
+/// too large for the product (1e308 × 10 = inf) still saturates at 255
+/// instead of reading as 0, as the other encoders saturate.
 pub fn u8_from_scaled(v: f64, scale: f64) -> u8 {
-    let x = v * scale;
-    if !x.is_finite() {
+    if !(v.is_finite() && scale.is_finite()) {
         return 0;
     }
-    x.round().clamp(0.0, 255.0) as u8
+    // Two finite factors give a finite or infinite product, never NaN;
+    // clamp maps ±inf to the limits.
+    (v * scale).round().clamp(0.0, 255.0) as u8
 }
 
 /// Communication mode (frame 85, byte 0).

@@ -612,8 +612,19 @@ fn foot_battery_bytes_are_in_the_tables_order() {
     assert_eq!(decode_telemetry(&f), Ok(Telemetry::FootBattery(want)));
     assert_eq!(encode_foot_battery(&want), f);
     // Battery: 12.25 V = 122.5 → 123 (ties away), 18 V = 180, 25.56 V
-    // saturates at 255, NaN → 0.
-    for (v, byte) in [(12.25, 123u8), (18.0, 180), (25.56, 255), (f64::NAN, 0)] {
+    // saturates at 255, NaN and ±inf → 0; a finite value whose × 10
+    // overflows f64 still saturates (the fuzzer found it reading as 0).
+    let battery = [
+        (12.25, 123u8),
+        (18.0, 180),
+        (25.56, 255),
+        (f64::NAN, 0),
+        (f64::INFINITY, 0),
+        (1e308, 255),
+        (f64::MAX, 255),
+        (-1e308, 0),
+    ];
+    for (v, byte) in battery {
         assert_eq!(u8_from_scaled(v, 10.0), byte, "{v} V");
         let f = encode_foot_battery(&FootBattery {
             battery_v: v,
@@ -621,6 +632,9 @@ fn foot_battery_bytes_are_in_the_tables_order() {
         });
         assert_eq!(f, frame(58, &[1, 2, 3, 4, byte, 7]), "{v} V");
     }
+    assert_eq!(u8_from_scaled(1e300, 1e10), 255);
+    assert_eq!(u8_from_scaled(1.0, f64::NAN), 0);
+    assert_eq!(u8_from_scaled(1.0, f64::INFINITY), 0);
 }
 
 #[test]
