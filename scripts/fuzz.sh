@@ -6,8 +6,8 @@
 #   scripts/fuzz.sh decode_frame       one target
 #   FUZZ_SECONDS=3600 scripts/fuzz.sh --merge
 #                                      a long local run that keeps what it
-#                                      learnt: new inputs are merged into
-#                                      fuzz/corpus/<target>/, minimized
+#                                      learnt: inputs that add coverage are
+#                                      merged into fuzz/corpus/<target>/
 #
 # Environment:
 #   FUZZ_SECONDS      total run time split evenly across targets (default 60)
@@ -98,18 +98,21 @@ for t in "${targets[@]}"; do
     grep -E "^Done [0-9]+ runs" "$work/$t.log" | tail -n 1 || true
     if [ "$rc" -ne 0 ]; then
         failed=1
-        tail -n 60 "$work/$t.log" >&2
+        # The panic or sanitizer report, then libFuzzer's and cargo-fuzz's summary.
+        grep -E -m 2 -A 3 "panicked at|==[0-9]+== ?ERROR" "$work/$t.log" >&2 || tail -n 40 "$work/$t.log" >&2
+        grep -E "^(SUMMARY|MS:|artifact_prefix|Failing input|Output of)" "$work/$t.log" >&2 || true
         input=$(sed -n 's/.*Test unit written to \(.*\)$/\1/p' "$work/$t.log" | tail -n 1)
         [ -n "$input" ] || input="$root/$artifacts/$(ls -t "$artifacts" 2>/dev/null | head -n 1)"
         echo "error: fuzz target $t failed (exit $rc), input kept at $input: reproduce with RUSTC_BOOTSTRAP=1 cargo fuzz run --sanitizer $sanitizer $t $input" >&2
         continue
     fi
     if [ "$merge" = 1 ]; then
-        # -merge=1 keeps the smallest set of inputs that covers what the repo
-        # corpus and this run's inputs cover, into a fresh directory.
+        # -merge=1 adds to the first directory only the inputs that cover
+        # something it does not: the seeds and earlier inputs stay, the new
+        # ones come in minimized. Merged into a copy, swapped in on success.
         merged="$work/$t.merged"
-        mkdir -p "$merged"
-        "${fuzz[@]}" run "${build_flags[@]}" "$t" "$merged" "$corpus" "$work/$t" -- -merge=1 \
+        cp -R "$corpus" "$merged"
+        "${fuzz[@]}" run "${build_flags[@]}" "$t" "$merged" "$work/$t" -- -merge=1 \
             >"$work/$t.merge.log" 2>&1 || {
             tail -n 30 "$work/$t.merge.log" >&2
             echo "error: merging the corpus of $t failed; the repo corpus is unchanged" >&2
