@@ -16,4 +16,5 @@ cargo build --workspace --bins --locked
 cargo test --workspace --locked
 echo "== benchmarks build"
 cargo bench --workspace --locked --no-run
+./scripts/fuzz.sh # the CAN codec, FUZZ_SECONDS (default 60) over fuzz/corpus; fails on a crash
 echo "== all checks passed"
