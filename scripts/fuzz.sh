@@ -6,8 +6,8 @@
 #   scripts/fuzz.sh decode_frame       one target
 #   FUZZ_SECONDS=3600 scripts/fuzz.sh --merge
 #                                      a long local run that keeps what it
-#                                      learnt: inputs that add coverage are
-#                                      merged into fuzz/corpus/<target>/
+#                                      learnt: fuzz/corpus/<target>/ becomes
+#                                      the seeds plus a minimal covering set
 #
 # Environment:
 #   FUZZ_SECONDS      total run time split evenly across targets (default 60)
@@ -107,12 +107,16 @@ for t in "${targets[@]}"; do
         continue
     fi
     if [ "$merge" = 1 ]; then
-        # -merge=1 adds to the first directory only the inputs that cover
-        # something it does not: the seeds and earlier inputs stay, the new
-        # ones come in minimized. Merged into a copy, swapped in on success.
+        # The corpus is rebuilt each time: the seeds, plus the fewest (and
+        # smallest) inputs of the old corpus and this run that cover every
+        # edge the seeds miss. Edges only (no hit counters, no value
+        # profile) keeps it to a few hundred small files; a run regrows the
+        # rest in seconds. Built beside the corpus, swapped in on success.
         merged="$work/$t.merged"
-        cp -R "$corpus" "$merged"
-        "${fuzz[@]}" run "${build_flags[@]}" "$t" "$merged" "$work/$t" -- -merge=1 \
+        mkdir -p "$merged"
+        find "$corpus" -maxdepth 1 -name 'seed-*' -exec cp {} "$merged/" \;
+        "${fuzz[@]}" run "${build_flags[@]}" "$t" "$merged" "$corpus" "$work/$t" -- \
+            -merge=1 -use_counters=0 -use_value_profile=0 \
             >"$work/$t.merge.log" 2>&1 || {
             tail -n 30 "$work/$t.merge.log" >&2
             echo "error: merging the corpus of $t failed; the repo corpus is unchanged" >&2
@@ -120,7 +124,7 @@ for t in "${targets[@]}"; do
         }
         rm -rf "$corpus"
         mv "$merged" "$corpus"
-        echo "fuzz: $corpus now $(find "$corpus" -type f | wc -l) inputs, $(du -sk "$corpus" | cut -f1) KiB"
+        echo "fuzz: $corpus now $(find "$corpus" -type f | wc -l) inputs, $(du -sb "$corpus" | cut -f1) bytes"
     fi
 done
 
