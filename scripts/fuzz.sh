@@ -27,7 +27,7 @@ for arg in "$@"; do
     case "$arg" in
         --merge) merge=1 ;;
         -h | --help)
-            sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'
+            sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'
             exit 0
             ;;
         -*)
