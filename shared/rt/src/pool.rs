@@ -13,6 +13,11 @@
 //! that a warm loop makes none.
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Calls into the system allocator by any thread of the process, ever
+/// (relaxed: a statistic, read at exit).
+static PROCESS_SYSTEM_CALLS: AtomicU64 = AtomicU64::new(0);
 
 /// Size of a pooled block, bytes; requests up to this size with an
 /// alignment up to [`ALIGN`] are pooled.
@@ -34,6 +39,9 @@ thread_local! {
     static FREE: FreeList = const { FreeList { head: Cell::new(core::ptr::null_mut()), len: Cell::new(0) } };
     static SYSTEM_CALLS: Cell<u64> = const { Cell::new(0) };
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// Calls into the system allocator by this thread, ever: what
+    /// [`SystemAllocMark`] reads.
+    static THREAD_SYSTEM_CALLS: Cell<u64> = const { Cell::new(0) };
 }
 
 fn block_layout() -> Layout {
@@ -46,6 +54,8 @@ fn pooled(layout: &Layout) -> bool {
 }
 
 fn count_system_call() {
+    PROCESS_SYSTEM_CALLS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_SYSTEM_CALLS.try_with(|c| c.set(c.get() + 1));
     let _ = COUNTING.try_with(|on| {
         if on.get() {
             let _ = SYSTEM_CALLS.try_with(|c| c.set(c.get() + 1));
@@ -104,6 +114,38 @@ unsafe impl GlobalAlloc for PoolAllocator {
         }
         // SAFETY: forwarded as is.
         unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+/// A point in a thread's life from which its calls into the system
+/// allocator are counted ("since the loop started"). Taking one and reading
+/// it never allocates. Only meaningful when [`PoolAllocator`] is the global
+/// allocator (otherwise both counts stay 0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SystemAllocMark {
+    thread: u64,
+    process: u64,
+}
+
+impl SystemAllocMark {
+    /// Marks now, on the calling thread.
+    pub fn now() -> SystemAllocMark {
+        SystemAllocMark {
+            thread: THREAD_SYSTEM_CALLS.with(|c| c.get()),
+            process: PROCESS_SYSTEM_CALLS.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Calls into the system allocator made by the calling thread since
+    /// the mark (call it on the thread that took the mark).
+    pub fn thread_since(&self) -> u64 {
+        THREAD_SYSTEM_CALLS.with(|c| c.get()) - self.thread
+    }
+
+    /// Calls into the system allocator made by every thread of the process
+    /// since the mark.
+    pub fn process_since(&self) -> u64 {
+        PROCESS_SYSTEM_CALLS.load(Ordering::Relaxed) - self.process
     }
 }
 

@@ -1,5 +1,5 @@
 //! The pool allocator recycles small blocks and counts what reaches the system.
-use tandem_rt::pool::{PoolAllocator, count_system_allocations};
+use tandem_rt::pool::{PoolAllocator, SystemAllocMark, count_system_allocations};
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -51,4 +51,29 @@ fn recording_latencies_never_allocates() {
     });
     assert_eq!(n, 0);
     assert_eq!(h.percentiles().count, 100_000);
+}
+
+#[test]
+fn a_mark_counts_this_threads_and_the_process_system_allocations_since() {
+    let mark = SystemAllocMark::now();
+    assert_eq!(mark.thread_since(), 0, "taking a mark must not allocate");
+    for _ in 0..5 {
+        drop(std::hint::black_box(vec![0u8; 8192]));
+    }
+    assert_eq!(mark.thread_since(), 5);
+    // Another thread's allocations count for the process, not for this
+    // thread (spawning itself allocates here, hence the difference).
+    let here = mark.thread_since();
+    let there = SystemAllocMark::now();
+    std::thread::spawn(|| {
+        for _ in 0..7 {
+            drop(std::hint::black_box(vec![0u8; 8192]));
+        }
+    })
+    .join()
+    .unwrap();
+    assert_eq!(here, 5);
+    let others = there.process_since() - there.thread_since();
+    assert!(others >= 7, "{others}");
+    assert!(mark.process_since() >= 12, "{}", mark.process_since());
 }

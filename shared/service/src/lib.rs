@@ -8,6 +8,12 @@
 //! publishes the service's [`Status`] at 10 Hz, delivers each new
 //! [`OperatorCommand`] once, and turns SIGINT/SIGTERM or a `Shutdown`
 //! command into [`Shell::stopping`].
+//!
+//! At exit ([`Shell::finish`]), when `TANDEM_HGRM_DIR` names a directory,
+//! the shell writes `<service>_stage.hgrm` (the stage latency, µs) and
+//! `<service>_stage.json` (cycles, system allocations and page faults since
+//! the loop started) there: what `tandem audit` reads, for every service
+//! alike.
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tandem_config::Config;
@@ -17,7 +23,17 @@ use tandem_contract::topic;
 use tandem_ipc::{Ipc, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
-use tandem_rt::setup::{RtPlan, RtReport};
+use tandem_rt::pool::SystemAllocMark;
+use tandem_rt::setup::{RtPlan, RtReport, page_faults};
+
+/// The directory the per-service percentile file and counters are written
+/// into at exit, when set (`tandem audit` sets it).
+pub const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
+
+/// How long after the loop's first pass the "warm" mark is taken, ns: the
+/// pool allocator's free list fills during the first cycles, so the
+/// allocations a loop makes once warm are counted from here.
+pub const WARMUP_NS: u64 = 1_000_000_000;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -140,6 +156,85 @@ pub struct Shell {
     shutdown: bool,
     /// Latency of this stage's publish from the cycle start, ns.
     pub stage_latency: LatencyHistogram,
+    /// Taken at the loop's first [`Shell::poll_commands`].
+    loop_mark: Option<LoopMark>,
+    /// Taken at the first [`Shell::poll_commands`] [`WARMUP_NS`] after that.
+    warm_mark: Option<LoopMark>,
+}
+
+/// Counters at a point of the loop thread's life.
+#[derive(Debug, Clone, Copy)]
+struct LoopMark {
+    at_ns: u64,
+    allocs: SystemAllocMark,
+    /// (major, minor) page faults of the process (getrusage).
+    faults: (u64, u64),
+}
+
+impl LoopMark {
+    fn now(at_ns: u64) -> LoopMark {
+        LoopMark {
+            at_ns,
+            allocs: SystemAllocMark::now(),
+            faults: page_faults(),
+        }
+    }
+}
+
+/// What a service did in its loop, from a mark to exit: the counters of
+/// `<service>_stage.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LoopCounts {
+    /// Time from the mark to exit, ms.
+    pub span_ms: u64,
+    /// Calls into the system allocator by the loop's thread.
+    pub thread_allocations: u64,
+    /// Calls into the system allocator by any thread of the process.
+    pub process_allocations: u64,
+    /// Major page faults of the process (a page read from disk).
+    pub major_page_faults: u64,
+    /// Minor page faults of the process (a page mapped without I/O).
+    pub minor_page_faults: u64,
+}
+
+impl LoopCounts {
+    fn since(m: &LoopMark, end: &LoopMark) -> LoopCounts {
+        LoopCounts {
+            span_ms: end.at_ns.saturating_sub(m.at_ns) / 1_000_000,
+            thread_allocations: m.allocs.thread_since(),
+            process_allocations: m.allocs.process_since(),
+            major_page_faults: end.faults.0.saturating_sub(m.faults.0),
+            minor_page_faults: end.faults.1.saturating_sub(m.faults.1),
+        }
+    }
+
+    fn json(&self) -> String {
+        format!(
+            "{{\"span_ms\": {}, \"thread_allocations\": {}, \"process_allocations\": {}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}",
+            self.span_ms,
+            self.thread_allocations,
+            self.process_allocations,
+            self.major_page_faults,
+            self.minor_page_faults
+        )
+    }
+}
+
+/// The body of `<service>_stage.json`: `loop` counts from the loop's first
+/// pass, `warm` from [`WARMUP_NS`] later (null when the loop ran shorter).
+pub fn stage_json(
+    service: &str,
+    cycles: u64,
+    samples: u64,
+    loop_counts: Option<LoopCounts>,
+    warm: Option<LoopCounts>,
+) -> String {
+    let j = |c: Option<LoopCounts>| c.map(|c| c.json()).unwrap_or_else(|| "null".into());
+    format!(
+        "{{\"service\": \"{service}\", \"cycles\": {cycles}, \"stage_samples\": {samples}, \"loop\": {}, \"warm\": {}}}\n",
+        j(loop_counts),
+        j(warm)
+    )
 }
 
 impl Shell {
@@ -199,6 +294,8 @@ impl Shell {
             next_status_ns: 0,
             shutdown: false,
             stage_latency: LatencyHistogram::new(),
+            loop_mark: None,
+            warm_mark: None,
         };
         Ok((shell, extra_values))
     }
@@ -210,7 +307,11 @@ impl Shell {
 
     /// Hands each new operator command to `f` once, in order; `Shutdown`
     /// is handled here. Returns how many were delivered.
+    ///
+    /// Every service calls it once per pass of its loop: its first call
+    /// marks the loop's start for the counters written at exit.
     pub fn poll_commands(&mut self, mut f: impl FnMut(&OperatorCommand)) -> usize {
+        self.mark_loop();
         let mut n = 0;
         while let Some(c) = self.commands.next() {
             if c.seq <= self.status.last_command_seq {
@@ -224,6 +325,30 @@ impl Shell {
             n += 1;
         }
         n
+    }
+
+    /// Takes the loop and warm marks when due (cheap once both are taken;
+    /// neither allocates).
+    fn mark_loop(&mut self) {
+        if self.warm_mark.is_some() {
+            return;
+        }
+        let now = monotonic_ns();
+        match &self.loop_mark {
+            None => self.loop_mark = Some(LoopMark::now(now)),
+            Some(m) if now >= m.at_ns + WARMUP_NS => self.warm_mark = Some(LoopMark::now(now)),
+            Some(_) => {}
+        }
+    }
+
+    /// The counters since the loop started and since it was warm, as of now
+    /// (None for a mark not taken yet). Call it on the loop's thread.
+    pub fn loop_counts(&self) -> (Option<LoopCounts>, Option<LoopCounts>) {
+        let end = LoopMark::now(monotonic_ns());
+        (
+            self.loop_mark.map(|m| LoopCounts::since(&m, &end)),
+            self.warm_mark.map(|m| LoopCounts::since(&m, &end)),
+        )
     }
 
     /// The status sample this service publishes; fill it as the loop runs.
@@ -255,8 +380,12 @@ impl Shell {
         }
     }
 
-    /// Final status and the latency summary on stderr, at exit.
+    /// Final status and the latency summary on stderr, at exit; with
+    /// `TANDEM_HGRM_DIR` set, also the stage's percentile file and counters
+    /// (see the crate's doc).
     pub fn finish(&mut self) {
+        // Read before this function's own allocations (status, text).
+        let (loop_counts, warm) = self.loop_counts();
         let now = monotonic_ns();
         self.status.state = ServiceState::Stopping.code();
         self.publish_status_now(now);
@@ -265,6 +394,26 @@ impl Shell {
             "{}: stopped after {} cycles; stage latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
             self.name, self.status.cycles, p.p50_us, p.p99_us, p.p999_us, p.max_us
         );
+        if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
+            let dir = std::path::Path::new(&dir);
+            let json = stage_json(self.name, self.status.cycles, p.count, loop_counts, warm);
+            for (file, text) in [
+                (
+                    format!("{}_stage.hgrm", self.name),
+                    self.stage_latency.hgrm(),
+                ),
+                (format!("{}_stage.json", self.name), json),
+            ] {
+                let path = dir.join(file);
+                if let Err(err) = std::fs::write(&path, text) {
+                    eprintln!(
+                        "{}: cannot write {} ({err}); check that {HGRM_DIR_ENV} names a writable directory",
+                        self.name,
+                        path.display()
+                    );
+                }
+            }
+        }
     }
 }
 
@@ -274,6 +423,27 @@ mod tests {
 
     fn args(a: &[&str]) -> Vec<String> {
         a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn stage_counters_are_one_json_object_with_null_for_a_mark_not_taken() {
+        let c = LoopCounts {
+            span_ms: 2500,
+            thread_allocations: 3,
+            process_allocations: 4,
+            major_page_faults: 0,
+            minor_page_faults: 17,
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&stage_json("wecc", 250, 249, Some(c), None)).unwrap();
+        assert_eq!(v["service"], "wecc");
+        assert_eq!(v["cycles"], 250);
+        assert_eq!(v["stage_samples"], 249);
+        assert_eq!(v["loop"]["thread_allocations"], 3);
+        assert_eq!(v["loop"]["process_allocations"], 4);
+        assert_eq!(v["loop"]["minor_page_faults"], 17);
+        assert_eq!(v["loop"]["span_ms"], 2500);
+        assert!(v["warm"].is_null());
     }
 
     #[test]
