@@ -3,7 +3,6 @@
 //! wake-up floor, same priority and period as can-io) and the baselines
 //! side by side for the same duration, then writes one `.hgrm` per
 //! histogram, `summary.json`, `report.md` and a percentile plot.
-use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -13,14 +12,15 @@ use clap::{Args, ValueEnum};
 use plotters::prelude::*;
 use serde_json::{Value, json};
 use tandem_config::{Audit, Config};
-use tandem_contract::codes::ServiceId;
-use tandem_contract::sample::Status;
+use tandem_contract::codes::{CommandKind, ServiceId, ServiceState};
+use tandem_contract::sample::{Header, OperatorCommand, Status};
 use tandem_contract::topic;
 use tandem_ipc::{Ipc, PREFIX_ENV};
+use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::{LatencyHistogram, Percentiles};
 
-/// The directory can-io writes its percentile files and counters into.
-const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
+/// The directory the services write their percentile files and counters into.
+const HGRM_DIR_ENV: &str = tandem_service::HGRM_DIR_ENV;
 /// can-io's SCHED_FIFO priority in the default plan; cyclictest runs at it.
 const CYCLICTEST_PRIORITY: u32 = 90;
 /// can-io's tick, µs; cyclictest's interval.
@@ -42,6 +42,10 @@ pub struct AuditArgs {
     /// Background load from stress-ng during the run.
     #[arg(long, value_enum, default_value_t = Load::None)]
     pub load: Load,
+    /// Run the pipeline on the lab's CAN buses with the motors disabled
+    /// (`tandem run --motors-disabled`) instead of the simulated exoskeleton.
+    #[arg(long)]
+    pub real: bool,
     /// Output directory (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -149,10 +153,32 @@ pub fn parse_cyclictest(text: &str) -> Result<LatencyHistogram, String> {
     Ok(h)
 }
 
-/// The e-stop latency from `tandem estop`'s answer line, ms.
-pub fn parse_estop_ms(text: &str) -> Option<f64> {
-    let i = text.find(" ms after")?;
-    text[..i].rsplit(' ').next()?.parse().ok()
+/// The e-stop sent by the audit and can-io's answer to it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EstopProbe {
+    /// When the e-stop was published (also its seq), monotonic ns.
+    pub sent_ns: Option<u64>,
+    /// The publish stamp of can-io's first status showing safe after it, ns.
+    pub safe_ns: Option<u64>,
+}
+
+impl EstopProbe {
+    /// Takes can-io's first status that acknowledges the e-stop and shows safe.
+    pub fn observe(&mut self, s: &Status) {
+        let Some(sent) = self.sent_ns else { return };
+        if self.safe_ns.is_none()
+            && s.service == ServiceId::CanIo.code()
+            && s.last_command_seq >= sent
+            && s.state == ServiceState::Safe.code()
+        {
+            self.safe_ns = Some(s.header.cycle_start_ns.max(sent));
+        }
+    }
+
+    /// Send → can-io's status showing safe, ms (what `tandem estop` prints).
+    pub fn latency_ms(&self) -> Option<f64> {
+        Some((self.safe_ns? - self.sent_ns?) as f64 / 1e6)
+    }
 }
 
 /// The verdict of one run against the `[audit]` thresholds; `floor` is
@@ -269,6 +295,80 @@ pub fn verdict(
         cadence_held,
         lines,
     }
+}
+
+/// One service's loop counters as its `<service>_stage.json` holds them
+/// (written by the service shell at exit).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HotLoop {
+    pub service: String,
+    /// The counters from the warm mark (1 s after the loop's first pass),
+    /// else from the loop's first pass; None when the file was unreadable.
+    pub counts: Option<Value>,
+    /// "warm" or "loop": which mark `counts` starts at.
+    pub since: &'static str,
+}
+
+/// Reads `<service>_stage.json`'s text into the counters the verdict uses.
+pub fn hot_loop(service: &str, text: &str) -> HotLoop {
+    let v: Option<Value> = serde_json::from_str(text).ok();
+    let pick = |k: &str| {
+        v.as_ref()
+            .and_then(|v| v.get(k))
+            .filter(|c| c.is_object())
+            .cloned()
+    };
+    let (counts, since) = match (pick("warm"), pick("loop")) {
+        (Some(w), _) => (Some(w), "warm"),
+        (None, l) => (l, "loop"),
+    };
+    HotLoop {
+        service: service.into(),
+        counts,
+        since,
+    }
+}
+
+/// PASS when every service's loop thread made no system allocation and the
+/// process took no major page fault once the loop ran; one line per
+/// offender. `None` when no service wrote its counters.
+pub fn hot_loop_verdict(loops: &[HotLoop]) -> Option<(bool, Vec<String>)> {
+    if loops.is_empty() {
+        return None;
+    }
+    let mut lines = Vec::new();
+    let mut bad = Vec::new();
+    for l in loops {
+        let Some(c) = &l.counts else {
+            bad.push(format!(
+                "{}: no loop counters (its `{}_stage.json` is unreadable or it exited before its loop ran)",
+                l.service, l.service
+            ));
+            continue;
+        };
+        let get = |k: &str| c.get(k).and_then(Value::as_u64).unwrap_or(0);
+        let (allocs, major) = (get("thread_allocations"), get("major_page_faults"));
+        if allocs > 0 || major > 0 {
+            bad.push(format!(
+                "{}: {allocs} system allocations on the loop thread and {major} major page faults since the {} mark",
+                l.service,
+                if l.since == "warm" { "warm (loop start + 1 s)" } else { "loop-start" }
+            ));
+        }
+    }
+    let ok = bad.is_empty();
+    lines.push(format!(
+        "{}: zero allocations and zero major page faults in the hot loops ({} services{})",
+        if ok { "PASS" } else { "FAIL" },
+        loops.len(),
+        if ok {
+            String::new()
+        } else {
+            format!(", {} not", bad.len())
+        }
+    ));
+    lines.extend(bad);
+    Some((ok, lines))
 }
 
 /// Baseline (c): the ROS 1 relay, run with Debian's rospy when installed.
@@ -414,10 +514,25 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     if let Some(p) = config_path {
         run_cmd.arg("--config").arg(p);
     }
+    // On the lab's buses the motors stay disabled: the audit measures the
+    // pipeline, it never moves a patient. `tandem run`'s preflight refuses
+    // when the buses are missing; its line is passed on below.
+    let source = if a.real { "--motors-disabled" } else { "--sim" };
     run_cmd
-        .args(["run", "--sim", "--duration", &format!("{secs}")])
+        .args(["run", source, "--duration", &format!("{secs}")])
         .env(PREFIX_ENV, &prefix)
         .env(HGRM_DIR_ENV, &out);
+    // The e-stop is sent, and its answer read, from ports opened before the
+    // services start: a participant joining mid-run makes every service
+    // update its connections (allocations the hot-loop verdict would count).
+    let ipc_cfg = tandem_ipc::config_with_prefix(&prefix).map_err(|e| e.to_string())?;
+    let ipc = Ipc::with_config("audit", &ipc_cfg).map_err(|e| format!("tandem audit: {e}"))?;
+    let status_sub = ipc
+        .subscriber::<Status>(&topic::STATUS)
+        .map_err(|e| format!("tandem audit: {e}"))?;
+    let command_pub = ipc
+        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .map_err(|e| format!("tandem audit: {e}"))?;
     let mut tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
 
     let mut cyclictest = match &tools {
@@ -462,7 +577,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     }
 
     let ros1_out = out.join("ros1_latency_us.txt");
-    let ros1: Result<Child, String> = match ros1_missing() {
+    let mut ros1: Result<Child, String> = match ros1_missing() {
         Some(why) => Err(why),
         None => {
             use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Reference};
@@ -487,36 +602,44 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     // Statuses of the chain, from our own subscriber on the private prefix.
     let tty = std::io::stdout().is_terminal();
     let started = Instant::now();
-    let mut statuses: BTreeMap<u8, Status> = BTreeMap::new();
-    let mut sub = None;
-    let mut estop: Option<Child> = None;
+    let mut estop = EstopProbe::default();
     let estop_at = secs - 1.0;
     let tandem_exit = loop {
         if let Some(st) = tandem.try_wait().map_err(|e| e.to_string())? {
+            if !st.success() && started.elapsed().as_secs_f64() < estop_at {
+                // The pipeline did not run (preflight refused, a service
+                // failed to start): nothing to measure; say what run said.
+                for c in [&mut cyclictest, &mut ros1]
+                    .into_iter()
+                    .filter_map(|c| c.as_mut().ok())
+                    .chain(baselines.iter_mut().filter_map(|(_, c)| c.as_mut().ok()))
+                    .chain(stress.as_mut())
+                {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+                tandem_ipc::remove_shm_files(&prefix);
+                if tty {
+                    println!();
+                }
+                return Err(run_failure(&out.join("run.log"), source, st));
+            }
             break st;
         }
         let t = started.elapsed().as_secs_f64();
         progress(tty, t, secs);
-        if sub.is_none()
-            && let Ok(cfg) = tandem_ipc::config_with_prefix(&prefix)
-            && let Ok(ipc) = Ipc::with_config("audit", &cfg)
-            && let Ok(s) = ipc.subscriber::<Status>(&topic::STATUS)
-        {
-            sub = Some((ipc, s));
-        }
-        if let Some((_, s)) = &sub {
-            while let Some(st) = s.next() {
-                statuses.insert(st.service, st);
+        if estop.sent_ns.is_none() && t >= estop_at {
+            let now = monotonic_ns();
+            let mut c = crate::ops::command(CommandKind::EStop, now);
+            c.header = Header::new(0, now);
+            if command_pub.publish(c).is_ok() {
+                estop.sent_ns = Some(now);
             }
         }
-        if estop.is_none() && t >= estop_at {
-            let mut c = Command::new(&exe);
-            c.arg("estop")
-                .env(PREFIX_ENV, &prefix)
-                .stdin(Stdio::null())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped());
-            estop = c.spawn().ok();
+        // Drained every pass (the subscriber's buffer is bounded); only the
+        // e-stop's answer is kept.
+        while let Some(st) = status_sub.next() {
+            estop.observe(&st);
         }
         if t > secs + 60.0 {
             let _ = tandem.kill();
@@ -527,26 +650,16 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     if tty {
         println!();
     }
-    drop(sub);
-    let estop_text = match estop {
-        Some(c) => c
-            .wait_with_output()
-            .map(|o| {
-                format!(
-                    "{}{}",
-                    String::from_utf8_lossy(&o.stdout),
-                    String::from_utf8_lossy(&o.stderr)
-                )
-            })
-            .unwrap_or_default(),
-        None => String::new(),
-    };
-    let estop_ms = parse_estop_ms(&estop_text);
+    drop((status_sub, command_pub, ipc));
+    let estop_ms = estop.latency_ms();
     if estop_ms.is_none() {
-        notes.push(format!(
-            "e-stop latency not measured: `{}`",
-            estop_text.trim()
-        ));
+        notes.push(match estop.sent_ns {
+            Some(_) => {
+                "e-stop latency not measured: can-io's status never showed safe after the e-stop"
+                    .into()
+            }
+            None => "e-stop latency not measured: the run ended before the e-stop was sent".into(),
+        });
     }
     if let Ok(c) = &mut cyclictest {
         let _ = c.wait();
@@ -638,33 +751,48 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
             .count_between(u64::from(TICK_US) * 1000, u64::MAX)
     });
     let v = verdict(&config.audit, &figures, cyc_p.as_ref(), late);
+    let source_name = if a.real {
+        "the lab's buses, motors disabled"
+    } else {
+        "the simulated exoskeleton"
+    };
 
-    let stage_ids = [
-        ("trajectory", ServiceId::Trajectory),
-        ("controller", ServiceId::Impedance),
-        ("wecc", ServiceId::Wecc),
-    ];
+    // Every service's own stage histogram and loop counters, written by
+    // its shell at exit (`<service>_stage.hgrm`, `<service>_stage.json`).
     let mut stages = serde_json::Map::new();
-    for (name, id) in stage_ids {
-        let s = statuses.get(&id.code()).or_else(|| {
-            (id == ServiceId::Impedance)
-                .then(|| statuses.get(&ServiceId::Controller.code()))
-                .flatten()
-        });
-        // Status carries p50, p99, p99.9 and max: p99.99 is bounded by max.
-        let d = match s {
-            Some(s) => dist_json(&Percentiles {
-                p50_us: s.latency_us[0],
-                p99_us: s.latency_us[1],
-                p999_us: s.latency_us[2],
-                p9999_us: s.latency_us[3],
-                max_us: s.latency_us[3],
-                count: s.cycles,
-            }),
-            None => dist_json(&zero),
+    let mut loops = Vec::new();
+    let mut hot_json = serde_json::Map::new();
+    for name in stage_files(&out) {
+        let d = match read_hgrm(&out.join(format!("{name}_stage.hgrm"))) {
+            Ok(h) => dist_json(&h.percentiles()),
+            Err(e) => {
+                let mut d = dist_json(&zero);
+                d["not_run"] = json!(e);
+                d
+            }
         };
-        stages.insert(name.into(), d);
+        stages.insert(name.clone(), d);
+        let text =
+            std::fs::read_to_string(out.join(format!("{name}_stage.json"))).unwrap_or_default();
+        let l = hot_loop(&name, &text);
+        hot_json.insert(
+            name.clone(),
+            serde_json::from_str(&text).unwrap_or(Value::Null),
+        );
+        loops.push(l);
     }
+    // The simulator stands in for the exoskeleton: not a loop of the
+    // deployed chain, so reported but not judged.
+    loops.retain(|l| l.service != "sim");
+    let hot = hot_loop_verdict(&loops);
+    let mut v = v;
+    match &hot {
+        Some((_, lines)) => v.lines.extend(lines.iter().cloned()),
+        None => v.lines.push(
+            "FAIL: zero allocations and zero major page faults in the hot loops: no service wrote its counters (see run.log)".into(),
+        ),
+    }
+    let hot_ok = hot.as_ref().is_some_and(|(ok, _)| *ok);
     let mut base_json = serde_json::Map::new();
     for s in &base_series {
         base_json.insert(
@@ -686,9 +814,11 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     let summary = json!({
         "duration_s": secs,
         "load": format!("{:?}", a.load).to_lowercase(),
+        "pipeline": source_name,
         "tick_lateness_us": not_run(&tick, "tandem tick lateness"),
         "chain_latency_us": not_run(&chain, "tandem chain latency"),
         "stage_latency_us": Value::Object(stages.clone()),
+        "hot_loops": Value::Object(hot_json),
         "cyclictest_us": not_run(&cyclic, "cyclictest"),
         "baselines": Value::Object(base_json),
         "deadline_misses": figures.deadline_misses,
@@ -698,6 +828,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         "verdict": {
             "deadline_held": v.deadline_held,
             "cadence_held": v.cadence_held,
+            "hot_loops_clean": hot_ok,
             "lines": v.lines,
         },
         "notes": notes,
@@ -734,6 +865,39 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     Ok(())
 }
 
+/// Services that wrote `<service>_stage.hgrm` into `dir`, sorted.
+fn stage_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(|n| n.strip_suffix("_stage.hgrm"))
+                .map(str::to_string)
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// The one line `tandem run` failed with (its last error line), as the
+/// audit's own error.
+fn run_failure(log: &Path, source: &str, st: std::process::ExitStatus) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    let last = text
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("no output");
+    format!(
+        "tandem audit: `tandem run {source}` exited ({st}) before the measurement: {last} (full log: {})",
+        log.display()
+    )
+}
+
 fn read_hgrm(path: &Path) -> Result<LatencyHistogram, String> {
     let t = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
@@ -759,7 +923,8 @@ fn ratio(a: f64, b: f64) -> String {
 fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String {
     let mut s = String::from("# tandem latency audit\n\n");
     s.push_str(&format!(
-        "Duration {} s, load `{}`. Percentiles in µs.\n\n## Verdict\n\n",
+        "Pipeline on {}, duration {} s, load `{}`. Percentiles in µs.\n\n## Verdict\n\n",
+        summary["pipeline"].as_str().unwrap_or("?"),
         summary["duration_s"],
         summary["load"].as_str().unwrap_or("none")
     ));
@@ -791,13 +956,45 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
         }
     }
     s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` are taken where can-io takes a command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores.\n");
-    s.push_str("\n## Stages (from the services' status; p99.99 column is the max)\n\n| stage | p50 | p99 | p99.9 | max | cycles |\n|---|---|---|---|---|---|\n");
+    s.push_str("\n## Stages (each service's own histogram: its publish − the cycle start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
+    let f = |x: &Value| {
+        x.as_f64()
+            .map(|v| format!("{v:.1}"))
+            .unwrap_or_else(|| "–".into())
+    };
     if let Some(m) = summary["stage_latency_us"].as_object() {
         for (k, d) in m {
             s.push_str(&format!(
-                "| {k} | {} | {} | {} | {} | {} |\n",
-                d["p50"], d["p99"], d["p999"], d["max"], d["count"]
+                "| {k} | {} | {} | {} | {} | {} | {} |\n",
+                f(&d["p50"]),
+                f(&d["p99"]),
+                f(&d["p999"]),
+                f(&d["p9999"]),
+                f(&d["max"]),
+                d["count"]
             ));
+        }
+    }
+    s.push_str("\n## Hot loops: system allocations and page faults\n\nCounted from the loop's first pass (`loop`) and from 1 s later (`warm`, what the verdict uses: the pool allocator's free list fills in the first cycles). Allocations: calls that reached the system allocator, on the loop's thread (process-wide in brackets); page faults: the whole process (getrusage).\n\n| service | loop allocations | loop major / minor faults | warm allocations | warm major / minor faults | warm span (s) |\n|---|---|---|---|---|---|\n");
+    if let Some(m) = summary["hot_loops"].as_object() {
+        for (k, d) in m {
+            let cell = |c: &Value| {
+                if c.is_object() {
+                    (
+                        format!("{} ({})", c["thread_allocations"], c["process_allocations"]),
+                        format!("{} / {}", c["major_page_faults"], c["minor_page_faults"]),
+                        c["span_ms"]
+                            .as_f64()
+                            .map(|ms| format!("{:.1}", ms / 1000.0))
+                            .unwrap_or_default(),
+                    )
+                } else {
+                    ("–".into(), "–".into(), "–".into())
+                }
+            };
+            let (la, lf, _) = cell(&d["loop"]);
+            let (wa, wf, ws) = cell(&d["warm"]);
+            s.push_str(&format!("| {k} | {la} | {lf} | {wa} | {wf} | {ws} |\n"));
         }
     }
     let get = |name: &str| {
@@ -1016,10 +1213,54 @@ mod tests {
     }
 
     #[test]
-    fn estop_latency_is_read_from_the_answer_line() {
-        let line = "can-io: safe (estop) 3.25 ms after the estop was sent (send → can-io status showing safe); `tandem resume` clears it";
-        assert_eq!(parse_estop_ms(line), Some(3.25));
-        assert_eq!(parse_estop_ms("no can-io service answered"), None);
+    fn estop_latency_is_taken_from_can_ios_first_safe_status_after_the_send() {
+        let status = |id: ServiceId, state: ServiceState, seq: u64, t: u64| Status {
+            header: Header::new(1, t),
+            service: id.code(),
+            state: state.code(),
+            mode: 0,
+            reserved: [0; 5],
+            faults: 0,
+            last_safe_reason: 0,
+            cycles: 1,
+            deadline_misses: 0,
+            rejected_inputs: 0,
+            last_command_seq: seq,
+            latency_us: [0.0; 4],
+        };
+        let mut p = EstopProbe::default();
+        // Nothing counts before the send.
+        p.observe(&status(ServiceId::CanIo, ServiceState::Safe, 5, 900));
+        assert_eq!(p.latency_ms(), None);
+        p.sent_ns = Some(1_000_000);
+        // Another service, an older command, or not yet safe: not the answer.
+        p.observe(&status(
+            ServiceId::Wecc,
+            ServiceState::Safe,
+            1_000_000,
+            1_100_000,
+        ));
+        p.observe(&status(ServiceId::CanIo, ServiceState::Safe, 5, 1_200_000));
+        p.observe(&status(
+            ServiceId::CanIo,
+            ServiceState::Active,
+            1_000_000,
+            1_300_000,
+        ));
+        assert_eq!(p.latency_ms(), None);
+        p.observe(&status(
+            ServiceId::CanIo,
+            ServiceState::Safe,
+            1_000_000,
+            4_000_000,
+        ));
+        p.observe(&status(
+            ServiceId::CanIo,
+            ServiceState::Safe,
+            1_000_000,
+            9_000_000,
+        ));
+        assert_eq!(p.latency_ms(), Some(3.0));
     }
 
     fn th() -> Audit {
