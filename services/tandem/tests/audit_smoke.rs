@@ -51,9 +51,50 @@ fn a_short_audit_writes_every_output_well_formed() {
     let summary: Value = serde_json::from_str(&non_empty(&out, "summary.json")).expect("JSON");
     assert_dist("tick_lateness_us", &summary["tick_lateness_us"]);
     assert_dist("chain_latency_us", &summary["chain_latency_us"]);
-    for stage in ["trajectory", "controller", "wecc"] {
-        assert_dist(stage, &summary["stage_latency_us"][stage]);
+    // One full distribution per stage, from each service's own histogram.
+    let stages = summary["stage_latency_us"]
+        .as_object()
+        .expect("stage_latency_us object");
+    for stage in ["imu-ingest", "trajectory", "wecc", "can-io"] {
+        assert_dist(stage, &stages[stage]);
+        assert!(
+            stages[stage]["count"].as_u64() > Some(0),
+            "{stage}: {summary}"
+        );
+        let hgrm = format!("{stage}_stage.hgrm");
+        assert!(non_empty(&out, &hgrm).contains("Total count"), "{hgrm}");
     }
+    assert!(
+        ["impedance", "controller-pd", "controller-py"]
+            .iter()
+            .any(|c| stages.contains_key(*c)),
+        "no controller stage: {summary}"
+    );
+    // Allocations and page faults of every service's loop, counted from its start.
+    let hot = summary["hot_loops"].as_object().expect("hot_loops object");
+    for service in ["imu-ingest", "trajectory", "wecc", "can-io"] {
+        let l = &hot[service]["loop"];
+        for k in [
+            "thread_allocations",
+            "process_allocations",
+            "major_page_faults",
+            "minor_page_faults",
+        ] {
+            assert!(l[k].is_u64(), "{service}.loop.{k}: {summary}");
+        }
+    }
+    assert!(summary["verdict"]["hot_loops_clean"].is_boolean());
+    assert!(
+        stdout.contains("zero allocations and zero major page faults in the hot loops"),
+        "{stdout}"
+    );
+    // The audit's own e-stop reached can-io and was answered.
+    assert!(
+        summary["estop_latency_ms"]
+            .as_f64()
+            .is_some_and(|ms| ms > 0.0),
+        "{summary}"
+    );
     // cyclictest either ran (figures) or says why not; either way the keys hold numbers.
     assert_dist("cyclictest_us", &summary["cyclictest_us"]);
     if summary["cyclictest_us"]["count"].as_u64() == Some(0) {
@@ -80,6 +121,8 @@ fn a_short_audit_writes_every_output_well_formed() {
     let report = non_empty(&out, "report.md");
     assert!(report.contains("100 Hz deadline held"), "{report}");
     assert!(report.contains("1 kHz cadence held"), "{report}");
+    assert!(report.contains("## Hot loops"), "{report}");
+    assert!(report.contains("| wecc |"), "{report}");
     for hgrm in ["chain_latency.hgrm", "tick_lateness.hgrm"] {
         assert!(non_empty(&out, hgrm).contains("Total count"), "{hgrm}");
     }
