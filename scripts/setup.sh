@@ -5,6 +5,10 @@ set -euo pipefail
 
 # Debian packages: fontconfig/freetype for the plots' text.
 TANDEM_APT_PACKAGES=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core rt-tests stress-ng)
+# The audit's ROS 1 baseline (Debian bookworm's own ROS 1: roscore and rospy;
+# about 25 s to install without recommends). Optional: the audit says when
+# it is missing.
+TANDEM_ROS1_PACKAGES=(ros-core python3-rospy python3-std-msgs)
 
 tandem_missing_apt() {
     local missing=()
@@ -27,10 +31,10 @@ tandem_apt_install() {
     fi
     echo "setup: installing $missing" >&2
     # shellcheck disable=SC2086
-    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null 2>&1 || {
+    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ${TANDEM_APT_OPTS:-} $missing >/dev/null 2>&1 || {
         $sudo apt-get update -qq >/dev/null
         # shellcheck disable=SC2086
-        $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+        $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ${TANDEM_APT_OPTS:-} $missing >/dev/null
     }
 }
 
@@ -40,6 +44,10 @@ if ! command -v cargo >/dev/null; then
 fi
 
 tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"
+if apt-cache show ros-core >/dev/null 2>&1; then
+    TANDEM_APT_OPTS=--no-install-recommends tandem_apt_install "${TANDEM_ROS1_PACKAGES[@]}" ||
+        echo "setup: the ROS 1 baseline of \`tandem audit\` will not run: apt-get install -y --no-install-recommends ${TANDEM_ROS1_PACKAGES[*]} failed" >&2
+fi
 
 # Python packages: the iceoryx2 bindings for the Python plug-in controller
 # and the mcap reader the recording test opens our files with.
