@@ -7,11 +7,17 @@
 //! - A topic is a publish-subscribe service plus an event service of the
 //!   same name; publishing notifies, so the next stage wakes on its input
 //!   (the 100 Hz chain is event-driven, architecture "Timing").
+//! - A subscriber's listener is created by its first [`Sub::wait`]: a
+//!   subscriber that only polls (can-io's drive commands, wecc's joint
+//!   state, every service's operator commands) has none, so publishers do
+//!   not signal it and it never drains wake-ups it does not use (measured
+//!   by `bench/src/bin/ipc_event_path.rs`).
 //! - Topics are opened through [`tandem_contract::topic::open`], so a
 //!   process of another build (another layout) is refused by name.
 //! - [`cleanup_dead_nodes`] removes what crashed processes left behind.
 use core::fmt::Debug;
 use core::time::Duration;
+use std::cell::OnceCell;
 
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -156,11 +162,8 @@ impl Ipc {
                 .subscriber_builder()
                 .create()
                 .map_err(|e| err(&format!("subscriber on `{}`", topic.name), e))?,
-            listener: self
-                .event(topic)?
-                .listener_builder()
-                .create()
-                .map_err(|e| err(&format!("listener on `{}`", topic.name), e))?,
+            event: self.event(topic)?,
+            listener: OnceCell::new(),
         })
     }
 }
@@ -191,7 +194,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
 /// Receives fixed-size samples; copies them out of shared memory.
 pub struct Sub<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<Svc, T, ()>,
-    listener: Listener<Svc>,
+    event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+    /// Created by the first [`Sub::wait`] (see the crate's doc).
+    listener: OnceCell<Listener<Svc>>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
@@ -213,13 +218,37 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     }
 
     /// Blocks until a publisher notifies or `timeout` passes; true when woken.
+    ///
+    /// The first call creates the listener (allocates, once): samples sent
+    /// before it existed notified nobody, so it returns at once when some
+    /// are queued. Should the listener not be created, it sleeps `timeout`
+    /// and the caller polls, as it would after a timeout.
     pub fn wait(&self, timeout: Duration) -> bool {
-        matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+        let listener = match self.listener.get() {
+            Some(l) => l,
+            None => match self.event.listener_builder().create() {
+                Ok(l) => {
+                    let l = self.listener.get_or_init(|| l);
+                    if self.subscriber.has_samples().unwrap_or(false) {
+                        return true;
+                    }
+                    l
+                }
+                Err(_) => {
+                    std::thread::sleep(timeout);
+                    return false;
+                }
+            },
+        };
+        matches!(listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
     }
 
-    /// Consumes pending notifications without blocking.
+    /// Consumes pending notifications without blocking (none are pending
+    /// before the first [`Sub::wait`]: then it costs nothing).
     pub fn clear_wakeups(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(l) = self.listener.get() {
+            let _ = l.try_wait(|_| {});
+        }
     }
 }
 
@@ -311,6 +340,31 @@ mod tests {
         let got = sub.latest().unwrap();
         assert_eq!((got.header.cycle, got.theta_rad[5]), (2, 0.5));
         assert!(sub.next().is_none());
+    }
+
+    #[test]
+    fn a_subscriber_that_never_waits_has_no_listener_and_the_first_wait_sees_queued_samples() {
+        let prefix = test_config("lazy");
+        let ipc = Ipc::with_config("ipc-test", &prefix.1).unwrap();
+        let sub = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
+        let publ = ipc.publisher::<JointState>(&topic::JOINT_STATE).unwrap();
+        let listeners = || {
+            ipc.event(&topic::JOINT_STATE)
+                .unwrap()
+                .dynamic_config()
+                .number_of_listeners()
+        };
+        sub.clear_wakeups();
+        assert_eq!(listeners(), 0, "a polled subscriber is not signalled");
+        publ.publish(zero_joint_state()).unwrap();
+        // Published before the listener existed: the first wait finds it.
+        assert!(sub.wait(Duration::from_secs(5)));
+        assert_eq!(listeners(), 1);
+        assert!(sub.next().is_some());
+        // From now on a publish wakes it, and a drained queue does not.
+        assert!(!sub.wait(Duration::from_millis(1)));
+        publ.publish(zero_joint_state()).unwrap();
+        assert!(sub.wait(Duration::from_secs(5)));
     }
 
     #[test]
