@@ -112,10 +112,22 @@ fn ports<S: Service>(prefix: &str, name: &str, out: &str, inp: &str) -> Result<P
     let (ops, oev) = topic(out)?;
     let (ips, iev) = topic(inp)?;
     Ok(Ports {
-        publisher: ops.publisher_builder().create().map_err(|e| fail("publisher", e))?,
-        notifier: oev.notifier_builder().create().map_err(|e| fail("notifier", e))?,
-        subscriber: ips.subscriber_builder().create().map_err(|e| fail("subscriber", e))?,
-        listener: iev.listener_builder().create().map_err(|e| fail("listener", e))?,
+        publisher: ops
+            .publisher_builder()
+            .create()
+            .map_err(|e| fail("publisher", e))?,
+        notifier: oev
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail("notifier", e))?,
+        subscriber: ips
+            .subscriber_builder()
+            .create()
+            .map_err(|e| fail("subscriber", e))?,
+        listener: iev
+            .listener_builder()
+            .create()
+            .map_err(|e| fail("listener", e))?,
         _node: node,
     })
 }
@@ -169,8 +181,14 @@ fn costs<S: Service>(label: &str, prefix: &str, n: usize) -> Result<(), String> 
     }
     line(&format!("{label}: loan + write + send (200 B)"), &send_h);
     line(&format!("{label}: notify, no listener"), &notify_none);
-    line(&format!("{label}: notify, one listener drained each time"), &notify_one);
-    line(&format!("{label}: drain of that listener (try_wait)"), &drain);
+    line(
+        &format!("{label}: notify, one listener drained each time"),
+        &notify_one,
+    );
+    line(
+        &format!("{label}: drain of that listener (try_wait)"),
+        &drain,
+    );
     Ok(())
 }
 
@@ -193,14 +211,22 @@ fn echo<S: Service>(prefix: &str) -> Result<(), String> {
 }
 
 /// Part 2: one cross-process hop, from a ping-pong.
-fn wake<S: Service>(label: &str, prefix: &str, which: &str, n: usize, cpu: Option<usize>) -> Result<(), String> {
+fn wake<S: Service>(
+    label: &str,
+    prefix: &str,
+    which: &str,
+    n: usize,
+    cpu: Option<usize>,
+) -> Result<(), String> {
     let p = ports::<S>(prefix, "ping", "ping", "pong")?;
     let mut cmd = Command::new(std::env::current_exe().map_err(|e| e.to_string())?);
     cmd.args(["--echo", which, "--prefix", prefix]);
     if let Some(c) = cpu {
         cmd.args(["--cpu", &c.to_string()]);
     }
-    let mut child = cmd.spawn().map_err(|e| format!("cannot start the echo process: {e}"))?;
+    let mut child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot start the echo process: {e}"))?;
     // Until the echo process is connected, pings go unanswered.
     let mut h = LatencyHistogram::new();
     let mut seq = 0u64;
@@ -241,7 +267,11 @@ fn wake<S: Service>(label: &str, prefix: &str, which: &str, n: usize, cpu: Optio
     line(
         &format!(
             "{label}: one hop, notify → wake → receive ({})",
-            if cpu.is_some() { "same core" } else { "floating" }
+            if cpu.is_some() {
+                "same core"
+            } else {
+                "floating"
+            }
         ),
         &h,
     );
@@ -303,8 +333,20 @@ fn run() -> Result<(), String> {
         costs::<SemService>("semaphore event", &format!("{base}c2_"), n * 5)?;
         // Alternated, so both see the same host.
         for round in 0..2 {
-            wake::<ipc::Service>("default event", &format!("{base}w1{round}_"), "default", n / 2, cpu)?;
-            wake::<SemService>("semaphore event", &format!("{base}w2{round}_"), "sem", n / 2, cpu)?;
+            wake::<ipc::Service>(
+                "default event",
+                &format!("{base}w1{round}_"),
+                "default",
+                n / 2,
+                cpu,
+            )?;
+            wake::<SemService>(
+                "semaphore event",
+                &format!("{base}w2{round}_"),
+                "sem",
+                n / 2,
+                cpu,
+            )?;
         }
         Ok(())
     })();
