@@ -1263,6 +1263,52 @@ mod tests {
         assert_eq!(p.latency_ms(), Some(3.0));
     }
 
+    #[test]
+    fn hot_loops_pass_only_without_allocations_or_major_faults_once_warm() {
+        let file = |warm: &str| {
+            format!(
+                "{{\"service\": \"x\", \"cycles\": 10, \"stage_samples\": 10, \"loop\": {{\"span_ms\": 3000, \"thread_allocations\": 40, \"process_allocations\": 41, \"major_page_faults\": 0, \"minor_page_faults\": 9}}, \"warm\": {warm}}}"
+            )
+        };
+        let clean = "{\"span_ms\": 2000, \"thread_allocations\": 0, \"process_allocations\": 3, \"major_page_faults\": 0, \"minor_page_faults\": 4}";
+        let allocating = "{\"span_ms\": 2000, \"thread_allocations\": 2, \"process_allocations\": 2, \"major_page_faults\": 0, \"minor_page_faults\": 0}";
+        let faulting = "{\"span_ms\": 2000, \"thread_allocations\": 0, \"process_allocations\": 0, \"major_page_faults\": 1, \"minor_page_faults\": 0}";
+        // Start-up allocations before the warm mark do not count; minor
+        // faults and other threads' allocations do not fail it.
+        let (ok, lines) = hot_loop_verdict(&[hot_loop("wecc", &file(clean))]).unwrap();
+        assert!(ok, "{lines:?}");
+        assert!(lines[0].starts_with("PASS: zero allocations"));
+        let (ok, lines) = hot_loop_verdict(&[
+            hot_loop("wecc", &file(clean)),
+            hot_loop("trajectory", &file(allocating)),
+            hot_loop("can-io", &file(faulting)),
+        ])
+        .unwrap();
+        assert!(!ok);
+        assert!(
+            lines[0].starts_with("FAIL") && lines[0].contains("2 not"),
+            "{lines:?}"
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("trajectory: 2 system allocations"))
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("can-io: 0 system allocations") && l.contains("1 major"))
+        );
+        // A loop shorter than the warm-up is judged from its start.
+        let l = hot_loop("imu-ingest", &file("null"));
+        assert_eq!(l.since, "loop");
+        assert!(!hot_loop_verdict(&[l]).unwrap().0);
+        // An unreadable file fails, naming the service; no file at all is no verdict.
+        let (ok, lines) = hot_loop_verdict(&[hot_loop("wecc", "garbage")]).unwrap();
+        assert!(!ok && lines[1].contains("wecc_stage.json"), "{lines:?}");
+        assert!(hot_loop_verdict(&[]).is_none());
+    }
+
     fn th() -> Audit {
         Audit {
             max_deadline_misses: 0,
