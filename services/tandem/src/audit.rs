@@ -882,20 +882,24 @@ fn stage_files(dir: &Path) -> Vec<String> {
     v
 }
 
-/// The one line `tandem run` failed with (its last error line), as the
-/// audit's own error.
+/// The one line `tandem run` failed with (its last error line, else its
+/// last line), as the audit's own error.
 fn run_failure(log: &Path, source: &str, st: std::process::ExitStatus) -> String {
     let text = std::fs::read_to_string(log).unwrap_or_default();
-    let last = text
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| !l.is_empty())
-        .unwrap_or("no output");
     format!(
-        "tandem audit: `tandem run {source}` exited ({st}) before the measurement: {last} (full log: {})",
+        "audit: `tandem run {source}` exited ({st}) before the measurement: {} (full log: {})",
+        failure_line(&text),
         log.display()
     )
+}
+
+/// The line of a failed run's output that says why.
+pub fn failure_line(text: &str) -> &str {
+    let lines = || text.lines().rev().map(str::trim).filter(|l| !l.is_empty());
+    lines()
+        .find(|l| l.to_ascii_lowercase().contains("error"))
+        .or_else(|| lines().next())
+        .unwrap_or("no output")
 }
 
 fn read_hgrm(path: &Path) -> Result<LatencyHistogram, String> {
@@ -1307,6 +1311,18 @@ mod tests {
         let (ok, lines) = hot_loop_verdict(&[hot_loop("wecc", "garbage")]).unwrap();
         assert!(!ok && lines[1].contains("wecc_stage.json"), "{lines:?}");
         assert!(hot_loop_verdict(&[]).is_none());
+    }
+
+    #[test]
+    fn a_failed_run_is_told_by_its_error_line() {
+        let clap = "error: unexpected argument '--motors-disabled' found\n\nUsage: tandem run [OPTIONS]\n\nFor more information, try '--help'.\n";
+        assert_eq!(
+            failure_line(clap),
+            "error: unexpected argument '--motors-disabled' found"
+        );
+        let preflight = "tandem run: can0 is missing: connect the PCAN adapter and run `sudo ip link set can0 up type can bitrate 1000000`\n";
+        assert!(failure_line(preflight).starts_with("tandem run: can0 is missing"));
+        assert_eq!(failure_line(""), "no output");
     }
 
     fn th() -> Audit {
