@@ -959,7 +959,7 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
             Err(e) => s.push_str(&format!("| {} | not run: {e} | | | | | |\n", x.name)),
         }
     }
-    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` are taken where can-io takes a command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores.\n");
+    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` are taken where can-io takes a command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
     s.push_str("\n## Stages (each service's own histogram: its publish − the cycle start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
     let f = |x: &Value| {
         x.as_f64()
