@@ -534,6 +534,9 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
         .map_err(|e| format!("tandem audit: {e}"))?;
     let mut tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
+    // The run's clock: its --duration counts from here, and the e-stop
+    // must reach can-io before the run stops it.
+    let started = Instant::now();
 
     let mut cyclictest = match &tools {
         Ok(()) => {
@@ -599,9 +602,8 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         }
     };
 
-    // Statuses of the chain, from our own subscriber on the private prefix.
+    // The progress bar, the e-stop 1 s before the end and its answer.
     let tty = std::io::stdout().is_terminal();
-    let started = Instant::now();
     let mut estop = EstopProbe::default();
     let estop_at = secs - 1.0;
     let tandem_exit = loop {
@@ -649,6 +651,10 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     };
     if tty {
         println!();
+    }
+    // can-io's answer may have come in the last pass.
+    while let Some(st) = status_sub.next() {
+        estop.observe(&st);
     }
     drop((status_sub, command_pub, ipc));
     let estop_ms = estop.latency_ms();
