@@ -1050,6 +1050,19 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
                 format!("missed by {:.1} µs", chain.p99_us - lim)
             }
         ));
+        // can-io takes a command at the tick after it arrived, so the
+        // chain above is at least one tick by construction; the wecc stage
+        // (command published − cycle start) is the chain without it.
+        if let Some(w) = summary["stage_latency_us"]["wecc"]["p99"].as_f64() {
+            s.push_str(&format!(
+                "- chain without can-io's tick (wecc stage) p99 {w:.1} µs vs 3 × cyclictest p99 + 20 = {lim:.1} µs: {}\n",
+                if w <= lim {
+                    "met".to_string()
+                } else {
+                    format!("missed by {:.1} µs", w - lim)
+                }
+            ));
+        }
         let lim = 1.2 * c.p99_us;
         s.push_str(&format!(
             "- tick lateness p99 {:.1} µs vs 1.2 × cyclictest p99 = {lim:.1} µs: {}\n",
