@@ -19,7 +19,7 @@ use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub, Sub};
 use tandem_rt::clock::{Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
-use tandem_socketcan::{BusSpec, End, MultiBus, SocketCanBus};
+use tandem_socketcan::{End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -55,57 +55,20 @@ impl TickBus for MultiBus<SocketCanBus> {
     }
 }
 
-/// Which bus can-io drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Backend {
-    /// The simulator over shared memory (`tandem/sim/can_*`).
-    Simulated,
-    /// The config's `[[can.bus]]` interfaces over SocketCAN.
-    SocketCan,
-}
+/// Which bus can-io drives (`--bus shm|socketcan`, absent: shm).
+pub use tandem_socketcan::BusChoice as Backend;
 
-/// The `--bus` values.
-pub const BUS_CHOICES: &str = "shm or socketcan";
-
-impl Backend {
-    /// From `--bus shm|socketcan` (absent: shm, the simulator).
-    pub fn from_arg(v: Option<&str>) -> Result<Backend, String> {
-        match v {
-            None | Some("shm") => Ok(Backend::Simulated),
-            Some("socketcan") => Ok(Backend::SocketCan),
-            Some(other) => Err(format!(
-                "can-io: --bus {other:?} is not a bus backend; use {BUS_CHOICES}"
-            )),
-        }
-    }
-
-    /// Opens the backend's bus, before the loop starts. SocketCAN checks
-    /// every interface first: missing or down → one line with the fix.
-    pub fn open(self, ipc: &Ipc, config: &Config) -> Result<Box<dyn TickBus>, String> {
-        match self {
-            Backend::Simulated => Ok(Box::new(
-                ShmBus::host(ipc).map_err(|e: IpcError| format!("can-io: {e}"))?,
-            )),
-            Backend::SocketCan => {
-                let specs: Vec<BusSpec<'_>> = config
-                    .can
-                    .bus
-                    .iter()
-                    .map(|b| BusSpec {
-                        name: &b.name,
-                        ids: &b.ids,
-                    })
-                    .collect();
-                let bus = tandem_socketcan::open_buses(
-                    &specs,
-                    config.can.bitrate,
-                    End::Host,
-                    config.can.max_rx_per_tick as usize,
-                )
-                .map_err(|e| format!("can-io: {e}"))?;
-                Ok(Box::new(bus))
-            }
-        }
+/// Opens can-io's end of `backend`, before the loop starts. SocketCAN
+/// checks every interface first: missing or down → one line with the fix.
+pub fn open_bus(backend: Backend, ipc: &Ipc, config: &Config) -> Result<Box<dyn TickBus>, String> {
+    match backend {
+        Backend::Shm => Ok(Box::new(
+            ShmBus::host(ipc).map_err(|e: IpcError| format!("can-io: {e}"))?,
+        )),
+        Backend::SocketCan => Ok(Box::new(
+            tandem_socketcan::open_config(&config.can, End::Host)
+                .map_err(|e| format!("can-io: {e}"))?,
+        )),
     }
 }
 

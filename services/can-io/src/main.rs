@@ -12,7 +12,7 @@ static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocato
 
 use std::process::ExitCode;
 
-use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, motors_disabled_arg};
+use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, motors_disabled_arg, open_bus};
 use tandem_canio::CanIo;
 use tandem_contract::codes::ServiceId;
 use tandem_lockstep::canio_params;
@@ -38,9 +38,9 @@ fn run() -> Result<(), String> {
     let (mut shell, args) =
         Shell::start_with_args("can-io", ServiceId::CanIo, &["--bus", "--motors-disabled"])?;
     let e = |e: tandem_ipc::IpcError| format!("can-io: {e}");
-    let backend = Backend::from_arg(args.get("--bus"))?;
+    let backend = Backend::from_arg("can-io", args.get("--bus"))?;
     let motors_disabled = motors_disabled_arg(args.get("--motors-disabled"))?;
-    let bus = backend.open(&shell.ipc, &shell.config)?;
+    let bus = open_bus(backend, &shell.ipc, &shell.config)?;
     let ports = Ports::open(&shell.ipc).map_err(e)?;
     let mut canio = CanIo::new(canio_params(&shell.config));
     canio.set_bus_error_hold_s(shell.config.can.bus_error_hold_ms * 1e-3);

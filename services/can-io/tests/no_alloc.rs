@@ -7,7 +7,7 @@
 //! sent; a publish therefore costs one allocation, occasionally two on a
 //! topic with history. The test allows exactly that: no allocation in a
 //! tick that published nothing, at most two per published sample otherwise.
-use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS};
+use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, open_bus};
 use tandem_canio::{CanIo, Phase};
 use tandem_contract::codes::{CommandKind, ControlType};
 use tandem_contract::sample::{DriveCommand, OperatorCommand, Stage, Status};
@@ -48,7 +48,7 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
     {
         let ipc = Ipc::new("can-io-alloc").unwrap();
         let config = tandem_config::Config::embedded();
-        let bus = Backend::Simulated.open(&ipc, &config).unwrap();
+        let bus = open_bus(Backend::Shm, &ipc, &config).unwrap();
         let ports = Ports::open(&ipc).unwrap();
         let start = monotonic_ns();
         let mut lp = CanIoLoop::new(

@@ -35,7 +35,7 @@ use tandem_service::ExtraArgs;
 use tandem_sim::device::Device;
 use tandem_sim::mc::DriveMode;
 use tandem_sim::teacher::GaitMode;
-use tandem_socketcan::{BusSpec, End, MultiBus, SocketCanBus};
+use tandem_socketcan::{End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -74,54 +74,19 @@ impl DeviceBus for MultiBus<SocketCanBus> {
     }
 }
 
-/// Where the emulated MC sits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SimBus {
-    /// Shared memory with can-io (`tandem run --sim`).
-    Shm,
-    /// The config's `[[can.bus]]` interfaces, as the device end (a vcan
-    /// test or a hardware-in-the-loop bench).
-    SocketCan,
-}
+/// Which bus the emulated MC is on (`--bus shm|socketcan`, absent: shm).
+pub use tandem_socketcan::BusChoice as SimBus;
 
-impl SimBus {
-    /// From `--bus shm|socketcan` (absent: shm).
-    pub fn from_arg(v: Option<&str>) -> Result<SimBus, String> {
-        match v {
-            None | Some("shm") => Ok(SimBus::Shm),
-            Some("socketcan") => Ok(SimBus::SocketCan),
-            Some(other) => Err(format!(
-                "sim: --bus {other:?} is not a bus backend; use shm or socketcan"
-            )),
-        }
-    }
-
-    /// Opens the device end; SocketCAN checks each interface first.
-    pub fn open(self, ipc: &Ipc, config: &Config) -> Result<Box<dyn DeviceBus>, String> {
-        match self {
-            SimBus::Shm => Ok(Box::new(
-                ShmBus::device(ipc).map_err(|e| format!("sim: {e}"))?,
-            )),
-            SimBus::SocketCan => {
-                let specs: Vec<BusSpec<'_>> = config
-                    .can
-                    .bus
-                    .iter()
-                    .map(|b| BusSpec {
-                        name: &b.name,
-                        ids: &b.ids,
-                    })
-                    .collect();
-                let bus = tandem_socketcan::open_buses(
-                    &specs,
-                    config.can.bitrate,
-                    End::Device,
-                    config.can.max_rx_per_tick as usize,
-                )
-                .map_err(|e| format!("sim: {e}"))?;
-                Ok(Box::new(bus))
-            }
-        }
+/// Opens the device end of `bus`; SocketCAN checks each interface first.
+pub fn open_bus(bus: SimBus, ipc: &Ipc, config: &Config) -> Result<Box<dyn DeviceBus>, String> {
+    match bus {
+        SimBus::Shm => Ok(Box::new(
+            ShmBus::device(ipc).map_err(|e| format!("sim: {e}"))?,
+        )),
+        SimBus::SocketCan => Ok(Box::new(
+            tandem_socketcan::open_config(&config.can, End::Device)
+                .map_err(|e| format!("sim: {e}"))?,
+        )),
     }
 }
 
@@ -219,7 +184,7 @@ impl Simulator {
         ipc: &Ipc,
         start_ns: u64,
     ) -> Result<Simulator, String> {
-        let bus = SimBus::Shm.open(ipc, config)?;
+        let bus = open_bus(SimBus::Shm, ipc, config)?;
         Simulator::with_bus(config, o, ipc, start_ns, bus)
     }
 

@@ -13,7 +13,7 @@ use std::process::ExitCode;
 use tandem_contract::codes::ServiceId;
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_service::Shell;
-use tandem_sim_service::{EXTRA_ARGS, SimBus, SimOptions, Simulator, TICK_NS};
+use tandem_sim_service::{EXTRA_ARGS, SimBus, SimOptions, Simulator, TICK_NS, open_bus};
 
 fn main() -> ExitCode {
     match run() {
@@ -29,7 +29,11 @@ fn run() -> Result<(), String> {
     let (mut shell, args) = Shell::start_with_args("sim", ServiceId::Sim, EXTRA_ARGS)?;
     let options = SimOptions::from_args(&args)?;
     let start = monotonic_ns();
-    let bus = SimBus::from_arg(args.get("--bus"))?.open(&shell.ipc, &shell.config)?;
+    let bus = open_bus(
+        SimBus::from_arg("sim", args.get("--bus"))?,
+        &shell.ipc,
+        &shell.config,
+    )?;
     let mut sim = Simulator::with_bus(&shell.config, &options, &shell.ipc, start, bus)?;
     let mut schedule = Schedule::new(start, TICK_NS);
 
