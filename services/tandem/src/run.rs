@@ -372,6 +372,11 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
     if bus == BusKind::Socketcan {
         preflight_buses(config, Path::new("/sys/class/net"))?;
     }
+    if !a.sim && config.imu.source == "sim" {
+        eprintln!(
+            "tandem run: warning: imu.source = \"sim\" reads tandem/imu_raw, which without --sim only a suit driver publishes; until one does, the teacher is stale and the exoskeleton stays transparent (set [imu] source = \"replay\" to play a recording)"
+        );
+    }
     let prefix = ipc_prefix();
     let _lock = RunLock::acquire(&prefix)?;
     tandem_service::install_signal_handlers();
