@@ -8,7 +8,8 @@
 //!
 //! A file cut short (a crash before the summary) still reads up to its last
 //! complete chunk: [`read`] reports it as truncated. `mcap recover IN -o OUT`
-//! (the official mcap CLI) rewrites such a file with a summary.
+//! (the official mcap CLI) or `tandem record recover IN OUT` ([`recover`])
+//! rewrites such a file with a summary.
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
@@ -19,6 +20,8 @@ use serde_json::{Map, Value, json};
 use tandem_analysis::Recording;
 use tandem_contract::{Joint, JointArray};
 use tandem_lockstep::Row;
+
+pub mod pipeline;
 
 /// The channels of a session and the fields of each.
 pub const CHANNELS: &[(&str, &[(&str, Kind)])] = &[
@@ -79,15 +82,27 @@ pub const CHANNELS: &[(&str, &[(&str, Kind)])] = &[
     ),
 ];
 
-/// Shape of a field.
+/// Shape of a field, and so its JSON Schema.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
+    /// A number.
     Scalar,
-    /// Six joints, contract order.
+    /// Six joints, contract order, as `{"RH": .., .., "LA": ..}`.
     Joints,
-    /// [right, left].
+    /// `{"right": .., "left": ..}`.
     Feet,
+    /// An array of numbers.
+    Array,
+    /// An array of arrays of numbers (e.g. a quaternion per IMU).
+    Rows,
+    /// A string.
+    Text,
+    /// CAN frames: an array of `{"id": .., "dlc": .., "data": [..]}`.
+    Frames,
 }
+
+/// A channel table: topic and fields of each channel, in channel order.
+pub type Channels = [(&'static str, &'static [(&'static str, Kind)])];
 
 fn schema(fields: &[(&str, Kind)]) -> Value {
     let num = json!({"type": "number"});
@@ -103,6 +118,11 @@ fn schema(fields: &[(&str, Kind)]) -> Value {
                 Kind::Scalar => num.clone(),
                 Kind::Joints => obj(&joints),
                 Kind::Feet => obj(&["right", "left"]),
+                Kind::Array => json!({"type": "array", "items": num}),
+                Kind::Rows => json!({"type": "array", "items": {"type": "array", "items": num}}),
+                Kind::Text => json!({"type": "string"}),
+                Kind::Frames => json!({"type": "array", "items": {"type": "object", "properties": {
+                    "id": num, "dlc": num, "data": {"type": "array", "items": num}}}}),
             };
             (name.to_string(), v)
         })
@@ -110,7 +130,8 @@ fn schema(fields: &[(&str, Kind)]) -> Value {
     json!({"type": "object", "properties": props})
 }
 
-fn joints(a: &JointArray) -> Value {
+/// A joint array as the JSON object of [`Kind::Joints`].
+pub fn joints(a: &JointArray) -> Value {
     Value::Object(
         Joint::ALL
             .iter()
@@ -119,21 +140,31 @@ fn joints(a: &JointArray) -> Value {
     )
 }
 
-fn feet(a: &[f64; 2]) -> Value {
+/// A `[right, left]` pair as the JSON object of [`Kind::Feet`].
+pub fn feet(a: &[f64; 2]) -> Value {
     json!({"right": a[0], "left": a[1]})
 }
 
-/// Writes a lockstep run's rows as a session recording.
-pub struct SessionWriter<W: Write + Seek> {
+/// The one MCAP writer of tandem: a JSON Schema per channel (encoding
+/// `jsonschema`), JSON messages (`json`), zstd chunks, summary on
+/// [`McapWriter::finish`]. Used by the lockstep experiments
+/// ([`SessionWriter`]) and the recorder service (`pipeline`).
+pub struct McapWriter<W: Write + Seek> {
     w: Writer<W>,
     ids: Vec<u16>,
-    seq: u32,
+    seq: Vec<u32>,
+    /// Messages written per channel.
+    pub written: Vec<u64>,
 }
 
-impl<W: Write + Seek> SessionWriter<W> {
-    /// Starts the file; `metadata` (e.g. experiment, speed, body mass) goes
-    /// into a `tandem` metadata record.
-    pub fn new(out: W, metadata: &BTreeMap<String, String>) -> Result<Self, String> {
+impl<W: Write + Seek> McapWriter<W> {
+    /// Starts the file with one schema and channel per entry of `channels`;
+    /// `metadata` goes into a `tandem` metadata record.
+    pub fn new(
+        out: W,
+        channels: &Channels,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<Self, String> {
         let mut w = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .profile("")
@@ -141,7 +172,7 @@ impl<W: Write + Seek> SessionWriter<W> {
             .create(out)
             .map_err(|e| format!("cannot start the MCAP file: {e}"))?;
         let mut ids = Vec::new();
-        for &(topic, fields) in CHANNELS {
+        for &(topic, fields) in channels {
             let s = serde_json::to_vec(&schema(fields)).expect("schema is JSON");
             let sid = w
                 .add_schema(&format!("tandem.{topic}"), "jsonschema", &s)
@@ -156,7 +187,80 @@ impl<W: Write + Seek> SessionWriter<W> {
             metadata: metadata.clone(),
         })
         .map_err(|e| e.to_string())?;
-        Ok(SessionWriter { w, ids, seq: 0 })
+        let n = ids.len();
+        Ok(McapWriter {
+            w,
+            ids,
+            seq: vec![0; n],
+            written: vec![0; n],
+        })
+    }
+
+    /// One message on channel `channel` (index into the table), log time
+    /// `log_ns` and publish time `publish_ns`, ns.
+    pub fn write(
+        &mut self,
+        channel: usize,
+        log_ns: u64,
+        publish_ns: u64,
+        msg: &Value,
+    ) -> Result<(), String> {
+        let data = serde_json::to_vec(msg).expect("message is JSON");
+        self.w
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id: self.ids[channel],
+                    sequence: self.seq[channel],
+                    log_time: log_ns,
+                    publish_time: publish_ns,
+                },
+                &data,
+            )
+            .map_err(|e| e.to_string())?;
+        self.seq[channel] = self.seq[channel].wrapping_add(1);
+        self.written[channel] += 1;
+        Ok(())
+    }
+
+    /// A metadata record (e.g. the recorder's drop counts at the end).
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<(), String> {
+        self.w
+            .write_metadata(&Metadata {
+                name: name.into(),
+                metadata: metadata.clone(),
+            })
+            .map_err(|e| e.to_string())
+    }
+
+    /// Closes the open chunk and flushes it to the output, so a crash
+    /// after this loses nothing written before it.
+    pub fn flush(&mut self) -> Result<(), String> {
+        self.w.flush().map_err(|e| e.to_string())
+    }
+
+    /// Writes the summary and hands back the output.
+    pub fn finish(mut self) -> Result<W, String> {
+        self.w.finish().map_err(|e| e.to_string())?;
+        Ok(self.w.into_inner())
+    }
+}
+
+/// Writes a lockstep run's rows as a session recording ([`CHANNELS`]).
+pub struct SessionWriter<W: Write + Seek> {
+    w: McapWriter<W>,
+}
+
+impl<W: Write + Seek> SessionWriter<W> {
+    /// Starts the file; `metadata` (e.g. experiment, speed, body mass) goes
+    /// into a `tandem` metadata record.
+    pub fn new(out: W, metadata: &BTreeMap<String, String>) -> Result<Self, String> {
+        Ok(SessionWriter {
+            w: McapWriter::new(out, CHANNELS, metadata)?,
+        })
     }
 
     /// One 100 Hz row: one message per channel.
@@ -179,28 +283,15 @@ impl<W: Write + Seek> SessionWriter<W> {
                    "phase": feet(&r.student_phase), "heel_strike": r.student_heel_strike}),
         ];
         let t_ns = (r.t_s * 1e9).round() as u64;
-        for (id, m) in self.ids.iter().zip(msgs) {
-            let data = serde_json::to_vec(&m).expect("message is JSON");
-            self.w
-                .write_to_known_channel(
-                    &MessageHeader {
-                        channel_id: *id,
-                        sequence: self.seq,
-                        log_time: t_ns,
-                        publish_time: t_ns,
-                    },
-                    &data,
-                )
-                .map_err(|e| e.to_string())?;
+        for (i, m) in msgs.iter().enumerate() {
+            self.w.write(i, t_ns, t_ns, m)?;
         }
-        self.seq = self.seq.wrapping_add(1);
         Ok(())
     }
 
     /// Writes the summary and hands back the output.
-    pub fn finish(mut self) -> Result<W, String> {
-        self.w.finish().map_err(|e| e.to_string())?;
-        Ok(self.w.into_inner())
+    pub fn finish(self) -> Result<W, String> {
+        self.w.finish()
     }
 }
 
@@ -262,6 +353,110 @@ pub fn read(bytes: &[u8]) -> Result<Decoded, String> {
     Ok(d)
 }
 
+/// What [`recover`] saved.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recovered {
+    /// Messages copied into the new file.
+    pub messages: u64,
+    /// Channels that had at least one message.
+    pub channels: usize,
+    /// Why reading stopped before the end, when it did.
+    pub stopped: Option<String>,
+}
+
+/// Rewrites a file cut short (a crash before its summary) as a valid MCAP
+/// file with a summary: every message of every complete chunk, with its
+/// schema, channel and times, and every metadata record read before the
+/// damage. A `recovered` metadata record says how many messages were saved.
+pub fn recover<W: Write + Seek>(bytes: &[u8], out: W) -> Result<(W, Recovered), String> {
+    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
+        return Err("not an MCAP file (no MCAP magic at the start)".into());
+    }
+    let mut w = WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile("")
+        .library("tandem-record")
+        .create(out)
+        .map_err(|e| format!("cannot start the MCAP file: {e}"))?;
+    let records = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    for rec in records {
+        match rec {
+            Ok(Record::Metadata(m)) => w.write_metadata(&m).map_err(|e| e.to_string())?,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut messages = 0u64;
+    let mut stopped = None;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                stopped = Some(format!(
+                    "damaged or cut short after {messages} messages ({e})"
+                ));
+                break;
+            }
+        };
+        let id = match ids.get(&m.channel.id) {
+            Some(id) => *id,
+            None => {
+                let sid = match &m.channel.schema {
+                    Some(s) => w
+                        .add_schema(&s.name, &s.encoding, &s.data)
+                        .map_err(|e| e.to_string())?,
+                    None => 0,
+                };
+                let id = w
+                    .add_channel(
+                        sid,
+                        &m.channel.topic,
+                        &m.channel.message_encoding,
+                        &m.channel.metadata,
+                    )
+                    .map_err(|e| e.to_string())?;
+                ids.insert(m.channel.id, id);
+                id
+            }
+        };
+        w.write_to_known_channel(
+            &MessageHeader {
+                channel_id: id,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            },
+            &m.data,
+        )
+        .map_err(|e| e.to_string())?;
+        messages += 1;
+    }
+    w.write_metadata(&Metadata {
+        name: "recovered".into(),
+        metadata: BTreeMap::from([
+            ("messages".to_string(), messages.to_string()),
+            (
+                "stopped".to_string(),
+                stopped.clone().unwrap_or_else(|| "at the end".into()),
+            ),
+        ]),
+    })
+    .map_err(|e| e.to_string())?;
+    w.finish().map_err(|e| e.to_string())?;
+    Ok((
+        w.into_inner(),
+        Recovered {
+            messages,
+            channels: ids.len(),
+            stopped,
+        },
+    ))
+}
+
 fn get_joints(v: &Value, field: &str) -> Option<JointArray> {
     let o = v.get(field)?;
     let mut a = [0.0; 6];
@@ -280,9 +475,35 @@ fn get_u8(v: &Value, field: &str) -> Option<u8> {
     v.get(field)?.as_u64().map(|x| x as u8)
 }
 
+/// Longest a message of another channel is held for a `state` sample, ns:
+/// a topic of another rate (the 200 Hz teacher) or a cycle whose sample the
+/// recorder lost takes the latest earlier message, never an older one.
+pub const HOLD_NS: u64 = 50_000_000;
+
+/// For each of `times`, the message at that time, else the latest earlier
+/// one no more than [`HOLD_NS`] older (zero-order hold).
+fn hold<'a>(msgs: &'a [(u64, Value)], times: &[u64]) -> Vec<Option<&'a Value>> {
+    let mut sorted: Vec<&(u64, Value)> = msgs.iter().collect();
+    sorted.sort_by_key(|(t, _)| *t);
+    let mut k = 0;
+    times
+        .iter()
+        .map(|&t| {
+            while k + 1 < sorted.len() && sorted[k + 1].0 <= t {
+                k += 1;
+            }
+            sorted
+                .get(k)
+                .filter(|(tm, _)| *tm <= t && t - *tm <= HOLD_NS)
+                .map(|(_, v)| v)
+        })
+        .collect()
+}
+
 /// The analysis' view of a decoded session; `notes` names every channel or
 /// field that was absent. Samples are aligned on the `state` channel's
-/// times (the 100 Hz cycle); a field is present only if every sample has it.
+/// times (the 100 Hz cycle), other channels by [`hold`]; a field is present
+/// only if every sample has it.
 pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
     let mut notes = Vec::new();
     let mut rec = Recording::default();
@@ -298,16 +519,15 @@ pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
             notes.push(format!("channel `{topic}` is missing"));
             return None;
         };
-        let by_t: BTreeMap<u64, &Value> = msgs.iter().map(|(t, v)| (*t, v)).collect();
-        let v: Vec<&Value> = times.iter().filter_map(|t| by_t.get(t).copied()).collect();
-        if v.len() < n {
+        let v = hold(msgs, &times);
+        let have = v.iter().filter(|m| m.is_some()).count();
+        if have < n {
             notes.push(format!(
-                "channel `{topic}` has {} of the {n} samples of `state`; its fields are left out",
-                v.len()
+                "channel `{topic}` has {have} of the {n} samples of `state`; its fields are left out"
             ));
             return None;
         }
-        Some(v)
+        Some(v.into_iter().flatten().collect())
     };
     fn field<T>(
         msgs: &Option<Vec<&Value>>,
