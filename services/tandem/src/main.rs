@@ -19,6 +19,7 @@ mod filter;
 mod gravity;
 mod ops;
 mod paper;
+mod record;
 mod run;
 
 #[derive(Parser)]
@@ -47,6 +48,9 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// The paper's analysis of a recording (MCAP): metrics.json, report.md, cycles.csv.
     Analyze(analyze::AnalyzeArgs),
+    /// Recordings: `tandem record recover IN.mcap OUT.mcap` saves a file cut short by a crash.
+    #[command(subcommand)]
+    Record(record::RecordCommand),
     /// Makes a virtual teacher (average gait cycle) from a transparent run's CSV.
     VirtualTeacher(experiment::VirtualTeacherArgs),
     /// Starts the services, shows their status, stops them in the safe order.
@@ -212,6 +216,7 @@ fn main() -> ExitCode {
         Command::Gravity(a) => load_config(&cli.config).and_then(|c| gravity::run(&c, a)),
         Command::Experiment(a) => load_config(&cli.config).and_then(|c| experiment::run(&c, a)),
         Command::Analyze(a) => load_config(&cli.config).and_then(|c| analyze::run(&c, a)),
+        Command::Record(c) => record::run(c),
         Command::VirtualTeacher(a) => experiment::make_virtual_teacher(a),
         Command::Run(a) => {
             load_config(&cli.config).and_then(|c| run::run(cli.config.as_deref(), &c, a))

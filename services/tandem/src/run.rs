@@ -76,6 +76,9 @@ pub struct RunArgs {
     /// Simulated teacher's gait (with --sim).
     #[arg(long, value_enum, requires = "sim")]
     pub teacher: Option<Teacher>,
+    /// Record every topic into this MCAP file (`tandem-recorder`; its death is not a safety event).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 /// What the supervisor does about a child that exited on its own.
@@ -338,6 +341,10 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
             missing.join(", ")
         ));
     }
+    let recorder_bin = match &a.record {
+        Some(f) => Some(crate::record::RecorderChild::check(&dir, f)?),
+        None => None,
+    };
     let mut sim_env = Vec::new();
     if let Some(v) = a.speed {
         sim_env.push((SIM_SPEED_ENV, v.to_string()));
@@ -375,6 +382,13 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
     let started = Instant::now();
     let deadline = a.duration.map(|d| started + Duration::from_secs_f64(d));
 
+    // The recorder first, so the recording holds the start of every service.
+    let mut recorder = None;
+    if let (Some(bin), Some(f)) = (&recorder_bin, &a.record) {
+        let (r, msg) = crate::record::RecorderChild::start(bin, config_path, f)?;
+        sup.say(&msg);
+        recorder = Some(r);
+    }
     // Start, in order; each gets a moment to come up before the next.
     for i in 0..sup.services.len() {
         if tandem_service::stop_requested() {
@@ -436,6 +450,9 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
         status_sub.wait(Duration::from_millis(50));
         while let Some(s) = status_sub.next() {
             absorb(&mut statuses, s, monotonic_ns());
+        }
+        if let Some(msg) = recorder.as_mut().and_then(|r| r.poll()) {
+            sup.say(&msg);
         }
         while let Some(c) = cmd_sub.next() {
             match CommandKind::from_u8(c.kind) {
@@ -537,6 +554,11 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
         }
     }
     let clean = stop_all(&mut sup);
+    // Last, so the recording holds the safe stop of every service.
+    if let Some(r) = recorder {
+        let msg = r.stop();
+        sup.say(&msg);
+    }
     drop((status_sub, cmd_sub, cmd_pub, ipc));
     // The last process of the prefix tidies /dev/shm.
     let _ = tandem_ipc::cleanup_dead_nodes();

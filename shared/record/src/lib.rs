@@ -475,29 +475,33 @@ fn get_u8(v: &Value, field: &str) -> Option<u8> {
     v.get(field)?.as_u64().map(|x| x as u8)
 }
 
-/// Longest a message of another channel is held for a `state` sample, ns:
-/// a topic of another rate (the 200 Hz teacher) or a cycle whose sample the
-/// recorder lost takes the latest earlier message, never an older one.
+/// Age beyond which a held message is counted as stale, ns (noted, still
+/// used: the 100 Hz analysis has no better value for that sample).
 pub const HOLD_NS: u64 = 50_000_000;
 
 /// For each of `times`, the message at that time, else the latest earlier
-/// one no more than [`HOLD_NS`] older (zero-order hold).
-fn hold<'a>(msgs: &'a [(u64, Value)], times: &[u64]) -> Vec<Option<&'a Value>> {
+/// one (zero-order hold: a topic of another rate, like the 200 Hz teacher,
+/// or a cycle whose sample the recorder lost); `None` before the first.
+/// Also returns how many samples held a message older than [`HOLD_NS`].
+fn hold<'a>(msgs: &'a [(u64, Value)], times: &[u64]) -> (Vec<Option<&'a Value>>, usize) {
     let mut sorted: Vec<&(u64, Value)> = msgs.iter().collect();
     sorted.sort_by_key(|(t, _)| *t);
     let mut k = 0;
-    times
+    let mut stale = 0;
+    let v = times
         .iter()
         .map(|&t| {
             while k + 1 < sorted.len() && sorted[k + 1].0 <= t {
                 k += 1;
             }
-            sorted
-                .get(k)
-                .filter(|(tm, _)| *tm <= t && t - *tm <= HOLD_NS)
-                .map(|(_, v)| v)
+            let m = sorted.get(k).filter(|(tm, _)| *tm <= t)?;
+            if t - m.0 > HOLD_NS {
+                stale += 1;
+            }
+            Some(&m.1)
         })
-        .collect()
+        .collect();
+    (v, stale)
 }
 
 /// The analysis' view of a decoded session; `notes` names every channel or
@@ -511,6 +515,21 @@ pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
         notes.push("channel `state` is missing (joint angles, torques, foot pressure)".into());
         return (rec, notes);
     };
+    // A recorder starts before the services: the `state` samples before
+    // every other channel's first message are left out, so the channels
+    // that started late still cover every sample that remains.
+    let start = ["command", "torque", "teacher", "student_truth"]
+        .iter()
+        .filter_map(|c| d.topics.get(*c)?.iter().map(|(t, _)| *t).min())
+        .max()
+        .unwrap_or(0);
+    let state: Vec<&(u64, Value)> = state.iter().filter(|(t, _)| *t >= start).collect();
+    let skipped = d.topics["state"].len() - state.len();
+    if skipped > 0 {
+        notes.push(format!(
+            "the first {skipped} samples of `state` came before every other channel had one; left out"
+        ));
+    }
     rec.t_s = state.iter().map(|(t, _)| *t as f64 * 1e-9).collect();
     let times: Vec<u64> = state.iter().map(|(t, _)| *t).collect();
     let n = times.len();
@@ -519,7 +538,13 @@ pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
             notes.push(format!("channel `{topic}` is missing"));
             return None;
         };
-        let v = hold(msgs, &times);
+        let (v, stale) = hold(msgs, &times);
+        if stale > 0 {
+            notes.push(format!(
+                "channel `{topic}`: {stale} of the {n} samples of `state` took a message more than {} ms older (the publisher or the recorder lagged)",
+                HOLD_NS / 1_000_000
+            ));
+        }
         let have = v.iter().filter(|m| m.is_some()).count();
         if have < n {
             notes.push(format!(

@@ -1,0 +1,180 @@
+//! `tandem record recover IN.mcap OUT.mcap`: a recording cut short (the
+//! recorder or the machine died before the summary) rewritten as a valid
+//! file with a summary, every complete chunk kept.
+use std::io::BufWriter;
+use std::path::PathBuf;
+
+use clap::Subcommand;
+
+#[derive(Subcommand)]
+pub enum RecordCommand {
+    /// Rewrites a cut-short recording (e.g. after kill -9) as a valid MCAP file with a summary.
+    Recover {
+        /// The damaged recording.
+        input: PathBuf,
+        /// The file to write (must not exist).
+        output: PathBuf,
+    },
+}
+
+pub fn run(c: &RecordCommand) -> Result<(), String> {
+    match c {
+        RecordCommand::Recover { input, output } => {
+            let bytes = std::fs::read(input)
+                .map_err(|e| format!("cannot read {}: {e}", input.display()))?;
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(output)
+                .map_err(|e| {
+                    format!(
+                        "cannot create {}: {e}; give a new file name",
+                        output.display()
+                    )
+                })?;
+            let (w, r) = tandem_record::recover(&bytes, BufWriter::new(file))
+                .map_err(|e| format!("{}: {e}", input.display()))?;
+            w.into_inner()
+                .map_err(|e| format!("cannot write {}: {e}", output.display()))?;
+            println!(
+                "{}: saved {} messages on {} channels into {} ({})",
+                input.display(),
+                r.messages,
+                r.channels,
+                output.display(),
+                r.stopped
+                    .map(|s| format!("reading stopped: {s}"))
+                    .unwrap_or_else(|| "the input was complete".into())
+            );
+            if r.messages == 0 {
+                return Err(format!(
+                    "{}: no complete message to save (the file ends before its first chunk)",
+                    input.display()
+                ));
+            }
+            Ok(())
+        }
+    }
+}
+
+/// How long the recorder may take to drain its queue and write the summary
+/// after SIGTERM before it is killed (the file is then recoverable).
+pub const RECORDER_STOP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// The recorder started by `tandem run --record FILE`. Supervised, but not
+/// part of the control chain: its death is reported, never answered with
+/// a safe stop, and it is not restarted (a new process would need a new
+/// file; the old one is recoverable).
+pub struct RecorderChild {
+    child: Option<std::process::Child>,
+    file: PathBuf,
+}
+
+impl RecorderChild {
+    /// Refuses an existing file or a missing binary before anything starts.
+    pub fn check(bin_dir: &std::path::Path, file: &std::path::Path) -> Result<PathBuf, String> {
+        if file.exists() {
+            return Err(format!(
+                "--record {}: the file exists; give a new file name (a recording is never overwritten)",
+                file.display()
+            ));
+        }
+        let bin = bin_dir.join("tandem-recorder");
+        if !bin.exists() {
+            return Err(format!(
+                "{} not found; build it with `cargo build --workspace --bins`",
+                bin.display()
+            ));
+        }
+        Ok(bin)
+    }
+
+    /// Starts `bin --out file`, in its own process group (Ctrl-C reaches
+    /// only the supervisor), stopped by SIGTERM if the supervisor dies.
+    pub fn start(
+        bin: &std::path::Path,
+        config: Option<&std::path::Path>,
+        file: &std::path::Path,
+    ) -> Result<(RecorderChild, String), String> {
+        use std::os::unix::process::CommandExt;
+        let mut cmd = std::process::Command::new(bin);
+        cmd.arg("--out").arg(file);
+        if let Some(c) = config {
+            cmd.arg("--config").arg(c);
+        }
+        cmd.process_group(0);
+        // SAFETY: prctl is async-signal-safe.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+        let msg = format!(
+            "started recorder (pid {}) into {}",
+            child.id(),
+            file.display()
+        );
+        Ok((
+            RecorderChild {
+                child: Some(child),
+                file: file.to_path_buf(),
+            },
+            msg,
+        ))
+    }
+
+    /// A line when the recorder has died since the last call.
+    pub fn poll(&mut self) -> Option<String> {
+        let st = self.child.as_mut()?.try_wait().ok()??;
+        self.child = None;
+        Some(format!(
+            "recorder died ({}); the pipeline runs on (not a safety event); save what it wrote with `tandem record recover {} OUT.mcap`",
+            crate::run::describe_exit(&st),
+            self.file.display()
+        ))
+    }
+
+    /// SIGTERM, then waits for the summary; a line saying how it ended and
+    /// whether the file is complete.
+    pub fn stop(mut self) -> String {
+        let Some(mut child) = self.child.take() else {
+            return format!(
+                "the recording {} is incomplete (the recorder died); recover it with `tandem record recover`",
+                self.file.display()
+            );
+        };
+        // SAFETY: signalling our own child by its pid.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+        let until = std::time::Instant::now() + RECORDER_STOP_TIMEOUT;
+        loop {
+            match child.try_wait() {
+                Ok(Some(st)) if st.success() => {
+                    return format!("recorder stopped; {} is complete", self.file.display());
+                }
+                Ok(Some(st)) => {
+                    return format!(
+                        "recorder stopped ({}); if {} is incomplete, `tandem record recover` saves it",
+                        crate::run::describe_exit(&st),
+                        self.file.display()
+                    );
+                }
+                Ok(None) if std::time::Instant::now() < until => {
+                    std::thread::sleep(std::time::Duration::from_millis(10))
+                }
+                _ => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return format!(
+                        "recorder did not finish within {} s of SIGTERM: killed; recover {} with `tandem record recover`",
+                        RECORDER_STOP_TIMEOUT.as_secs(),
+                        self.file.display()
+                    );
+                }
+            }
+        }
+    }
+}
