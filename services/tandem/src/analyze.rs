@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use tandem_analysis::{Metrics, Params};
+use tandem_analysis::{LegGeometry, Metrics, Params};
 use tandem_config::Config;
 use tandem_contract::Joint;
 
@@ -70,6 +70,8 @@ pub fn analyze_file(
     let p = Params {
         body_mass_kg,
         skip_s: skip.or_else(|| meta("skip_s")).unwrap_or(0.0),
+        student_leg: student_leg(config),
+        teacher_leg: teacher_leg(config),
     };
     let m = tandem_analysis::analyze(&recording, &p);
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
@@ -103,6 +105,22 @@ pub fn analyze_file(
         ));
     }
     Ok((m, notes))
+}
+
+/// The student's leg: the exoskeleton's fitted links, the foot from the
+/// patient's height.
+pub fn student_leg(config: &Config) -> LegGeometry {
+    let e = &config.exoskeleton;
+    LegGeometry::from_height(
+        config.patient.height_m,
+        Some((e.thigh_length_m, e.shank_length_m)),
+    )
+}
+
+/// The teacher's leg from the teacher's height (`[sim.teacher]`, the one
+/// place the config holds it).
+pub fn teacher_leg(config: &Config) -> LegGeometry {
+    LegGeometry::from_height(config.sim.teacher.height_m, None)
 }
 
 fn write(path: &Path, data: &[u8]) -> Result<(), String> {

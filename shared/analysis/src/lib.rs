@@ -44,7 +44,9 @@ pub struct Recording {
     /// Teacher heel strikes from the foot IMU: bit 0 right, bit 1 left, set
     /// on the sample of the strike.
     pub teacher_heel_strike: Option<Vec<u8>>,
-    /// Foot heights above ground, m, [right, left].
+    /// Foot heights above ground, m, [right, left], as the simulator knows
+    /// them (a check on the analysis' own forward kinematics, which the
+    /// foot clearance uses).
     pub student_foot_m: Option<Vec<[f64; 2]>>,
     pub teacher_foot_m: Option<Vec<[f64; 2]>>,
     /// Non-zero while the teacher's stride steps over an obstacle.
@@ -58,6 +60,71 @@ pub struct Params {
     pub body_mass_kg: f64,
     /// Seconds at the start left out (standing, engaging, settling), s.
     pub skip_s: f64,
+    /// The student's leg in the exoskeleton, for the foot clearance.
+    pub student_leg: LegGeometry,
+    /// The teacher's leg, for the teacher's foot clearance.
+    pub teacher_leg: LegGeometry,
+}
+
+/// A leg in the sagittal plane for forward kinematics, m. The hip angle
+/// is the thigh's angle from the downward vertical (trunk assumed
+/// vertical), positive forward; knee flexion turns the shank back; ankle
+/// dorsiflexion turns the toe up. At zero angles the leg stands straight
+/// with the foot flat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegGeometry {
+    /// Hip to knee, m.
+    pub thigh_m: f64,
+    /// Knee to ankle, m.
+    pub shank_m: f64,
+    /// Heel to toe along the sole, m.
+    pub foot_m: f64,
+    /// Ankle axis above the sole, m.
+    pub ankle_height_m: f64,
+    /// Heel behind the ankle along the sole, m.
+    pub heel_back_m: f64,
+}
+
+impl LegGeometry {
+    /// Winter's anthropometric fractions of body height (thigh 0.245,
+    /// shank 0.246, foot 0.152, ankle height 0.039; heel a quarter of the
+    /// foot behind the ankle), with the thigh and shank replaced by
+    /// `links` (the exoskeleton's fitted link lengths) when given.
+    pub fn from_height(height_m: f64, links: Option<(f64, f64)>) -> LegGeometry {
+        let (thigh_m, shank_m) = links.unwrap_or((0.245 * height_m, 0.246 * height_m));
+        let foot_m = 0.152 * height_m;
+        LegGeometry {
+            thigh_m,
+            shank_m,
+            foot_m,
+            ankle_height_m: 0.039 * height_m,
+            heel_back_m: 0.25 * foot_m,
+        }
+    }
+
+    /// Height of the lowest sole point (heel or toe) relative to the hip,
+    /// m (negative, below the hip), for `[hip, knee, ankle]` angles, rad.
+    pub fn sole_low_z(&self, q: [f64; 3]) -> f64 {
+        let phi_t = q[0];
+        let phi_s = q[0] - q[1];
+        let psi = phi_s + q[2];
+        let ankle_z = -self.thigh_m * phi_t.cos() - self.shank_m * phi_s.cos();
+        // A point `along` the sole (forward of the ankle) and
+        // `ankle_height` below the ankle axis, in the foot's frame.
+        let z = |along: f64| ankle_z + along * psi.sin() - self.ankle_height_m * psi.cos();
+        z(-self.heel_back_m).min(z(self.foot_m - self.heel_back_m))
+    }
+
+    /// Height of each foot's lowest sole point above the ground, m,
+    /// `[right, left]`, for a joint array (contract order): the ground is
+    /// the lower of the two feet (the one in stance), so the pelvis' drop
+    /// between double and single stance does not count as clearance.
+    pub fn foot_heights(&self, theta: &JointArray) -> [f64; 2] {
+        let z = [0, 1]
+            .map(|leg| self.sole_low_z([theta[3 * leg], theta[3 * leg + 1], theta[3 * leg + 2]]));
+        let ground = z[0].min(z[1]);
+        [z[0] - ground, z[1] - ground]
+    }
 }
 
 /// Mean and sample standard deviation of `n` values.
@@ -193,7 +260,8 @@ fn joint(v: &[JointArray], j: usize) -> Vec<f64> {
     v.iter().map(|a| a[j]).collect()
 }
 
-/// Foot clearance of one leg: the maximum height of every step.
+/// Foot clearance of one leg: the maximum height of every step, from the
+/// forward kinematics of the recorded joint angles ([`LegGeometry`]).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Clearance {
     pub per_step: MeanSd,
@@ -542,16 +610,18 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             &mut m,
             "student foot clearance",
             &[(
-                "student foot height (`student_truth.foot_m`)",
-                r.student_foot_m.is_some(),
+                "student angles (`state.theta_rad`)",
+                r.theta_act_rad.is_some(),
             )],
         ) {
-            m.clearance_student = Some(clearance(
-                r.student_foot_m.as_ref().expect("checked"),
-                st,
-                &r.t_s,
-                r.teacher_obstacle.as_deref(),
-            ));
+            let h: Vec<[f64; 2]> = r
+                .theta_act_rad
+                .as_ref()
+                .expect("checked")
+                .iter()
+                .map(|a| p.student_leg.foot_heights(a))
+                .collect();
+            m.clearance_student = Some(clearance(&h, st, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     if let Some(tt) = &teacher {
@@ -573,16 +643,18 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             &mut m,
             "teacher foot clearance",
             &[(
-                "teacher foot height (`teacher.foot_m`)",
-                r.teacher_foot_m.is_some(),
+                "teacher angles (`teacher.theta_rad`)",
+                r.teacher_rad.is_some(),
             )],
         ) {
-            m.clearance_teacher = Some(clearance(
-                r.teacher_foot_m.as_ref().expect("checked"),
-                tt,
-                &r.t_s,
-                r.teacher_obstacle.as_deref(),
-            ));
+            let h: Vec<[f64; 2]> = r
+                .teacher_rad
+                .as_ref()
+                .expect("checked")
+                .iter()
+                .map(|a| p.teacher_leg.foot_heights(a))
+                .collect();
+            m.clearance_teacher = Some(clearance(&h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     m

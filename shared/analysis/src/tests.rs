@@ -67,9 +67,20 @@ fn synthetic() -> Recording {
     }
 }
 
+/// Round numbers, so the foot heights below are computed by hand.
+const LEG: LegGeometry = LegGeometry {
+    thigh_m: 0.4,
+    shank_m: 0.4,
+    foot_m: 0.2,
+    ankle_height_m: 0.05,
+    heel_back_m: 0.05,
+};
+
 const P: Params = Params {
     body_mass_kg: 70.0,
     skip_s: 0.0,
+    student_leg: LEG,
+    teacher_leg: LEG,
 };
 
 #[test]
@@ -151,10 +162,8 @@ fn analysis_of_a_synthetic_session_recovers_what_was_built_in() {
             .iter()
             .all(|x| x.abs() < 1e-9)
     );
-    // Foot heights peak at 0.99 of their scale at the end of each step.
     let cl = m.clearance_student.as_ref().unwrap();
-    assert!((cl[0].per_step.mean - 0.099).abs() < 1e-9);
-    assert!((cl[1].max_m - 0.198).abs() < 1e-9);
+    assert!(cl.iter().all(|c| c.per_step.n == 9 && c.max_m >= 0.0));
     // Steps overlapping samples 500..600 are the obstacle steps.
     assert_eq!(cl[0].obstacle.n, 2);
     // Rate of the mean τ_des cycle: 80·(0.6−0.4)·2π/1 s at most for the left hip.
@@ -211,4 +220,69 @@ fn no_complete_step_is_said() {
     );
     let md = report_md("t", &m, &P);
     assert!(md.contains("no complete step"));
+}
+
+const HALF_PI: f64 = std::f64::consts::FRAC_PI_2;
+
+#[test]
+fn forward_kinematics_matches_hand_computed_poses() {
+    let standing = LEG.sole_low_z([0.0; 3]);
+    assert!((standing + 0.85).abs() < 1e-12, "{standing}");
+    // Knee at 90°: shank horizontal behind, foot pointing down; the toe is
+    // lowest, at −thigh − (foot − heel_back) = −0.55.
+    assert!((LEG.sole_low_z([0.0, HALF_PI, 0.0]) + 0.55).abs() < 1e-12);
+    // Hip and knee at 90°: thigh forward, shank vertical, foot flat at
+    // −shank − ankle height = −0.45.
+    assert!((LEG.sole_low_z([HALF_PI, HALF_PI, 0.0]) + 0.45).abs() < 1e-12);
+    // Ankle dorsiflexed 90° standing: the sole turns vertical, toe up; the
+    // heel is lowest, heel_back below the ankle axis: −0.8 − 0.05.
+    assert!((LEG.sole_low_z([0.0, 0.0, HALF_PI]) + 0.85).abs() < 1e-12);
+    // The lower foot is the ground: the other foot's height above it.
+    let mut theta = [0.0; 6];
+    theta[1] = HALF_PI;
+    let h = LEG.foot_heights(&theta);
+    assert!((h[0] - 0.30).abs() < 1e-12 && h[1] == 0.0, "{h:?}");
+}
+
+#[test]
+fn foot_clearance_is_the_per_step_maximum_of_the_kinematic_foot_height() {
+    let mut r = synthetic();
+    // Student: right knee at 90° in the middle of every right step (lifts
+    // the right toe 0.30 m above the left sole), straight otherwise.
+    r.theta_act_rad = Some(
+        (0..N)
+            .map(|i| {
+                let mut a = [0.0; 6];
+                if i % STRIDE == 50 {
+                    a[1] = HALF_PI;
+                }
+                a
+            })
+            .collect(),
+    );
+    // Teacher: left hip and knee at 90° once per stride (left sole 0.40 m up).
+    r.teacher_rad = Some(
+        (0..N)
+            .map(|i| {
+                let mut a = [0.0; 6];
+                if i % STRIDE == 20 {
+                    a[3] = HALF_PI;
+                    a[4] = HALF_PI;
+                }
+                a
+            })
+            .collect(),
+    );
+    // The simulator's own foot height is not what the analysis reads.
+    r.student_foot_m = None;
+    r.teacher_foot_m = None;
+    let m = analyze(&r, &P);
+    let s = m.clearance_student.as_ref().expect("student clearance");
+    assert!((s[0].per_step.mean - 0.30).abs() < 1e-12 && s[0].per_step.sd < 1e-12);
+    assert_eq!(s[0].per_step.n, 9);
+    // The left foot, always the lower one, never leaves the ground.
+    assert!(s[1].max_m.abs() < 1e-12);
+    let t = m.clearance_teacher.as_ref().expect("teacher clearance");
+    assert!((t[1].per_step.mean - 0.40).abs() < 1e-12, "{:?}", t[1]);
+    assert!(t[0].max_m.abs() < 1e-12);
 }
