@@ -134,6 +134,30 @@ fn axis_range(values: impl Iterator<Item = f64>, min_span: f64) -> (f64, f64) {
 /// and phase in degrees (bottom) over a log frequency axis, one coloured line
 /// per curve with a legend. `rows` are matched to `curves` by name.
 pub fn plot_png(curves: &[BodeCurve], rows: &[BodeRow], path: &Path) -> Result<(), String> {
+    plot_on(
+        BitMapBackend::new(path, (1000, 800)).into_drawing_area(),
+        curves,
+        rows,
+        path,
+    )
+}
+
+/// [`plot_png`] as SVG (same layout), for `experiment all`'s Fig. 3.
+pub fn plot_svg(curves: &[BodeCurve], rows: &[BodeRow], path: &Path) -> Result<(), String> {
+    plot_on(
+        SVGBackend::new(path, (1000, 800)).into_drawing_area(),
+        curves,
+        rows,
+        path,
+    )
+}
+
+fn plot_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    curves: &[BodeCurve],
+    rows: &[BodeRow],
+    path: &Path,
+) -> Result<(), String> {
     if rows.is_empty() || curves.is_empty() {
         return Err("nothing to plot: no curves or no frequencies; give at least one profile and a frequency range".into());
     }
@@ -154,7 +178,6 @@ pub fn plot_png(curves: &[BodeCurve], rows: &[BodeRow], path: &Path) -> Result<(
     let (m_lo, m_hi) = axis_range(rows.iter().map(|r| mag_db(r.mag)), 6.0);
     let (p_lo, p_hi) = axis_range(rows.iter().map(|r| r.phase_deg), 20.0);
 
-    let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| bad(&e))?;
     let (top, bottom) = root.split_vertically(400);
 

@@ -12,6 +12,10 @@ use serde_json::{Value, json};
 use tandem_contract::{JointArray, N_JOINTS};
 use tandem_lockstep::virtual_teacher::{HEEL_OFF, HEEL_ON, heel_strikes, normalize, strides};
 
+/// A rendered torque this far from τ_des, Nm, counts as held back by the
+/// guard (the device's torque resolution is 0.1 Nm).
+pub const GUARD_TOLERANCE_NM: f64 = 1.0;
+
 /// Points of a normalized gait cycle (0..100 %).
 pub const CYCLE_POINTS: usize = 101;
 /// Joint kinds as they appear in the outputs, index = `JointKind`.
@@ -35,6 +39,9 @@ pub struct Recording {
     pub tau_gravity_nm: Option<Vec<JointArray>>,
     /// Impedance output τ_des, Nm.
     pub tau_des_nm: Option<Vec<JointArray>>,
+    /// Interaction torque wecc rendered after its guard (rate and
+    /// magnitude bounds, gain ramps), Nm.
+    pub tau_interaction_nm: Option<Vec<JointArray>>,
     /// Impedance input θ_e = θ_des − θ_act, rad.
     pub theta_e_rad: Option<Vec<JointArray>>,
     /// Heel pressure, normalized 0..1, [right, left].
@@ -297,6 +304,14 @@ pub struct Metrics {
     /// [right, left].
     pub clearance_teacher: Option<[Clearance; 2]>,
     pub clearance_student: Option<[Clearance; 2]>,
+    /// Share of step samples, 0..1, per joint kind, in which the rendered
+    /// interaction torque differed from τ_des by more than
+    /// [`GUARD_TOLERANCE_NM`] (wecc's rate or magnitude guard, or a gain
+    /// ramp, held it back).
+    pub guard_limited_fraction: Option<[f64; 3]>,
+    /// Stride time, s, over the complete steps of both legs.
+    pub student_stride_s: Option<MeanSd>,
+    pub teacher_stride_s: Option<MeanSd>,
     /// Mean ± SD cycles, per joint (contract order): student angle, teacher
     /// angle, interaction torque (Nm/kg), τ_des and θ_e.
     pub cycles_student_rad: Option<Vec<Cycle>>,
@@ -474,6 +489,16 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     }
     let student = student.filter(|s| !no_steps(s));
     let teacher = teacher.filter(|s| !no_steps(s));
+    let strides = |s: &LegSteps| {
+        let v: Vec<f64> = s
+            .iter()
+            .flatten()
+            .map(|&(a, b)| r.t_s[b] - r.t_s[a])
+            .collect();
+        MeanSd::of(&v)
+    };
+    m.student_stride_s = student.as_ref().map(strides);
+    m.teacher_stride_s = teacher.as_ref().map(strides);
 
     let need = |m: &mut Metrics, what: &str, signals: &[(&str, bool)]| -> bool {
         let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
@@ -539,6 +564,15 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 *kv = ls_slope(&x, &y).unwrap_or(f64::NAN);
             }
             m.effective_stiffness_nm_per_rad = Some(k);
+            if let Some(ti) = &r.tau_interaction_nm {
+                let per = pooled(st, |j, (a, b)| {
+                    let n = (a..=b)
+                        .filter(|&i| (ti[i][j] - td[i][j]).abs() > GUARD_TOLERANCE_NM)
+                        .count();
+                    Some(n as f64 / (b - a + 1) as f64)
+                });
+                m.guard_limited_fraction = Some(per.map(|v| MeanSd::of(&v).mean));
+            }
             m.cycles_tau_des_nm = cycles(td, st, 1.0);
             m.cycles_theta_e_rad = cycles(te, st, 1.0);
             if let Some(c) = &m.cycles_tau_des_nm {
@@ -713,6 +747,10 @@ pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
         ),
         ("teacher–student correlation r", msd(&m.correlation, 2)),
         (
+            "share of samples the wecc guard held τ back",
+            num(&m.guard_limited_fraction, 3),
+        ),
+        (
             "asymmetry L−R peak flexion, teacher, deg",
             num(&m.asymmetry_teacher_deg, 1),
         ),
@@ -723,9 +761,20 @@ pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
     ] {
         let _ = writeln!(s, "| {name} | {} | {} | {} |", cells[0], cells[1], cells[2]);
     }
+    let stride = |x: &Option<MeanSd>| {
+        x.map_or("–".to_string(), |x| {
+            format!("{} ± {}", f(x.mean, 2), f(x.sd, 2))
+        })
+    };
     let _ = writeln!(
         s,
-        "\nFoot clearance (per-step maximum height, m):\n\n| who | leg | mean ± SD | max | obstacle steps | other steps |\n|---|---|---|---|---|---|"
+        "\nStride time, s: student {}, teacher {}.",
+        stride(&m.student_stride_s),
+        stride(&m.teacher_stride_s)
+    );
+    let _ = writeln!(
+        s,
+        "\nFoot clearance (per-step maximum height of the lowest sole point above the other foot's, from the joint angles, m):\n\n| who | leg | mean ± SD | max | obstacle steps | other steps |\n|---|---|---|---|---|---|"
     );
     for (who, c) in [
         ("teacher", &m.clearance_teacher),

@@ -43,6 +43,7 @@ fn synthetic() -> Recording {
                 .collect(),
         ),
         tau_des_nm: Some(theta_e.iter().map(|e| e.map(|x| 80.0 * x)).collect()),
+        tau_interaction_nm: None,
         theta_e_rad: Some(theta_e),
         tau_joint_nm: Some(
             (0..N)
@@ -285,4 +286,29 @@ fn foot_clearance_is_the_per_step_maximum_of_the_kinematic_foot_height() {
     let t = m.clearance_teacher.as_ref().expect("teacher clearance");
     assert!((t[1].per_step.mean - 0.40).abs() < 1e-12, "{:?}", t[1]);
     assert!(t[0].max_m.abs() < 1e-12);
+}
+
+#[test]
+fn guard_share_and_strides_are_counted_over_the_steps() {
+    let mut r = synthetic();
+    // Rendered = τ_des except every 4th sample, held 2 Nm back.
+    let td = r.tau_des_nm.clone().unwrap();
+    r.tau_interaction_nm = Some(
+        td.iter()
+            .enumerate()
+            .map(|(i, t)| if i % 4 == 0 { t.map(|x| x - 2.0) } else { *t })
+            .collect(),
+    );
+    let m = analyze(&r, &P);
+    // Right steps 100k..=100(k+1) hold 26 multiples of 4 in 101 samples,
+    // left steps 100k+50..=100k+150 hold 25; nine of each.
+    let want = (9.0 * 26.0 + 9.0 * 25.0) / (18.0 * 101.0);
+    let g = m.guard_limited_fraction.unwrap();
+    assert!(
+        g.iter().all(|x| (x - want).abs() < 1e-12),
+        "{g:?} vs {want}"
+    );
+    // Every stride is 100 samples of 10 ms.
+    let s = m.student_stride_s.unwrap();
+    assert!((s.mean - 1.0).abs() < 1e-9 && s.sd < 1e-9 && s.n == 18);
 }

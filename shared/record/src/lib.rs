@@ -574,6 +574,13 @@ pub fn recording(d: &Decoded) -> (Recording, Vec<String>) {
     rec.heel = field(&st, "state", "heel_pressure", get_feet, &mut notes);
     let cmd = aligned("command", &mut notes);
     rec.tau_gravity_nm = field(&cmd, "command", "tau_gravity_nm", get_joints, &mut notes);
+    rec.tau_interaction_nm = field(
+        &cmd,
+        "command",
+        "tau_interaction_nm",
+        get_joints,
+        &mut notes,
+    );
     let tq = aligned("torque", &mut notes);
     rec.tau_des_nm = field(&tq, "torque", "tau_des_nm", get_joints, &mut notes);
     rec.theta_e_rad = field(&tq, "torque", "theta_e_rad", get_joints, &mut notes);

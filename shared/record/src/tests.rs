@@ -66,6 +66,7 @@ fn every_channel_round_trips() {
                     Kind::Scalar => assert!(m[name].is_number(), "{topic}.{name}"),
                     Kind::Joints => assert!(get_joints(m, name).is_some(), "{topic}.{name}"),
                     Kind::Feet => assert!(get_feet(m, name).is_some(), "{topic}.{name}"),
+                    other => panic!("{topic}.{name}: the session writer has no {other:?} field"),
                 }
             }
         }
@@ -127,4 +128,207 @@ fn missing_channels_are_named() {
     d.topics.remove("state");
     let (rec, notes) = recording(&d);
     assert!(rec.t_s.is_empty() && notes[0].contains("`state`"));
+}
+
+#[test]
+fn a_cut_file_is_recovered_into_a_valid_file_with_every_complete_message() {
+    let bytes = file(20_000);
+    let cut = &bytes[..bytes.len() * 2 / 3];
+    let before = read(cut).unwrap();
+    let kept: usize = before.topics.values().map(|v| v.len()).sum();
+    let (out, r) = recover(cut, Cursor::new(Vec::new())).unwrap();
+    assert_eq!(r.messages as usize, kept);
+    assert_eq!(r.channels, CHANNELS.len());
+    assert!(r.stopped.is_some());
+    let fixed = out.into_inner();
+    // A summary and footer now: the file reads to its end, metadata kept.
+    assert!(mcap::read::footer(&fixed).is_ok());
+    let after = read(&fixed).unwrap();
+    assert!(after.truncated.is_none(), "{:?}", after.truncated);
+    assert_eq!(after.metadata["body_mass_kg"], "70");
+    assert_eq!(after.topics["state"], before.topics["state"]);
+    // A complete file is recovered whole.
+    let (_, r) = recover(&bytes, Cursor::new(Vec::new())).unwrap();
+    assert_eq!(r.messages, 20_000 * CHANNELS.len() as u64);
+    assert!(r.stopped.is_none());
+    assert!(recover(b"garbage!", Cursor::new(Vec::new())).is_err());
+}
+
+#[test]
+fn every_pipeline_channel_carries_its_declared_fields() {
+    use pipeline::{PIPELINE_CHANNELS, Sample};
+    use tandem_contract::sample::*;
+    let h = Header::new(5, 1_000);
+    let js = JointState {
+        header: h,
+        heel_pressure: [0.25, 0.5],
+        ..tests_support::zero_joint_state()
+    };
+    let joints6 = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let mut batch = CanBatch {
+        header: h,
+        stamp_ns: 7,
+        n: 2,
+        bus: 1,
+        frames: [WireCanFrame::default(); CAN_BATCH_FRAMES],
+    };
+    batch.frames[1] = WireCanFrame {
+        id: 0x32,
+        dlc: 3,
+        reserved: 0,
+        data: [1, 2, 3, 9, 9, 9, 9, 9],
+    };
+    let samples = [
+        Sample::State(js),
+        Sample::Teacher(TeacherAngles {
+            header: h,
+            theta_rad: joints6,
+            sample_ns: 9,
+            seq: 3,
+            valid: 63,
+            imu_present: 63,
+            reserved: [0; 6],
+        }),
+        Sample::Reference(Reference {
+            header: h,
+            theta_des_rad: joints6,
+            theta_act_rad: joints6,
+            gain: 1.0,
+            blend: 1.0,
+            teacher_age_s: 0.0,
+            source: 1,
+            active: 1,
+            clamped: 0,
+            teacher_stale: 0,
+            reserved: [0; 4],
+        }),
+        Sample::Torque(InteractionTorque {
+            header: h,
+            tau_des_nm: joints6,
+            theta_e_rad: joints6,
+            controller: *b"impedance\0\0\0\0\0\0\0",
+        }),
+        Sample::Command(DriveCommand {
+            header: h,
+            duty_pct: joints6,
+            tau_interaction_nm: joints6,
+            tau_gravity_nm: joints6,
+            tau_total_nm: joints6,
+            control_type: 6,
+            stance: 3,
+            limited: 0,
+            reserved: [0; 5],
+        }),
+        Sample::Operator(OperatorCommand {
+            header: h,
+            seq: 1,
+            kind: 1,
+            mode: 0,
+            joints: 0,
+            reserved: [0; 5],
+            impedance: [ImpedanceWire {
+                k_low_nm_per_rad: 1.0,
+                k_high_nm_per_rad: 2.0,
+                f_cut_hz: 3.0,
+            }; 6],
+            name: [0; 32],
+        }),
+        Sample::Status(Status {
+            header: h,
+            service: 1,
+            state: 2,
+            mode: 0,
+            reserved: [0; 5],
+            faults: 0,
+            last_safe_reason: 0,
+            cycles: 1,
+            deadline_misses: 0,
+            rejected_inputs: 0,
+            last_command_seq: 0,
+            latency_us: [1.0; 4],
+        }),
+        Sample::Imu(ImuSample {
+            header: h,
+            stamp_ns: 4,
+            seq: 2,
+            present: 63,
+            reserved: [0; 7],
+            quat: [[1.0, 0.0, 0.0, 0.0]; 6],
+            gyro_rad_s: [[0.0; 3]; 6],
+            accel_m_s2: [[0.0, 0.0, 9.81]; 6],
+        }),
+        Sample::CanToDevice(batch),
+        Sample::CanToHost(batch),
+    ];
+    let mut w =
+        McapWriter::new(Cursor::new(Vec::new()), PIPELINE_CHANNELS, &BTreeMap::new()).unwrap();
+    for (i, s) in samples.iter().enumerate() {
+        assert_eq!(s.channel(), i);
+        w.write(s.channel(), 1_000 + i as u64, 2_000, &s.to_json())
+            .unwrap();
+    }
+    let d = read(&w.finish().unwrap().into_inner()).unwrap();
+    assert!(d.truncated.is_none());
+    for &(topic, fields) in PIPELINE_CHANNELS {
+        let (_, m) = &d.topics[topic][0];
+        for &(name, kind) in fields {
+            let v = &m[name];
+            let ok = match kind {
+                Kind::Scalar => v.is_number(),
+                Kind::Joints => get_joints(m, name).is_some(),
+                Kind::Feet => get_feet(m, name).is_some(),
+                Kind::Array => v
+                    .as_array()
+                    .is_some_and(|a| a.iter().all(|x| x.is_number())),
+                Kind::Rows => v.as_array().is_some_and(|a| a.iter().all(|r| r.is_array())),
+                Kind::Text => v.is_string(),
+                Kind::Frames => v.is_array(),
+            };
+            assert!(ok, "{topic}.{name} = {v}");
+        }
+    }
+    assert_eq!(d.topics["state"][0].1["heel_pressure"]["left"], 0.5);
+    assert_eq!(d.topics["torque"][0].1["controller"], "impedance");
+    let frames = &d.topics["sim/can_to_host"][0].1["frames"];
+    assert_eq!(frames[1]["id"], 0x32);
+    assert_eq!(frames[1]["data"], serde_json::json!([1, 2, 3]));
+}
+
+#[test]
+fn another_rate_is_held_to_the_state_times_and_late_starts_are_cut() {
+    let mut d = Decoded::default();
+    let state = |t: u64| {
+        (
+            t,
+            serde_json::json!({"theta_rad": joints(&[0.0; 6]), "heel_pressure": feet(&[0.0, 0.0]), "tau_joint_nm": joints(&[0.0; 6])}),
+        )
+    };
+    // State every 10 ms from 0; the teacher every 5 ms from 20 ms, its
+    // angle = its own time in ms.
+    d.topics.insert(
+        "state".into(),
+        (0..10).map(|i| state(i * 10_000_000)).collect(),
+    );
+    d.topics.insert(
+        "teacher".into(),
+        (4..20)
+            .map(|i| {
+                (
+                    i * 5_000_000 + 1_000_000,
+                    serde_json::json!({"theta_rad": joints(&[i as f64 * 5.0 + 1.0; 6])}),
+                )
+            })
+            .collect(),
+    );
+    let (rec, notes) = recording(&d);
+    // The samples at 0 and 10 ms came before the teacher's first (21 ms).
+    assert_eq!(rec.t_s.len(), 7, "{notes:?}");
+    assert!(
+        notes.iter().any(|n| n.contains("first 3 samples")),
+        "{notes:?}"
+    );
+    // State at 30 ms holds the teacher sample of 26 ms.
+    let t = rec.teacher_rad.unwrap();
+    assert_eq!(t[0][0], 26.0);
+    assert_eq!(t[6][0], 86.0);
 }
