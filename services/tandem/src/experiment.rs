@@ -39,7 +39,7 @@ pub struct ExperimentArgs {
 
 /// Seconds of a run skipped when averaging a virtual teacher: the teacher
 /// stands for 2 s, the chain engages at 3 s, the gait settles after that.
-const SETTLE_S: f64 = 8.0;
+pub const SETTLE_S: f64 = 8.0;
 
 /// Runs a scenario into `path` (CSV) and, when given, `mcap` (the recording).
 fn write_run(

@@ -25,8 +25,14 @@ const PAPER_TRANSPARENCY: [[(f64, f64); 3]; 3] = [
 /// reduction against Z_constant, %, per speed.
 const PAPER_DESIGNED_K: [f64; 3] = [69.0, 60.0, 57.0];
 const PAPER_RATE_REDUCTION_PCT: [f64; 3] = [12.0, 14.0, 17.0];
-/// Hip correlation for Z_zero / Z_soft / Z_stiff at 1.1 km/h.
-const PAPER_HIP_R: [&str; 3] = ["≈ 0", "0.41", "0.61"];
+/// The paper's correlation table: mean ± SD per-step correlation, rows hip /
+/// knee / ankle, columns Z_zero / Z_soft / Z_stiff, at 1.1 km/h.
+const PAPER_R: [[(f64, f64); 3]; 3] = [
+    [(-0.00, 0.556), (0.41, 0.243), (0.61, 0.158)],
+    [(-0.01, 0.362), (0.25, 0.234), (0.28, 0.224)],
+    [(0.00, 0.3), (0.35, 0.221), (0.24, 0.298)],
+];
+const COUPLING: [&str; 3] = ["Z_zero", "Z_soft", "Z_stiff"];
 
 struct Run {
     experiment: Experiment,
@@ -54,6 +60,51 @@ fn runs() -> Vec<Run> {
     v.push(r(Experiment::Asymmetric, 0.7, "Z_stiff"));
     v.push(r(Experiment::Obstacles, 0.7, "Z_stiff"));
     v
+}
+
+/// Seconds of each run the analysis leaves out.
+const SKIP_S: f64 = crate::experiment::SETTLE_S;
+
+/// The frequency, Hz, at which Re Z(f) of the discrete profile equals `k`
+/// (bisection on a log axis between 0.001 Hz and 95 % of Nyquist; Re Z of
+/// a low-pass blend falls monotonically from k_low to k_high); NaN when `k`
+/// lies outside that range.
+fn re_z_frequency(p: tandem_control::impedance::ImpedanceParams, k: f64) -> f64 {
+    let dt = tandem_control::DT_CONTROL_S;
+    let re = |f: f64| {
+        let (mag, deg) = tandem_control::impedance::discrete_response(p, f, dt);
+        mag * deg.to_radians().cos()
+    };
+    let (mut lo, mut hi) = (1e-3f64.ln(), (0.95 * 0.5 / dt).ln());
+    if !(re(lo.exp()) >= k && k >= re(hi.exp())) {
+        return f64::NAN;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if re(mid.exp()) > k {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
+}
+
+/// The correlation table as CSV: joint, profile, ours mean and SD, the paper's.
+fn correlation_csv(list: &[Run], res: &[Metrics]) -> String {
+    let mut s = String::from("joint,profile,r_mean,r_sd,steps,paper_r_mean,paper_r_sd\n");
+    for (k, name) in tandem_analysis::JOINT_NAMES.iter().enumerate() {
+        for (pi, p) in COUPLING.iter().enumerate() {
+            let m = find(list, res, Experiment::Coupling, 1.1, p);
+            let c = m.correlation.unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "{name},{p},{},{},{},{},{}",
+                c[k].mean, c[k].sd, c[k].n, PAPER_R[k][pi].0, PAPER_R[k][pi].1
+            );
+        }
+    }
+    s
 }
 
 fn dir_name(r: &Run) -> String {
@@ -92,14 +143,11 @@ pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Resul
     if tty {
         eprintln!("\r[{0}/{0}] done{1:<40}", list.len(), "");
     }
-    let md = report(
-        &list,
-        &results,
-        duration_s,
-        seed,
-        config.patient.body_mass_kg,
-    );
-    figures(&list, &results, out)?;
+    let md = report(config, &list, &results, duration_s, seed);
+    figures(config, &list, &results, out)?;
+    let table = correlation_csv(&list, &results);
+    let tpath = out.join("table_correlation.csv");
+    std::fs::write(&tpath, table).map_err(|e| format!("cannot write {}: {e}", tpath.display()))?;
     let path = out.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     println!(
@@ -132,7 +180,8 @@ fn f(x: f64, d: usize) -> String {
     }
 }
 
-fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) -> String {
+fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed: u64) -> String {
+    let mass = config.patient.body_mass_kg;
     let mut s = String::new();
     let mut verdicts: Vec<String> = Vec::new();
     let _ = writeln!(
@@ -176,6 +225,25 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
         f(tr_means[2][1], 3)
     ));
 
+    let ratios: Vec<f64> = tr_means
+        .iter()
+        .enumerate()
+        .flat_map(|(si, m)| (0..3).map(move |k| PAPER_TRANSPARENCY[si][k].0 / m[k]))
+        .filter(|r| r.is_finite())
+        .collect();
+    let (rmin, rmax) = ratios
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &r| (a.min(r), b.max(r)));
+    if !ratios.is_empty() && rmin > 1.2 {
+        verdicts.push(format!(
+            "Disagreement: our transparency torques are {}–{} times lower than the paper's at every joint and speed. \
+             In the model the gear friction and the reflected rotor inertia sit upstream of the strain gauge and the torque PD closes around the gauge, \
+             so what the gauge still sees is the PD's tracking error against the limb's motion, which grows with speed as the paper's does; \
+             the real device adds what the model lacks (cuff slack and misalignment, gauge noise and offsets, unmodelled friction).",
+            f(rmin, 1),
+            f(rmax, 1)
+        ));
+    }
     let _ = writeln!(
         s,
         "\n## Playback with a virtual teacher\n\nEffective stiffness = least-squares slope of τ_des against θ_e over all samples of complete steps; torque rate and peak torque of the mean gait cycle (hip).\n\n\
@@ -221,6 +289,52 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
         if between { "between" } else { "not everywhere between" },
         if falling { "falling" } else { "not falling monotonically" }
     ));
+    // Why Z_designed's slope differs from the paper's: the least-squares
+    // slope of τ against θ_e is Re Z weighted by θ_e's power spectrum, so
+    // each slope names the frequency where Re Z_designed equals it.
+    if let Ok(z) = config.profile("Z_designed") {
+        let zp = tandem_control::impedance::ImpedanceParams {
+            k_low_nm_per_rad: z.k_low,
+            k_high_nm_per_rad: z.k_high,
+            f_cut_hz: z.f_cut_hz,
+        };
+        let mut parts = Vec::new();
+        for (si, sp) in SPEEDS.iter().enumerate() {
+            let d = find(list, res, Experiment::Playback, *sp, "Z_designed");
+            let stride = d.student_stride_s.map_or(f64::NAN, |x| x.mean);
+            if (kd[si].1 - PAPER_DESIGNED_K[si]).abs() > 0.1 * PAPER_DESIGNED_K[si] {
+                parts.push(format!(
+                    "at {sp} km/h ours {} Nm/rad is Re Z_designed at {} Hz, the paper's {} at {} Hz; the stride is {} Hz (|Z| there {} Nm/rad)",
+                    f(kd[si].1, 1),
+                    f(re_z_frequency(zp, kd[si].1), 2),
+                    PAPER_DESIGNED_K[si],
+                    f(re_z_frequency(zp, PAPER_DESIGNED_K[si]), 2),
+                    f(1.0 / stride, 2),
+                    f(
+                        tandem_control::impedance::discrete_response(
+                            zp,
+                            1.0 / stride,
+                            tandem_control::DT_CONTROL_S
+                        )
+                        .0,
+                        1
+                    )
+                ));
+            }
+        }
+        if !parts.is_empty() {
+            verdicts.push(format!(
+                "Disagreement: Z_designed's effective stiffness is higher than the paper's. The slope of τ_des against θ_e weighs Re Z_designed \
+                 (from {} Nm/rad at low frequency to {} above f_cut = {} Hz) by θ_e's power spectrum: {}. \
+                 So the simulated θ_e holds its power near the stride frequency and its first harmonics, while the paper's slope needs θ_e power \
+                 around or above f_cut: the real teacher–student differences held faster components than the simulated teacher's smooth gait against the simulated student's.",
+                z.k_low,
+                z.k_high,
+                z.f_cut_hz,
+                parts.join("; ")
+            ));
+        }
+    }
     let lower = kd.iter().all(|x| x.2 > 0.0);
     verdicts.push(format!(
         "Z_designed's maximum hip torque rate is {} than Z_constant's at every speed ({} %; paper 12 / 14 / 17 %), \
@@ -229,29 +343,68 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
         kd.iter().map(|x| f(x.2, 0)).collect::<Vec<_>>().join(" / "),
         kd.iter().map(|x| f(x.4 / x.3, 2)).collect::<Vec<_>>().join(" / ")
     ));
+    // The paper compares at equal peak torque: the rate per unit of peak torque.
+    let per_peak: Vec<f64> = kd
+        .iter()
+        .enumerate()
+        .map(|(si, x)| {
+            let c = find(list, res, Experiment::Playback, SPEEDS[si], "Z_constant");
+            let d = find(list, res, Experiment::Playback, SPEEDS[si], "Z_designed");
+            let rc = c.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
+            let rd = d.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
+            100.0 * (1.0 - (rd / x.4) / (rc / x.3))
+        })
+        .collect();
+    if kd.iter().any(|x| (x.4 / x.3 - 1.0).abs() > 0.05) {
+        verdicts.push(format!(
+            "Disagreement: the peaks are not equal here (the paper compares at equal peak torque), so part of our rate reduction is the lower peak; \
+             per unit of peak torque Z_designed's maximum rate is {} % lower (paper 12 / 14 / 17 %).",
+            per_peak.iter().map(|x| f(*x, 0)).collect::<Vec<_>>().join(" / ")
+        ));
+    }
 
     let _ = writeln!(
         s,
-        "\n## Teacher–student coupling at 1.1 km/h\n\nMean ± SD over steps of the per-step Pearson correlation of the teacher's (IMU) and the student's (exoskeleton) joint angle.\n\n\
-         | profile | hip (ours) | hip (paper) | knee | ankle |\n|---|---|---|---|---|"
+        "\n## Teacher–student coupling at 1.1 km/h (the paper's correlation table)\n\nMean ± SD over steps of the per-step Pearson correlation of the teacher's (IMU) and the student's (exoskeleton) joint angle; also in `table_correlation.csv`.\n\n\
+         | ρ | Z_zero (ours) | No Int. (paper) | Z_soft (ours) | Soft Int. (paper) | Z_stiff (ours) | Stiff Int. (paper) |\n|---|---|---|---|---|---|---|"
     );
-    let mut hip_r = Vec::new();
-    for (pi, p) in ["Z_zero", "Z_soft", "Z_stiff"].iter().enumerate() {
-        let m = find(list, res, Experiment::Coupling, 1.1, p);
-        let c = m.correlation.unwrap_or_default();
-        hip_r.push(c[0].mean);
-        let _ = writeln!(
-            s,
-            "| {p} | {} ± {} | {} | {} ± {} | {} ± {} |",
-            f(c[0].mean, 2),
-            f(c[0].sd, 2),
-            PAPER_HIP_R[pi],
-            f(c[1].mean, 2),
-            f(c[1].sd, 2),
-            f(c[2].mean, 2),
-            f(c[2].sd, 2)
-        );
+    let cm: Vec<&Metrics> = COUPLING
+        .iter()
+        .map(|p| find(list, res, Experiment::Coupling, 1.1, p))
+        .collect();
+    for (k, name) in tandem_analysis::JOINT_NAMES.iter().enumerate() {
+        let mut row = format!("| {name} |");
+        for (pi, m) in cm.iter().enumerate() {
+            let c = m.correlation.unwrap_or_default();
+            let (pm, psd) = PAPER_R[k][pi];
+            let _ = write!(
+                row,
+                " {} ± {} | {pm:.2} ± {psd:.3} |",
+                f(c[k].mean, 2),
+                f(c[k].sd, 2)
+            );
+        }
+        let _ = writeln!(s, "{row}");
     }
+    let stride = |m: &Metrics| {
+        (
+            m.student_stride_s.map_or(f64::NAN, |x| x.mean),
+            m.teacher_stride_s.map_or(f64::NAN, |x| x.mean),
+        )
+    };
+    let guard = |m: &Metrics| m.guard_limited_fraction.map_or(f64::NAN, |g| g[0]);
+    let mut row_s = "| stride student / teacher, s |".to_string();
+    let mut row_g = "| hip samples the wecc guard held τ_des back |".to_string();
+    for m in &cm {
+        let (a, b) = stride(m);
+        let _ = write!(row_s, " {} / {} | |", f(a, 2), f(b, 2));
+        let _ = write!(row_g, " {} % | |", f(100.0 * guard(m), 1));
+    }
+    let _ = writeln!(s, "{row_s}\n{row_g}");
+    let hip_r: Vec<f64> = cm
+        .iter()
+        .map(|m| m.correlation.map_or(f64::NAN, |c| c[0].mean))
+        .collect();
     verdicts.push(format!(
         "Hip correlation {} from Z_zero to Z_soft to Z_stiff ({}; paper ≈0 / 0.41 / 0.61).",
         if hip_r.windows(2).all(|w| w[1] > w[0]) {
@@ -265,6 +418,68 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
             .collect::<Vec<_>>()
             .join(" / ")
     ));
+    // Z_zero: the two gaits are not coupled, so the per-step correlation
+    // follows their relative phase, which drifts by one stride per beat.
+    let (ts, tt) = stride(cm[0]);
+    let beat_s = 1.0 / (1.0 / ts - 1.0 / tt).abs();
+    let observed_s = duration_s - SKIP_S;
+    if hip_r[0].abs() > 0.2 {
+        verdicts.push(format!(
+            "Disagreement: Z_zero's hip correlation is {} where the paper finds ≈0. Why, from the numbers: uncoupled, the student strides in {} s and the teacher in {} s, \
+             so their relative phase drifts through one full stride every {} s; the {} s analysed cover {} of that drift, \
+             so the per-step correlations do not average out as over the paper's many beats (its SD 0.556 shows the same spread).",
+            f(hip_r[0], 2),
+            f(ts, 2),
+            f(tt, 2),
+            f(beat_s, 0),
+            f(observed_s, 0),
+            if observed_s < beat_s { "less than one beat".to_string() } else { format!("{} beats", f(observed_s / beat_s, 1)) }
+        ));
+    }
+    if hip_r[2] <= hip_r[1] {
+        let (gs, gt) = (guard(cm[1]), guard(cm[2]));
+        let ((ss, st), (ks, kt)) = (stride(cm[1]), stride(cm[2]));
+        let mut why = Vec::new();
+        if gt > gs + 0.02 {
+            why.push(format!(
+                "the wecc guard (|dτ/dt| ≤ {} Nm/s, |τ| ≤ {} Nm at the hip) held Z_stiff's hip torque back in {} % of samples against {} % for Z_soft, \
+                 so part of the extra stiffness was never rendered",
+                config.safety.max_torque_rate_nm_per_s,
+                config.safety.max_interaction_torque_nm.hip,
+                f(100.0 * gt, 1),
+                f(100.0 * gs, 1)
+            ));
+        }
+        let lock_soft = (ss - st).abs();
+        let lock_stiff = (ks - kt).abs();
+        if lock_soft < 0.02 && lock_stiff < 0.02 {
+            why.push(format!(
+                "both profiles already lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
+                 so the stiffer profile has no synchronization left to add; within a step the simulated student's own joint springs \
+                 keep its waveform, and the stiffer pull distorts it more (per-step SD {} against {})",
+                f(ss, 2),
+                f(st, 2),
+                f(ks, 2),
+                f(kt, 2),
+                f(cm[2].correlation.map_or(f64::NAN, |c| c[0].sd), 2),
+                f(cm[1].correlation.map_or(f64::NAN, |c| c[0].sd), 2)
+            ));
+        } else {
+            why.push(format!(
+                "the stride locking differs (student / teacher stride: soft {} / {} s, stiff {} / {} s)",
+                f(ss, 2),
+                f(st, 2),
+                f(ks, 2),
+                f(kt, 2)
+            ));
+        }
+        verdicts.push(format!(
+            "Disagreement: Z_stiff's hip correlation ({}) is not above Z_soft's ({}), the paper's order is soft < stiff. What the numbers show: {}.",
+            f(hip_r[2], 2),
+            f(hip_r[1], 2),
+            why.join("; ")
+        ));
+    }
 
     let m = find(list, res, Experiment::Asymmetric, 0.7, "Z_stiff");
     let _ = writeln!(
@@ -343,7 +558,7 @@ fn report(list: &[Run], res: &[Metrics], duration_s: f64, seed: u64, mass: f64) 
     }
     let _ = writeln!(
         s,
-        "\nFigures: `fig4_transparency`, `fig5_impedance`, `fig6_asymmetry`, `fig7_obstacles` (.png and .svg); right leg unless named."
+        "\nFigures: `fig3_bode`, `fig4_transparency`, `fig5_impedance`, `fig6_asymmetry`, `fig7_obstacles` (.png and .svg); right leg unless named."
     );
     let _ = writeln!(
         s,
@@ -383,8 +598,26 @@ fn panel(title: String, x: &str, y: &str, series: Vec<Series>) -> Panel {
     }
 }
 
-/// Fig. 4–7 of the paper, from our runs.
-fn figures(list: &[Run], res: &[Metrics], out: &Path) -> Result<(), String> {
+/// Fig. 3 (the Bode family Z1..Z6 of the config, drawn by `tandem bode`'s
+/// code) and Fig. 4–7 of the paper, from our runs; PNG and SVG each.
+fn figures(config: &Config, list: &[Run], res: &[Metrics], out: &Path) -> Result<(), String> {
+    let mut curves = Vec::new();
+    for i in 1..=6 {
+        let name = format!("Z{i}");
+        let p = config.profile(&name)?;
+        curves.push(crate::bode::BodeCurve {
+            name,
+            params: tandem_control::impedance::ImpedanceParams {
+                k_low_nm_per_rad: p.k_low,
+                k_high_nm_per_rad: p.k_high,
+                f_cut_hz: p.f_cut_hz,
+            },
+        });
+    }
+    let dt = tandem_control::DT_CONTROL_S;
+    let rows = crate::bode::bode_rows(&curves, &crate::bode::default_frequencies(dt), dt);
+    crate::bode::plot_png(&curves, &rows, &out.join("fig3_bode.png"))?;
+    crate::bode::plot_svg(&curves, &rows, &out.join("fig3_bode.svg"))?;
     let deg = 180.0 / std::f64::consts::PI;
     let kinds = ["hip", "knee", "ankle"];
     let mut p4 = Vec::new();
