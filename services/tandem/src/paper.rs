@@ -450,9 +450,9 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
                 f(100.0 * gs, 1)
             ));
         }
-        let lock_soft = (ss - st).abs();
-        let lock_stiff = (ks - kt).abs();
-        if lock_soft < 0.02 && lock_stiff < 0.02 {
+        // Within 2 % of the teacher's stride: the gaits are entrained.
+        let locked = |a: f64, b: f64| (a - b).abs() <= 0.02 * b;
+        if locked(ss, st) && locked(ks, kt) {
             why.push(format!(
                 "both profiles already lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
                  so the stiffer profile has no synchronization left to add; within a step the simulated student's own joint springs \
@@ -466,7 +466,7 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
             ));
         } else {
             why.push(format!(
-                "the stride locking differs (student / teacher stride: soft {} / {} s, stiff {} / {} s)",
+                "the strides are not both entrained (student / teacher stride: soft {} / {} s, stiff {} / {} s)",
                 f(ss, 2),
                 f(st, 2),
                 f(ks, 2),
@@ -516,12 +516,25 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
     let _ = writeln!(
         s,
         "\n## Obstacles (Z_stiff, 0.7 km/h)\n\nPer-step maximum foot height, m: steps during which the teacher stepped over an obstacle against the others.\n\n\
-         | who | leg | obstacle steps | other steps | increase | (paper: increase, right leg, two obstacles) |\n|---|---|---|---|---|---|"
+         Heights from the forward kinematics of the recorded joint angles (the teacher's from the IMU angles); the last column is the same \
+         measured on the simulator's own foot height, as a check on the kinematics.\n\n\
+         | who | leg | obstacle steps | other steps | increase | (paper: increase, right leg, two obstacles) | increase, simulator's foot height |\n|---|---|---|---|---|---|---|"
     );
     let mut incr = [[f64::NAN; 2]; 2];
-    for (wi, (who, c, paper)) in [
-        ("teacher", &m.clearance_teacher, "21 / 20 cm"),
-        ("student", &m.clearance_student, "17 / 20 cm"),
+    let mut incr_sim = [[f64::NAN; 2]; 2];
+    for (wi, (who, c, c_sim, paper)) in [
+        (
+            "teacher",
+            &m.clearance_teacher,
+            &m.clearance_teacher_recorded,
+            "21 / 20 cm",
+        ),
+        (
+            "student",
+            &m.clearance_student,
+            &m.clearance_student_recorded,
+            "17 / 20 cm",
+        ),
     ]
     .into_iter()
     .enumerate()
@@ -530,19 +543,38 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
             for leg in [1, 0] {
                 let inc = c[leg].obstacle.mean - c[leg].normal.mean;
                 incr[wi][leg] = inc;
+                let inc_sim = c_sim
+                    .as_ref()
+                    .map_or(f64::NAN, |c| c[leg].obstacle.mean - c[leg].normal.mean);
+                incr_sim[wi][leg] = inc_sim;
                 let _ = writeln!(
                     s,
-                    "| {who} | {} | {} (n={}) | {} (n={}) | {} | {} |",
+                    "| {who} | {} | {} (n={}) | {} (n={}) | {} | {} | {} |",
                     tandem_analysis::LEG_NAMES[leg],
                     f(c[leg].obstacle.mean, 3),
                     c[leg].obstacle.n,
                     f(c[leg].normal.mean, 3),
                     c[leg].normal.n,
                     f(inc, 3),
-                    if leg == 0 { paper } else { "" }
+                    if leg == 0 { paper } else { "" },
+                    f(inc_sim, 3)
                 );
             }
         }
+    }
+    let gaps: Vec<f64> = (0..2)
+        .flat_map(|w| (0..2).map(move |l| (w, l)))
+        .map(|(w, l)| (incr[w][l] - incr_sim[w][l]).abs())
+        .filter(|g| g.is_finite())
+        .collect();
+    if !gaps.is_empty() {
+        let worst = gaps.iter().cloned().fold(0.0, f64::max);
+        verdicts.push(format!(
+            "Check: the clearance increases from the joint angles' forward kinematics {} the simulator's own foot heights (largest difference {} m); \
+             the kinematics sees only the sagittal angles (the teacher's from the IMUs, trunk assumed vertical) and takes the lower foot as the ground.",
+            if worst <= 0.03 { "agree with" } else { "differ from" },
+            f(worst, 3)
+        ));
     }
     verdicts.push(format!(
         "Obstacles: on the obstacle steps the teacher's right foot rises {} m more and the student's {} m more \

@@ -304,6 +304,10 @@ pub struct Metrics {
     /// [right, left].
     pub clearance_teacher: Option<[Clearance; 2]>,
     pub clearance_student: Option<[Clearance; 2]>,
+    /// The same from the recording's own foot-height channels when it has
+    /// them (the simulator's truth): a check on the forward kinematics.
+    pub clearance_teacher_recorded: Option<[Clearance; 2]>,
+    pub clearance_student_recorded: Option<[Clearance; 2]>,
     /// Share of step samples, 0..1, per joint kind, in which the rendered
     /// interaction torque differed from τ_des by more than
     /// [`GUARD_TOLERANCE_NM`] (wecc's rate or magnitude guard, or a gain
@@ -656,6 +660,10 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 .map(|a| p.student_leg.foot_heights(a))
                 .collect();
             m.clearance_student = Some(clearance(&h, st, &r.t_s, r.teacher_obstacle.as_deref()));
+            m.clearance_student_recorded = r
+                .student_foot_m
+                .as_ref()
+                .map(|h| clearance(h, st, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     if let Some(tt) = &teacher {
@@ -689,6 +697,10 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 .map(|a| p.teacher_leg.foot_heights(a))
                 .collect();
             m.clearance_teacher = Some(clearance(&h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
+            m.clearance_teacher_recorded = r
+                .teacher_foot_m
+                .as_ref()
+                .map(|h| clearance(h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     m
@@ -779,6 +791,14 @@ pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
     for (who, c) in [
         ("teacher", &m.clearance_teacher),
         ("student", &m.clearance_student),
+        (
+            "teacher (recorded foot height)",
+            &m.clearance_teacher_recorded,
+        ),
+        (
+            "student (recorded foot height)",
+            &m.clearance_student_recorded,
+        ),
     ] {
         if let Some(c) = c {
             for leg in [1, 0] {
