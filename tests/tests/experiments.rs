@@ -160,3 +160,42 @@ fn bad_requests_name_the_problem() {
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown impedance profile"));
 }
+
+#[test]
+fn experiment_all_writes_every_figure_the_correlation_table_and_the_verdicts() {
+    let dir = TempDir::new("exp-all");
+    ok(&tandem(&[
+        "experiment",
+        "all",
+        "--duration",
+        "20",
+        "--out",
+        dir.0.to_str().unwrap(),
+    ]));
+    for fig in [
+        "fig3_bode",
+        "fig4_transparency",
+        "fig5_impedance",
+        "fig6_asymmetry",
+        "fig7_obstacles",
+    ] {
+        for ext in ["png", "svg"] {
+            let p = dir.0.join(format!("{fig}.{ext}"));
+            let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{} missing or empty", p.display());
+        }
+    }
+    let table = std::fs::read_to_string(dir.0.join("table_correlation.csv")).unwrap();
+    let rows: Vec<&str> = table.lines().collect();
+    assert_eq!(rows.len(), 10, "header + 3 joints × 3 profiles:\n{table}");
+    for joint in ["hip", "knee", "ankle"] {
+        for profile in ["Z_zero", "Z_soft", "Z_stiff"] {
+            let prefix = format!("{joint},{profile},");
+            assert!(rows.iter().any(|r| r.starts_with(&prefix)), "{prefix}");
+        }
+    }
+    let report = std::fs::read_to_string(dir.0.join("report.md")).unwrap();
+    assert!(report.contains("the paper's correlation table"), "{report}");
+    assert!(report.contains("## Where we agree and where we do not"));
+    assert!(report.contains("fig3_bode"));
+}

@@ -772,3 +772,32 @@ fn figures(config: &Config, list: &[Run], res: &[Metrics], out: &Path) -> Result
     )];
     draw(&out.join("fig7_obstacles"), &p7, 1)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tandem_control::impedance::{ImpedanceParams, discrete_response};
+
+    #[test]
+    fn re_z_frequency_inverts_the_real_part_of_the_profile() {
+        let p = ImpedanceParams {
+            k_low_nm_per_rad: 100.0,
+            k_high_nm_per_rad: 50.0,
+            f_cut_hz: 1.0,
+        };
+        // Continuous Re Z = k_high + (k_low − k_high)/(1 + (f/f_cut)²): 75 at f_cut.
+        let f75 = re_z_frequency(p, 75.0);
+        assert!((f75 - 1.0).abs() < 0.05, "{f75}");
+        for k in [95.0, 80.0, 60.0, 52.0] {
+            let fk = re_z_frequency(p, k);
+            let (mag, deg) = discrete_response(p, fk, tandem_control::DT_CONTROL_S);
+            assert!(
+                (mag * deg.to_radians().cos() - k).abs() < 1e-6,
+                "{k} at {fk}"
+            );
+        }
+        // Stiffer than k_low or softer than Re Z at Nyquist: no such frequency.
+        assert!(re_z_frequency(p, 120.0).is_nan());
+        assert!(re_z_frequency(p, 10.0).is_nan());
+    }
+}
