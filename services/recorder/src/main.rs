@@ -2,6 +2,9 @@
 //! until SIGINT/SIGTERM, then writes the drop counts and the summary.
 //! `tandem run --sim --record FILE` starts it; see the crate docs for why it
 //! cannot stall the pipeline.
+#[global_allocator]
+static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
+
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::process::ExitCode;
