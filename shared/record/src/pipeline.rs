@@ -106,6 +106,9 @@ pub const PIPELINE_TOPICS: [Topic; 10] = [
 /// One sample taken off a topic: fixed-size (it travels through the
 /// recorder's bounded queue without allocating).
 #[derive(Debug, Clone, Copy)]
+// Boxing the large variants would allocate per sample on the intake, which
+// must not; the queue holds 8192 of these (≈ 5 MB), allocated once.
+#[allow(clippy::large_enum_variant)]
 pub enum Sample {
     State(JointState),
     Teacher(TeacherAngles),
