@@ -235,6 +235,44 @@ pub fn teacher_steps(flags: &[u8], first: usize) -> LegSteps {
     [per_leg(0), per_leg(1)]
 }
 
+/// Half-width of the window in which a teacher heel strike must be the
+/// foot's most forward point, s: shorter than half the shortest stride the
+/// simulator walks (≈1 s at 3 km/h).
+pub const KINEMATIC_STRIKE_WINDOW_S: f64 = 0.3;
+
+/// Teacher steps from the joint angles when the recording has no
+/// heel-strike flags (the running pipeline): a heel strike is where the
+/// ankle is farthest forward of the hip (Zeni, Richards & Higginson 2008,
+/// with the hip standing in for the sacrum and the trunk vertical), a
+/// sample that is the maximum of the `window` samples either side and
+/// ahead of the hip. From sample `first`.
+pub fn kinematic_teacher_steps(
+    theta: &[JointArray],
+    g: &LegGeometry,
+    window: usize,
+    first: usize,
+) -> LegSteps {
+    let per_leg = |leg: usize| {
+        let x: Vec<f64> = theta
+            .iter()
+            .map(|a| {
+                let (h, k) = (a[3 * leg], a[3 * leg + 1]);
+                g.thigh_m * h.sin() + g.shank_m * (h - k).sin()
+            })
+            .collect();
+        let w = window.max(1);
+        let strikes: Vec<usize> = (first.max(w)..x.len().saturating_sub(w))
+            .filter(|&i| {
+                x[i] > 0.0
+                    && x[i - w..i].iter().all(|&v| v < x[i])
+                    && x[i + 1..=i + w].iter().all(|&v| v <= x[i])
+            })
+            .collect();
+        strides(&strikes)
+    };
+    [per_leg(0), per_leg(1)]
+}
+
 /// Slope of the least-squares line y = a + b·x; None for fewer than two
 /// points or no spread in x.
 pub fn ls_slope(x: &[f64], y: &[f64]) -> Option<f64> {
@@ -467,10 +505,17 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     let mass = p.body_mass_kg;
 
     let student = r.heel.as_ref().map(|h| student_steps(h, first));
-    let teacher = r
-        .teacher_heel_strike
-        .as_ref()
-        .map(|f| teacher_steps(f, first));
+    let window = (KINEMATIC_STRIKE_WINDOW_S / dt).round() as usize;
+    let teacher = match (&r.teacher_heel_strike, &r.teacher_rad) {
+        (Some(f), _) => Some(teacher_steps(f, first)),
+        (None, Some(t)) => {
+            m.missing.push(
+                "teacher steps: no heel-strike flags in the recording; taken where the teacher's ankle is farthest forward of the hip (from the IMU angles)".into(),
+            );
+            Some(kinematic_teacher_steps(t, &p.teacher_leg, window, first))
+        }
+        (None, None) => None,
+    };
     match &student {
         None => m.missing.push(
             "student steps: no heel pressure (channel `state`, field `heel_pressure`); transparency, stiffness, torque rate, correlation and student asymmetry/clearance need it".into(),
@@ -483,7 +528,7 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     }
     match &teacher {
         None => m.missing.push(
-            "teacher steps: no teacher heel-strike flags (channel `teacher`, field `heel_strike`); teacher asymmetry and clearance need them".into(),
+            "teacher steps: neither heel-strike flags (`teacher.heel_strike`) nor teacher angles (`teacher.theta_rad`); teacher asymmetry and clearance need one".into(),
         ),
         Some(s) if no_steps(s) => m.missing.push(format!(
             "teacher steps: no complete teacher step after the first {} s",

@@ -202,7 +202,7 @@ fn missing_signals_are_named_and_the_rest_still_computed() {
         "{:?}",
         m.missing
     );
-    assert!(m.missing.iter().any(|x| x.contains("teacher heel-strike")));
+    assert!(m.missing.iter().any(|x| x.contains("no heel-strike flags")));
     assert!(m.any());
     assert!(m.to_json()["effective_stiffness_nm_per_rad"].is_null());
 }
@@ -311,4 +311,37 @@ fn guard_share_and_strides_are_counted_over_the_steps() {
     // Every stride is 100 samples of 10 ms.
     let s = m.student_stride_s.unwrap();
     assert!((s.mean - 1.0).abs() < 1e-9 && s.sd < 1e-9 && s.n == 18);
+}
+
+#[test]
+fn teacher_heel_strikes_without_flags_are_where_the_ankle_is_farthest_forward() {
+    // Hip 0.4·cos(2π phase), knee straight: the ankle is farthest forward
+    // at phase 0, i.e. at the built-in heel strikes.
+    let theta: Vec<JointArray> = (0..N)
+        .map(|i| {
+            let mut a = [0.0; 6];
+            for leg in 0..2 {
+                a[3 * leg] = 0.4 * (std::f64::consts::TAU * phase(i, leg)).cos();
+            }
+            a
+        })
+        .collect();
+    let s = kinematic_teacher_steps(&theta, &LEG, 30, 0);
+    // The strike at sample 0 has no full window before it.
+    assert_eq!(s[0].first(), Some(&(100, 200)));
+    assert_eq!(s[0].len(), 9);
+    assert_eq!(s[1].first(), Some(&(50, 150)));
+    assert_eq!(s[1].len(), 9);
+    // In a recording without flags, the analysis uses them and says so.
+    let mut r = synthetic();
+    r.teacher_heel_strike = None;
+    r.teacher_rad = Some(theta);
+    let m = analyze(&r, &P);
+    assert_eq!(m.teacher_steps, [9, 9]);
+    assert!(m.asymmetry_teacher_deg.is_some());
+    assert!(
+        m.missing.iter().any(|x| x.contains("farthest forward")),
+        "{:?}",
+        m.missing
+    );
 }
