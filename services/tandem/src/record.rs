@@ -178,3 +178,29 @@ impl RecorderChild {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_existing_recording_or_a_missing_recorder_is_refused_before_anything_starts() {
+        let dir = std::env::temp_dir().join(format!("tandem-rec-check-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("old.mcap");
+        std::fs::write(&file, b"x").unwrap();
+        let e = RecorderChild::check(&dir, &file).unwrap_err();
+        assert!(e.contains("exists") && e.contains("new file name"), "{e}");
+        let e = RecorderChild::check(&dir, &dir.join("new.mcap")).unwrap_err();
+        assert!(
+            e.contains("tandem-recorder") && e.contains("cargo build"),
+            "{e}"
+        );
+        std::fs::write(dir.join("tandem-recorder"), b"").unwrap();
+        assert_eq!(
+            RecorderChild::check(&dir, &dir.join("new.mcap")).unwrap(),
+            dir.join("tandem-recorder")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
