@@ -6,6 +6,11 @@
 //! (`{"RH": .., "RK": .., .., "LA": ..}`), foot pairs `{"right": .., "left": ..}`;
 //! SI units in every field name. Message log time = the sample's time, ns.
 //!
+//! One writer, [`McapWriter`], for both kinds of file: the lockstep
+//! experiments' 100 Hz rows ([`SessionWriter`], [`CHANNELS`]) and the
+//! recorder service's topics at their native rates ([`pipeline`]).
+//! [`recording`] turns either into the analysis' [`Recording`].
+//!
 //! A file cut short (a crash before the summary) still reads up to its last
 //! complete chunk: [`read`] reports it as truncated. `mcap recover IN -o OUT`
 //! (the official mcap CLI) or `tandem record recover IN OUT` ([`recover`])
