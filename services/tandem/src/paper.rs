@@ -440,29 +440,20 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
         let (gs, gt) = (guard(cm[1]), guard(cm[2]));
         let ((ss, st), (ks, kt)) = (stride(cm[1]), stride(cm[2]));
         let mut why = Vec::new();
-        if gt > gs + 0.02 {
-            why.push(format!(
-                "the wecc guard (|dτ/dt| ≤ {} Nm/s, |τ| ≤ {} Nm at the hip) held Z_stiff's hip torque back in {} % of samples against {} % for Z_soft, \
-                 so part of the extra stiffness was never rendered",
-                config.safety.max_torque_rate_nm_per_s,
-                config.safety.max_interaction_torque_nm.hip,
-                f(100.0 * gt, 1),
-                f(100.0 * gs, 1)
-            ));
-        }
         // Within 2 % of the teacher's stride: the gaits are entrained.
         let locked = |a: f64, b: f64| (a - b).abs() <= 0.02 * b;
+        let sd = |m: &Metrics| m.correlation.map_or(f64::NAN, |c| c[0].sd);
         if locked(ss, st) && locked(ks, kt) {
             why.push(format!(
-                "both profiles already lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
-                 so the stiffer profile has no synchronization left to add; within a step the simulated student's own joint springs \
-                 keep its waveform, and the stiffer pull distorts it more (per-step SD {} against {})",
+                "both profiles lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
+                 so synchronization, the paper's explanation of the rise, is already complete with Z_soft and cannot add more; \
+                 the difference lies within the steps, where Z_stiff's per-step correlation is also more variable (SD {} against {})",
                 f(ss, 2),
                 f(st, 2),
                 f(ks, 2),
                 f(kt, 2),
-                f(cm[2].correlation.map_or(f64::NAN, |c| c[0].sd), 2),
-                f(cm[1].correlation.map_or(f64::NAN, |c| c[0].sd), 2)
+                f(sd(cm[2]), 2),
+                f(sd(cm[1]), 2)
             ));
         } else {
             why.push(format!(
@@ -473,6 +464,23 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
                 f(kt, 2)
             ));
         }
+        why.push(format!(
+            "the wecc guard (|dτ/dt| ≤ {} Nm/s, |τ| ≤ {} Nm at the hip) held Z_stiff's hip torque back in {} % of samples against {} % for Z_soft, {}",
+            config.safety.max_torque_rate_nm_per_s,
+            config.safety.max_interaction_torque_nm.hip,
+            f(100.0 * gt, 1),
+            f(100.0 * gs, 1),
+            if gt > gs + 0.02 {
+                "so part of the extra stiffness was never rendered"
+            } else {
+                "too rarely to explain it"
+            }
+        ));
+        why.push(
+            "what within the step differs (e.g. the simulated student's joint springs resisting a stronger pull, \
+             the teacher's IMU noise rendered twice as stiffly) is not measured here"
+                .to_string(),
+        );
         verdicts.push(format!(
             "Disagreement: Z_stiff's hip correlation ({}) is not above Z_soft's ({}), the paper's order is soft < stiff. What the numbers show: {}.",
             f(hip_r[2], 2),
