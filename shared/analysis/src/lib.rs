@@ -12,6 +12,10 @@ use serde_json::{Value, json};
 use tandem_contract::{JointArray, N_JOINTS};
 use tandem_lockstep::virtual_teacher::{HEEL_OFF, HEEL_ON, heel_strikes, normalize, strides};
 
+/// A rendered torque this far from τ_des, Nm, counts as held back by the
+/// guard (the device's torque resolution is 0.1 Nm).
+pub const GUARD_TOLERANCE_NM: f64 = 1.0;
+
 /// Points of a normalized gait cycle (0..100 %).
 pub const CYCLE_POINTS: usize = 101;
 /// Joint kinds as they appear in the outputs, index = `JointKind`.
@@ -35,6 +39,9 @@ pub struct Recording {
     pub tau_gravity_nm: Option<Vec<JointArray>>,
     /// Impedance output τ_des, Nm.
     pub tau_des_nm: Option<Vec<JointArray>>,
+    /// Interaction torque wecc rendered after its guard (rate and
+    /// magnitude bounds, gain ramps), Nm.
+    pub tau_interaction_nm: Option<Vec<JointArray>>,
     /// Impedance input θ_e = θ_des − θ_act, rad.
     pub theta_e_rad: Option<Vec<JointArray>>,
     /// Heel pressure, normalized 0..1, [right, left].
@@ -44,7 +51,9 @@ pub struct Recording {
     /// Teacher heel strikes from the foot IMU: bit 0 right, bit 1 left, set
     /// on the sample of the strike.
     pub teacher_heel_strike: Option<Vec<u8>>,
-    /// Foot heights above ground, m, [right, left].
+    /// Foot heights above ground, m, [right, left], as the simulator knows
+    /// them (a check on the analysis' own forward kinematics, which the
+    /// foot clearance uses).
     pub student_foot_m: Option<Vec<[f64; 2]>>,
     pub teacher_foot_m: Option<Vec<[f64; 2]>>,
     /// Non-zero while the teacher's stride steps over an obstacle.
@@ -58,6 +67,71 @@ pub struct Params {
     pub body_mass_kg: f64,
     /// Seconds at the start left out (standing, engaging, settling), s.
     pub skip_s: f64,
+    /// The student's leg in the exoskeleton, for the foot clearance.
+    pub student_leg: LegGeometry,
+    /// The teacher's leg, for the teacher's foot clearance.
+    pub teacher_leg: LegGeometry,
+}
+
+/// A leg in the sagittal plane for forward kinematics, m. The hip angle
+/// is the thigh's angle from the downward vertical (trunk assumed
+/// vertical), positive forward; knee flexion turns the shank back; ankle
+/// dorsiflexion turns the toe up. At zero angles the leg stands straight
+/// with the foot flat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegGeometry {
+    /// Hip to knee, m.
+    pub thigh_m: f64,
+    /// Knee to ankle, m.
+    pub shank_m: f64,
+    /// Heel to toe along the sole, m.
+    pub foot_m: f64,
+    /// Ankle axis above the sole, m.
+    pub ankle_height_m: f64,
+    /// Heel behind the ankle along the sole, m.
+    pub heel_back_m: f64,
+}
+
+impl LegGeometry {
+    /// Winter's anthropometric fractions of body height (thigh 0.245,
+    /// shank 0.246, foot 0.152, ankle height 0.039; heel a quarter of the
+    /// foot behind the ankle), with the thigh and shank replaced by
+    /// `links` (the exoskeleton's fitted link lengths) when given.
+    pub fn from_height(height_m: f64, links: Option<(f64, f64)>) -> LegGeometry {
+        let (thigh_m, shank_m) = links.unwrap_or((0.245 * height_m, 0.246 * height_m));
+        let foot_m = 0.152 * height_m;
+        LegGeometry {
+            thigh_m,
+            shank_m,
+            foot_m,
+            ankle_height_m: 0.039 * height_m,
+            heel_back_m: 0.25 * foot_m,
+        }
+    }
+
+    /// Height of the lowest sole point (heel or toe) relative to the hip,
+    /// m (negative, below the hip), for `[hip, knee, ankle]` angles, rad.
+    pub fn sole_low_z(&self, q: [f64; 3]) -> f64 {
+        let phi_t = q[0];
+        let phi_s = q[0] - q[1];
+        let psi = phi_s + q[2];
+        let ankle_z = -self.thigh_m * phi_t.cos() - self.shank_m * phi_s.cos();
+        // A point `along` the sole (forward of the ankle) and
+        // `ankle_height` below the ankle axis, in the foot's frame.
+        let z = |along: f64| ankle_z + along * psi.sin() - self.ankle_height_m * psi.cos();
+        z(-self.heel_back_m).min(z(self.foot_m - self.heel_back_m))
+    }
+
+    /// Height of each foot's lowest sole point above the ground, m,
+    /// `[right, left]`, for a joint array (contract order): the ground is
+    /// the lower of the two feet (the one in stance), so the pelvis' drop
+    /// between double and single stance does not count as clearance.
+    pub fn foot_heights(&self, theta: &JointArray) -> [f64; 2] {
+        let z = [0, 1]
+            .map(|leg| self.sole_low_z([theta[3 * leg], theta[3 * leg + 1], theta[3 * leg + 2]]));
+        let ground = z[0].min(z[1]);
+        [z[0] - ground, z[1] - ground]
+    }
 }
 
 /// Mean and sample standard deviation of `n` values.
@@ -161,6 +235,44 @@ pub fn teacher_steps(flags: &[u8], first: usize) -> LegSteps {
     [per_leg(0), per_leg(1)]
 }
 
+/// Half-width of the window in which a teacher heel strike must be the
+/// foot's most forward point, s: shorter than half the shortest stride the
+/// simulator walks (≈1 s at 3 km/h).
+pub const KINEMATIC_STRIKE_WINDOW_S: f64 = 0.3;
+
+/// Teacher steps from the joint angles when the recording has no
+/// heel-strike flags (the running pipeline): a heel strike is where the
+/// ankle is farthest forward of the hip (Zeni, Richards & Higginson 2008,
+/// with the hip standing in for the sacrum and the trunk vertical), a
+/// sample that is the maximum of the `window` samples either side and
+/// ahead of the hip. From sample `first`.
+pub fn kinematic_teacher_steps(
+    theta: &[JointArray],
+    g: &LegGeometry,
+    window: usize,
+    first: usize,
+) -> LegSteps {
+    let per_leg = |leg: usize| {
+        let x: Vec<f64> = theta
+            .iter()
+            .map(|a| {
+                let (h, k) = (a[3 * leg], a[3 * leg + 1]);
+                g.thigh_m * h.sin() + g.shank_m * (h - k).sin()
+            })
+            .collect();
+        let w = window.max(1);
+        let strikes: Vec<usize> = (first.max(w)..x.len().saturating_sub(w))
+            .filter(|&i| {
+                x[i] > 0.0
+                    && x[i - w..i].iter().all(|&v| v < x[i])
+                    && x[i + 1..=i + w].iter().all(|&v| v <= x[i])
+            })
+            .collect();
+        strides(&strikes)
+    };
+    [per_leg(0), per_leg(1)]
+}
+
 /// Slope of the least-squares line y = a + b·x; None for fewer than two
 /// points or no spread in x.
 pub fn ls_slope(x: &[f64], y: &[f64]) -> Option<f64> {
@@ -193,7 +305,8 @@ fn joint(v: &[JointArray], j: usize) -> Vec<f64> {
     v.iter().map(|a| a[j]).collect()
 }
 
-/// Foot clearance of one leg: the maximum height of every step.
+/// Foot clearance of one leg: the maximum height of every step, from the
+/// forward kinematics of the recorded joint angles ([`LegGeometry`]).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Clearance {
     pub per_step: MeanSd,
@@ -229,6 +342,18 @@ pub struct Metrics {
     /// [right, left].
     pub clearance_teacher: Option<[Clearance; 2]>,
     pub clearance_student: Option<[Clearance; 2]>,
+    /// The same from the recording's own foot-height channels when it has
+    /// them (the simulator's truth): a check on the forward kinematics.
+    pub clearance_teacher_recorded: Option<[Clearance; 2]>,
+    pub clearance_student_recorded: Option<[Clearance; 2]>,
+    /// Share of step samples, 0..1, per joint kind, in which the rendered
+    /// interaction torque differed from τ_des by more than
+    /// [`GUARD_TOLERANCE_NM`] (wecc's rate or magnitude guard, or a gain
+    /// ramp, held it back).
+    pub guard_limited_fraction: Option<[f64; 3]>,
+    /// Stride time, s, over the complete steps of both legs.
+    pub student_stride_s: Option<MeanSd>,
+    pub teacher_stride_s: Option<MeanSd>,
     /// Mean ± SD cycles, per joint (contract order): student angle, teacher
     /// angle, interaction torque (Nm/kg), τ_des and θ_e.
     pub cycles_student_rad: Option<Vec<Cycle>>,
@@ -380,10 +505,17 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     let mass = p.body_mass_kg;
 
     let student = r.heel.as_ref().map(|h| student_steps(h, first));
-    let teacher = r
-        .teacher_heel_strike
-        .as_ref()
-        .map(|f| teacher_steps(f, first));
+    let window = (KINEMATIC_STRIKE_WINDOW_S / dt).round() as usize;
+    let teacher = match (&r.teacher_heel_strike, &r.teacher_rad) {
+        (Some(f), _) => Some(teacher_steps(f, first)),
+        (None, Some(t)) => {
+            m.missing.push(
+                "teacher steps: no heel-strike flags in the recording; taken where the teacher's ankle is farthest forward of the hip (from the IMU angles)".into(),
+            );
+            Some(kinematic_teacher_steps(t, &p.teacher_leg, window, first))
+        }
+        (None, None) => None,
+    };
     match &student {
         None => m.missing.push(
             "student steps: no heel pressure (channel `state`, field `heel_pressure`); transparency, stiffness, torque rate, correlation and student asymmetry/clearance need it".into(),
@@ -396,7 +528,7 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     }
     match &teacher {
         None => m.missing.push(
-            "teacher steps: no teacher heel-strike flags (channel `teacher`, field `heel_strike`); teacher asymmetry and clearance need them".into(),
+            "teacher steps: neither heel-strike flags (`teacher.heel_strike`) nor teacher angles (`teacher.theta_rad`); teacher asymmetry and clearance need one".into(),
         ),
         Some(s) if no_steps(s) => m.missing.push(format!(
             "teacher steps: no complete teacher step after the first {} s",
@@ -406,6 +538,16 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     }
     let student = student.filter(|s| !no_steps(s));
     let teacher = teacher.filter(|s| !no_steps(s));
+    let strides = |s: &LegSteps| {
+        let v: Vec<f64> = s
+            .iter()
+            .flatten()
+            .map(|&(a, b)| r.t_s[b] - r.t_s[a])
+            .collect();
+        MeanSd::of(&v)
+    };
+    m.student_stride_s = student.as_ref().map(strides);
+    m.teacher_stride_s = teacher.as_ref().map(strides);
 
     let need = |m: &mut Metrics, what: &str, signals: &[(&str, bool)]| -> bool {
         let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
@@ -471,6 +613,15 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 *kv = ls_slope(&x, &y).unwrap_or(f64::NAN);
             }
             m.effective_stiffness_nm_per_rad = Some(k);
+            if let Some(ti) = &r.tau_interaction_nm {
+                let per = pooled(st, |j, (a, b)| {
+                    let n = (a..=b)
+                        .filter(|&i| (ti[i][j] - td[i][j]).abs() > GUARD_TOLERANCE_NM)
+                        .count();
+                    Some(n as f64 / (b - a + 1) as f64)
+                });
+                m.guard_limited_fraction = Some(per.map(|v| MeanSd::of(&v).mean));
+            }
             m.cycles_tau_des_nm = cycles(td, st, 1.0);
             m.cycles_theta_e_rad = cycles(te, st, 1.0);
             if let Some(c) = &m.cycles_tau_des_nm {
@@ -542,16 +693,22 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             &mut m,
             "student foot clearance",
             &[(
-                "student foot height (`student_truth.foot_m`)",
-                r.student_foot_m.is_some(),
+                "student angles (`state.theta_rad`)",
+                r.theta_act_rad.is_some(),
             )],
         ) {
-            m.clearance_student = Some(clearance(
-                r.student_foot_m.as_ref().expect("checked"),
-                st,
-                &r.t_s,
-                r.teacher_obstacle.as_deref(),
-            ));
+            let h: Vec<[f64; 2]> = r
+                .theta_act_rad
+                .as_ref()
+                .expect("checked")
+                .iter()
+                .map(|a| p.student_leg.foot_heights(a))
+                .collect();
+            m.clearance_student = Some(clearance(&h, st, &r.t_s, r.teacher_obstacle.as_deref()));
+            m.clearance_student_recorded = r
+                .student_foot_m
+                .as_ref()
+                .map(|h| clearance(h, st, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     if let Some(tt) = &teacher {
@@ -573,16 +730,22 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             &mut m,
             "teacher foot clearance",
             &[(
-                "teacher foot height (`teacher.foot_m`)",
-                r.teacher_foot_m.is_some(),
+                "teacher angles (`teacher.theta_rad`)",
+                r.teacher_rad.is_some(),
             )],
         ) {
-            m.clearance_teacher = Some(clearance(
-                r.teacher_foot_m.as_ref().expect("checked"),
-                tt,
-                &r.t_s,
-                r.teacher_obstacle.as_deref(),
-            ));
+            let h: Vec<[f64; 2]> = r
+                .teacher_rad
+                .as_ref()
+                .expect("checked")
+                .iter()
+                .map(|a| p.teacher_leg.foot_heights(a))
+                .collect();
+            m.clearance_teacher = Some(clearance(&h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
+            m.clearance_teacher_recorded = r
+                .teacher_foot_m
+                .as_ref()
+                .map(|h| clearance(h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
         }
     }
     m
@@ -641,6 +804,10 @@ pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
         ),
         ("teacher–student correlation r", msd(&m.correlation, 2)),
         (
+            "share of samples the wecc guard held τ back",
+            num(&m.guard_limited_fraction, 3),
+        ),
+        (
             "asymmetry L−R peak flexion, teacher, deg",
             num(&m.asymmetry_teacher_deg, 1),
         ),
@@ -651,13 +818,32 @@ pub fn report_md(title: &str, m: &Metrics, p: &Params) -> String {
     ] {
         let _ = writeln!(s, "| {name} | {} | {} | {} |", cells[0], cells[1], cells[2]);
     }
+    let stride = |x: &Option<MeanSd>| {
+        x.map_or("–".to_string(), |x| {
+            format!("{} ± {}", f(x.mean, 2), f(x.sd, 2))
+        })
+    };
     let _ = writeln!(
         s,
-        "\nFoot clearance (per-step maximum height, m):\n\n| who | leg | mean ± SD | max | obstacle steps | other steps |\n|---|---|---|---|---|---|"
+        "\nStride time, s: student {}, teacher {}.",
+        stride(&m.student_stride_s),
+        stride(&m.teacher_stride_s)
+    );
+    let _ = writeln!(
+        s,
+        "\nFoot clearance (per-step maximum height of the lowest sole point above the other foot's, from the joint angles, m):\n\n| who | leg | mean ± SD | max | obstacle steps | other steps |\n|---|---|---|---|---|---|"
     );
     for (who, c) in [
         ("teacher", &m.clearance_teacher),
         ("student", &m.clearance_student),
+        (
+            "teacher (recorded foot height)",
+            &m.clearance_teacher_recorded,
+        ),
+        (
+            "student (recorded foot height)",
+            &m.clearance_student_recorded,
+        ),
     ] {
         if let Some(c) = c {
             for leg in [1, 0] {

@@ -43,6 +43,7 @@ fn synthetic() -> Recording {
                 .collect(),
         ),
         tau_des_nm: Some(theta_e.iter().map(|e| e.map(|x| 80.0 * x)).collect()),
+        tau_interaction_nm: None,
         theta_e_rad: Some(theta_e),
         tau_joint_nm: Some(
             (0..N)
@@ -67,9 +68,20 @@ fn synthetic() -> Recording {
     }
 }
 
+/// Round numbers, so the foot heights below are computed by hand.
+const LEG: LegGeometry = LegGeometry {
+    thigh_m: 0.4,
+    shank_m: 0.4,
+    foot_m: 0.2,
+    ankle_height_m: 0.05,
+    heel_back_m: 0.05,
+};
+
 const P: Params = Params {
     body_mass_kg: 70.0,
     skip_s: 0.0,
+    student_leg: LEG,
+    teacher_leg: LEG,
 };
 
 #[test]
@@ -151,10 +163,8 @@ fn analysis_of_a_synthetic_session_recovers_what_was_built_in() {
             .iter()
             .all(|x| x.abs() < 1e-9)
     );
-    // Foot heights peak at 0.99 of their scale at the end of each step.
     let cl = m.clearance_student.as_ref().unwrap();
-    assert!((cl[0].per_step.mean - 0.099).abs() < 1e-9);
-    assert!((cl[1].max_m - 0.198).abs() < 1e-9);
+    assert!(cl.iter().all(|c| c.per_step.n == 9 && c.max_m >= 0.0));
     // Steps overlapping samples 500..600 are the obstacle steps.
     assert_eq!(cl[0].obstacle.n, 2);
     // Rate of the mean τ_des cycle: 80·(0.6−0.4)·2π/1 s at most for the left hip.
@@ -192,7 +202,7 @@ fn missing_signals_are_named_and_the_rest_still_computed() {
         "{:?}",
         m.missing
     );
-    assert!(m.missing.iter().any(|x| x.contains("teacher heel-strike")));
+    assert!(m.missing.iter().any(|x| x.contains("no heel-strike flags")));
     assert!(m.any());
     assert!(m.to_json()["effective_stiffness_nm_per_rad"].is_null());
 }
@@ -211,4 +221,127 @@ fn no_complete_step_is_said() {
     );
     let md = report_md("t", &m, &P);
     assert!(md.contains("no complete step"));
+}
+
+const HALF_PI: f64 = std::f64::consts::FRAC_PI_2;
+
+#[test]
+fn forward_kinematics_matches_hand_computed_poses() {
+    let standing = LEG.sole_low_z([0.0; 3]);
+    assert!((standing + 0.85).abs() < 1e-12, "{standing}");
+    // Knee at 90°: shank horizontal behind, foot pointing down; the toe is
+    // lowest, at −thigh − (foot − heel_back) = −0.55.
+    assert!((LEG.sole_low_z([0.0, HALF_PI, 0.0]) + 0.55).abs() < 1e-12);
+    // Hip and knee at 90°: thigh forward, shank vertical, foot flat at
+    // −shank − ankle height = −0.45.
+    assert!((LEG.sole_low_z([HALF_PI, HALF_PI, 0.0]) + 0.45).abs() < 1e-12);
+    // Ankle dorsiflexed 90° standing: the sole turns vertical, toe up; the
+    // heel is lowest, heel_back below the ankle axis: −0.8 − 0.05.
+    assert!((LEG.sole_low_z([0.0, 0.0, HALF_PI]) + 0.85).abs() < 1e-12);
+    // The lower foot is the ground: the other foot's height above it.
+    let mut theta = [0.0; 6];
+    theta[1] = HALF_PI;
+    let h = LEG.foot_heights(&theta);
+    assert!((h[0] - 0.30).abs() < 1e-12 && h[1] == 0.0, "{h:?}");
+}
+
+#[test]
+fn foot_clearance_is_the_per_step_maximum_of_the_kinematic_foot_height() {
+    let mut r = synthetic();
+    // Student: right knee at 90° in the middle of every right step (lifts
+    // the right toe 0.30 m above the left sole), straight otherwise.
+    r.theta_act_rad = Some(
+        (0..N)
+            .map(|i| {
+                let mut a = [0.0; 6];
+                if i % STRIDE == 50 {
+                    a[1] = HALF_PI;
+                }
+                a
+            })
+            .collect(),
+    );
+    // Teacher: left hip and knee at 90° once per stride (left sole 0.40 m up).
+    r.teacher_rad = Some(
+        (0..N)
+            .map(|i| {
+                let mut a = [0.0; 6];
+                if i % STRIDE == 20 {
+                    a[3] = HALF_PI;
+                    a[4] = HALF_PI;
+                }
+                a
+            })
+            .collect(),
+    );
+    // The simulator's own foot height is not what the analysis reads.
+    r.student_foot_m = None;
+    r.teacher_foot_m = None;
+    let m = analyze(&r, &P);
+    let s = m.clearance_student.as_ref().expect("student clearance");
+    assert!((s[0].per_step.mean - 0.30).abs() < 1e-12 && s[0].per_step.sd < 1e-12);
+    assert_eq!(s[0].per_step.n, 9);
+    // The left foot, always the lower one, never leaves the ground.
+    assert!(s[1].max_m.abs() < 1e-12);
+    let t = m.clearance_teacher.as_ref().expect("teacher clearance");
+    assert!((t[1].per_step.mean - 0.40).abs() < 1e-12, "{:?}", t[1]);
+    assert!(t[0].max_m.abs() < 1e-12);
+}
+
+#[test]
+fn guard_share_and_strides_are_counted_over_the_steps() {
+    let mut r = synthetic();
+    // Rendered = τ_des except every 4th sample, held 2 Nm back.
+    let td = r.tau_des_nm.clone().unwrap();
+    r.tau_interaction_nm = Some(
+        td.iter()
+            .enumerate()
+            .map(|(i, t)| if i % 4 == 0 { t.map(|x| x - 2.0) } else { *t })
+            .collect(),
+    );
+    let m = analyze(&r, &P);
+    // Right steps 100k..=100(k+1) hold 26 multiples of 4 in 101 samples,
+    // left steps 100k+50..=100k+150 hold 25; nine of each.
+    let want = (9.0 * 26.0 + 9.0 * 25.0) / (18.0 * 101.0);
+    let g = m.guard_limited_fraction.unwrap();
+    assert!(
+        g.iter().all(|x| (x - want).abs() < 1e-12),
+        "{g:?} vs {want}"
+    );
+    // Every stride is 100 samples of 10 ms.
+    let s = m.student_stride_s.unwrap();
+    assert!((s.mean - 1.0).abs() < 1e-9 && s.sd < 1e-9 && s.n == 18);
+}
+
+#[test]
+fn teacher_heel_strikes_without_flags_are_where_the_ankle_is_farthest_forward() {
+    // Hip 0.4·cos(2π phase), knee straight: the ankle is farthest forward
+    // at phase 0, i.e. at the built-in heel strikes.
+    let theta: Vec<JointArray> = (0..N)
+        .map(|i| {
+            let mut a = [0.0; 6];
+            for leg in 0..2 {
+                a[3 * leg] = 0.4 * (std::f64::consts::TAU * phase(i, leg)).cos();
+            }
+            a
+        })
+        .collect();
+    let s = kinematic_teacher_steps(&theta, &LEG, 30, 0);
+    // The strike at sample 0 has no full window before it.
+    assert_eq!(s[0].first(), Some(&(100, 200)));
+    assert_eq!(s[0].len(), 9);
+    assert_eq!(s[1].first(), Some(&(50, 150)));
+    assert_eq!(s[1].len(), 9);
+    // In a recording without flags, the analysis uses them and says so.
+    let mut r = synthetic();
+    r.teacher_heel_strike = None;
+    r.teacher_rad = Some(theta);
+    let m = analyze(&r, &P);
+    assert_eq!(m.teacher_steps, [9, 9]);
+    assert!(m.asymmetry_teacher_deg.is_some());
+    assert!(
+        m.missing.iter().any(|x| x.contains("farthest forward")),
+        "{:?}",
+        m.missing
+    );
 }
