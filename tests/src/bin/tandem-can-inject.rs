@@ -9,6 +9,9 @@
 //!     frames the Exo-H3 protocol forbids, aimed at the telemetry IDs can-io
 //!     reads on IFACE: wrong DLC, unknown IDs, remote and extended frames,
 //!     impossible values (int16 extremes, exo-state bytes), then a flood
+//! tandem-can-inject sniff IFACE [--ms T]
+//!     listens for T ms and counts what crossed the interface: telemetry
+//!     (MC → PC, IDs 50–59) and commands (PC → MC, IDs 70–85)
 //! ```
 //!
 //! Each phase prints one line `INJECT <phase> <frames sent>` on stdout; a
@@ -43,8 +46,11 @@ const DEFAULT_FLOOD: usize = 10_000;
 /// are not reading, which is the flood's point, not a reason to stall).
 const SEND_RETRY_FOR: Duration = Duration::from_secs(2);
 
+/// PC → MC command IDs (H3_CAN.md: 70 joint control … 85 communication mode).
+const COMMAND_IDS: std::ops::RangeInclusive<u32> = 70..=85;
+
 fn usage() -> String {
-    "usage: tandem-can-inject loopback IFACE [--frames N] | malformed IFACE [--ids 50,52,...] [--flood N]".into()
+    "usage: tandem-can-inject loopback IFACE [--frames N] | malformed IFACE [--ids 50,52,...] [--flood N] | sniff IFACE [--ms T]".into()
 }
 
 fn open(iface: &str) -> Result<socketcan::CanSocket, String> {
@@ -217,6 +223,53 @@ fn malformed(iface: &str, ids: &[u16], flood: usize) -> Result<(), String> {
     Ok(())
 }
 
+/// Frames seen on a bus, by direction of the Exo-H3 protocol.
+#[derive(Debug, Default, PartialEq, Eq)]
+struct Sniffed {
+    telemetry: u64,
+    commands: u64,
+    other: u64,
+}
+
+impl Sniffed {
+    fn count(&mut self, f: &CanFrame) {
+        let id = f.raw_id();
+        let standard_data = !f.is_extended() && !f.is_remote_frame();
+        if standard_data && TELEMETRY_IDS.iter().any(|&t| u32::from(t) == id) {
+            self.telemetry += 1;
+        } else if standard_data && COMMAND_IDS.contains(&id) {
+            self.commands += 1;
+        } else {
+            self.other += 1;
+        }
+    }
+}
+
+fn sniff(iface: &str, ms: u64) -> Result<(), String> {
+    let sock = open(iface)?;
+    let until = Instant::now() + Duration::from_millis(ms);
+    let mut seen = Sniffed::default();
+    while let Some(left) = until.checked_duration_since(Instant::now()) {
+        match sock.read_frame_timeout(left.max(Duration::from_millis(1))) {
+            Ok(f) => seen.count(&f),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => {
+                return Err(format!(
+                    "reading {iface} failed ({e}); is it up? ip link set {iface} up"
+                ));
+            }
+        }
+    }
+    println!("INJECT sniff_telemetry {}", seen.telemetry);
+    println!("INJECT sniff_commands {}", seen.commands);
+    println!("INJECT sniff_other {}", seen.other);
+    Ok(())
+}
+
 fn parse_ids(s: &str) -> Result<Vec<u16>, String> {
     s.split(',')
         .map(|x| {
@@ -232,6 +285,7 @@ fn run(args: &[String]) -> Result<(), String> {
         return Err(usage());
     };
     let mut frames = 1000usize;
+    let mut ms = 1000u64;
     let mut flood = DEFAULT_FLOOD;
     let mut ids = TELEMETRY_IDS.to_vec();
     let mut rest = args[2..].iter();
@@ -248,12 +302,14 @@ fn run(args: &[String]) -> Result<(), String> {
             "--frames" => frames = count()?,
             "--flood" => flood = count()?,
             "--ids" => ids = parse_ids(value)?,
+            "--ms" => ms = count()? as u64,
             _ => return Err(format!("unknown option {flag}; {}", usage())),
         }
     }
     match cmd.as_str() {
         "loopback" => loopback(iface, frames),
         "malformed" => malformed(iface, &ids, flood),
+        "sniff" => sniff(iface, ms),
         _ => Err(usage()),
     }
 }
@@ -279,6 +335,29 @@ mod tests {
         assert_eq!(i16::from_le_bytes([p[0], p[1]]), 1);
         assert_eq!(i16::from_le_bytes([p[2], p[3]]), -2);
         assert_eq!(i16::from_le_bytes([p[4], p[5]]), i16::MIN);
+    }
+
+    #[test]
+    fn sniff_sorts_frames_by_direction() {
+        let mut s = Sniffed::default();
+        for id in [50, 59, 83, 84, 71, 0x123] {
+            s.count(&data(id, &[0; 6]).unwrap());
+        }
+        // A 29-bit frame or a remote request with a telemetry number is neither.
+        s.count(&CanFrame::from(
+            CanDataFrame::new(ExtendedId::new(50).unwrap(), &[0; 6]).unwrap(),
+        ));
+        s.count(&CanFrame::from(
+            CanRemoteFrame::new_remote(StandardId::new(50).unwrap(), 6).unwrap(),
+        ));
+        assert_eq!(
+            s,
+            Sniffed {
+                telemetry: 2,
+                commands: 3,
+                other: 3
+            }
+        );
     }
 
     #[test]

@@ -1,0 +1,166 @@
+#!/bin/sh
+# The CAN test inside the VM (run by tests/vm/init; busybox sh). Prints its
+# evidence as `VMTEST <name> <value>` lines on the serial console; the host
+# (scripts/vm-can-test.sh) judges them. Exit status 0 when every check
+# held here too.
+#
+# Waits are bounded polls of `tandem status`, never fixed timing
+# assumptions: under software emulation the guest runs several times slower
+# than the host, and only correctness is judged.
+set -u
+export PATH=/opt/tandem/bin:/bin
+fail=0
+vmtest() { echo "VMTEST $1 $2"; }
+note() { echo "vm-guest: $*"; }
+bad() { note "FAIL: $*"; fail=1; }
+
+# snap: one `tandem status` into /tmp/status.txt (echoed as evidence).
+snap() {
+    tandem status > /tmp/status.txt 2>&1
+    sed 's/^/  | /' /tmp/status.txt
+}
+# col SERVICE N: column N of SERVICE's row in the last snapshot
+# (1 service, 2 state, 3 faults, 4 cycles, 5 misses, 6 rejected).
+col() { awk -v s="$1" -v n="$2" '$1 == s { print $n }' /tmp/status.txt; }
+# wait_state SERVICE STATE SECONDS: polls until SERVICE reports STATE.
+wait_state() {
+    end=$(($(date +%s) + $3))
+    while :; do
+        tandem status > /tmp/status.txt 2>&1
+        [ "$(col "$1" 2)" = "$2" ] && { sed 's/^/  | /' /tmp/status.txt; return 0; }
+        [ "$(date +%s)" -ge "$end" ] && { sed 's/^/  | /' /tmp/status.txt; return 1; }
+        sleep 1
+    done
+}
+stat() { cat "/sys/class/net/$1/statistics/$2"; }
+# inject ARGS...: runs the injector, echoes its lines, keeps them in /tmp/inject.txt.
+inject() {
+    tandem-can-inject "$@" > /tmp/inject.txt 2>&1
+    r=$?
+    sed 's/^/  | /' /tmp/inject.txt
+    return $r
+}
+injected() { sed -n "s/^INJECT $1 //p" /tmp/inject.txt | tail -1; }
+# stop_run PID NAME: SIGINT, bounded wait, exit status as VMTEST NAME.
+stop_run() {
+    kill -INT "$1" 2>/dev/null
+    n=0
+    while kill -0 "$1" 2>/dev/null && [ $n -lt 60 ]; do sleep 1; n=$((n + 1)); done
+    if kill -0 "$1" 2>/dev/null; then
+        kill -KILL "$1"
+        vmtest "$2" timeout
+        bad "tandem run did not stop within 60 s of SIGINT"
+        return
+    fi
+    wait "$1"
+    vmtest "$2" $?
+}
+
+note "nproc $(nproc), $(grep MemTotal /proc/meminfo)"
+if ! tandem --version > /tmp/version.txt 2>&1; then
+    note "FAIL: the tandem binary does not run in the guest: $(cat /tmp/version.txt)"
+    exit 1
+fi
+
+# 1. The kernel's CAN layer: frames cross each interface socket to socket.
+for i in vcan0 vcan1; do
+    inject loopback "$i" --frames 1000 || bad "loopback on $i"
+    vmtest "loopback_$i" "$(injected loopback_received)/1000"
+done
+
+# 2. iceoryx2 works here: the pipeline over its shared-memory bus.
+export TANDEM_IPC_PREFIX=vmshm_
+tandem run --sim > /tmp/shm-run.log 2>&1 &
+run=$!
+if wait_state can-io active 90; then
+    sleep 3
+    snap
+else
+    bad "shared-memory pipeline: can-io never became active"
+    tail -20 /tmp/shm-run.log
+fi
+vmtest shm_canio_state "$(col can-io 2)"
+vmtest shm_wecc_cycles "$(col wecc 4)"
+stop_run "$run" shm_stop_exit
+tail -5 /tmp/shm-run.log | sed 's/^/  | /'
+
+# 3. Over SocketCAN: can-io the host end, tandem-sim the device, two
+# processes talking through vcan0 and vcan1.
+if ! tandem run --help 2>&1 | grep -q -- '--bus'; then
+    vmtest socketcan_backend missing
+    note "tandem run has no --bus option: the SocketCAN backend is not in this build"
+    exit 1
+fi
+vmtest socketcan_backend present
+CFG=/tmp/tandem-vcan.toml
+# The installation's config with only the bus names changed.
+sed -e 's/^name = "can0"$/name = "vcan0"/' -e 's/^name = "can1"$/name = "vcan1"/' \
+    /etc/tandem/tandem.toml > "$CFG"
+if [ "$(grep -c '^name = "vcan[01]"$' "$CFG")" != 2 ]; then
+    bad "the config's [[can.bus]] names were not can0/can1; cannot point them at vcan0/vcan1"
+fi
+export TANDEM_IPC_PREFIX=vmcan_
+rx0=$(stat vcan0 rx_packets); rx1=$(stat vcan1 rx_packets)
+tandem run --sim --bus socketcan --config "$CFG" > /tmp/can-run.log 2>&1 &
+run=$!
+if wait_state can-io active 90; then
+    sleep 3
+    snap
+else
+    bad "over SocketCAN: can-io never became active"
+    tail -20 /tmp/can-run.log
+fi
+vmtest can_canio_state "$(col can-io 2)"
+vmtest can_wecc_cycles "$(col wecc 4)"
+vmtest can_commands_cycles "$(col can-io 4)"
+vmtest can_vcan0_rx $(($(stat vcan0 rx_packets) - rx0))
+vmtest can_vcan1_rx $(($(stat vcan1 rx_packets) - rx1))
+# What the wire carries, by direction, seen by a third socket.
+for i in vcan0 vcan1; do
+    inject sniff "$i" --ms 1000
+    vmtest "sniff_${i}_telemetry" "$(injected sniff_telemetry)"
+    vmtest "sniff_${i}_commands" "$(injected sniff_commands)"
+done
+
+# 4. A pulled interface: safe state, reason bus_error; back when it returns.
+ip link set vcan1 down
+wait_state can-io safe 30 || bad "vcan1 down: can-io did not enter the safe state"
+vmtest down_canio_state "$(col can-io 2)"
+vmtest down_canio_faults "$(col can-io 3)"
+ip link set vcan1 up
+if wait_state can-io active 30; then
+    vmtest up_recovery by_itself
+else
+    note "can-io still $(col can-io 2) ($(col can-io 3)) after vcan1 came back; trying tandem resume"
+    tandem resume
+    if wait_state can-io active 30; then vmtest up_recovery after_resume; else vmtest up_recovery none; fi
+fi
+vmtest up_canio_state "$(col can-io 2)"
+
+# 5. Malformed frames from a raw socket, on the telemetry IDs can-io reads
+# on each bus (the config's [[can.bus]] ids), then a flood.
+snap
+rej0=$(col can-io 6)
+inject malformed vcan0 --ids 50,52,54,56,58,59 --flood 10000 || bad "injection on vcan0 failed"
+t0=$(injected total)
+inject malformed vcan1 --ids 51,53,55,57 --flood 1000 || bad "injection on vcan1 failed"
+t1=$(injected total)
+vmtest inject_total $((${t0:-0} + ${t1:-0}))
+sleep 2
+if pidof tandem-can-io > /dev/null; then vmtest inject_canio_alive yes; else vmtest inject_canio_alive no; fi
+if wait_state can-io active 30; then
+    vmtest inject_recovery by_itself
+else
+    note "can-io $(col can-io 2) ($(col can-io 3)) after the injection; trying tandem resume"
+    tandem resume
+    if wait_state can-io active 30; then vmtest inject_recovery after_resume; else vmtest inject_recovery none; fi
+fi
+vmtest inject_canio_state "$(col can-io 2)"
+rej1=$(col can-io 6)
+vmtest inject_rejected_before "${rej0:-none}"
+vmtest inject_rejected_after "${rej1:-none}"
+vmtest inject_rejected_rise $((${rej1:-0} - ${rej0:-0}))
+
+stop_run "$run" stop_exit
+tail -15 /tmp/can-run.log | sed 's/^/  | /'
+exit $fail
