@@ -14,6 +14,8 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo test"
 cargo build --workspace --bins --locked
 cargo test --workspace --locked
+echo "== kernel CAN test (qemu VM, real SocketCAN)"
+./scripts/vm-can-test.sh
 echo "== benchmarks build"
 cargo bench --workspace --locked --no-run
 echo "== all checks passed"
