@@ -190,22 +190,29 @@ check loopback_vcan0   "1000 frames crossed vcan0 socket to socket"  '[ "$v" = 1
 check loopback_vcan1   "1000 frames crossed vcan1 socket to socket"  '[ "$v" = 1000/1000 ]'
 check shm_canio_state  "shared-memory pipeline: can-io active"       '[ "$v" = active ]'
 check shm_wecc_cycles  "shared-memory pipeline: 100 Hz chain ran"    'num "$v" 100'
+check shm_stop_exit    "shared-memory pipeline stopped cleanly"      '[ "$v" = 0 ]'
 if [ "$(val socketcan_backend)" = missing ]; then
     printf '  FAIL  %-28s %s\n' socketcan_backend "tandem run has no --bus socketcan: the SocketCAN backend is not in this build"
     fails=$((fails + 1))
 else
     check can_canio_state      "over SocketCAN: can-io active"                 '[ "$v" = active ]'
     check can_wecc_cycles      "over SocketCAN: 100 Hz chain ran"              'num "$v" 100'
-    check can_commands_cycles  "can-io took the chain's commands (cycles)"     'num "$v" 100'
     check can_vcan0_rx         "kernel: frames received on vcan0 during run"   'num "$v" 1000'
     check can_vcan1_rx         "kernel: frames received on vcan1 during run"   'num "$v" 1000'
+    check sniff_vcan0_telemetry "vcan0 carried telemetry (IDs 50-59) in 1 s"  'num "$v" 1'
+    check sniff_vcan0_commands "vcan0 carried commands (IDs 70-85) in 1 s"     'num "$v" 1'
+    check sniff_vcan1_telemetry "vcan1 carried telemetry (IDs 50-59) in 1 s"  'num "$v" 1'
+    check sniff_vcan1_commands "vcan1 carried commands (IDs 70-85) in 1 s"     'num "$v" 1'
     check down_canio_state     "vcan1 down: can-io safe"                       '[ "$v" = safe ]'
     check down_canio_faults    "vcan1 down: reason bus_error"                  '[[ $v == *bus_error* ]]'
     check up_canio_state       "vcan1 up again: can-io active"                 '[ "$v" = active ]'
+    check up_recovery          "recovered without an operator resume"          '[ "$v" = by_itself ]'
     check inject_total         "malformed frames injected on vcan0 + vcan1"   'num "$v" 10000'
     check inject_canio_alive   "can-io survived the injection"                 '[ "$v" = yes ]'
     check inject_canio_state   "after the injection: can-io active"            '[ "$v" = active ]'
     check inject_rejected_rise "can-io counted the malformed frames"           'num "$v" 1'
+    check angles_outcome       "impossible angles: safe state or ignored"      '[ "$v" = rom_exceeded ] || [ "$v" = ignored ]'
+    check angles_canio_state   "after them (and a resume): can-io active"      '[ "$v" = active ]'
     check stop_exit            "tandem run stopped cleanly on SIGINT"          '[ "$v" = 0 ]'
 fi
 result=$(sed -n 's/^VMTEST-RESULT //p' "$LOG" | tail -1)

@@ -22,12 +22,22 @@ snap() {
 # col SERVICE N: column N of SERVICE's row in the last snapshot
 # (1 service, 2 state, 3 faults, 4 cycles, 5 misses, 6 rejected).
 col() { awk -v s="$1" -v n="$2" '$1 == s { print $n }' /tmp/status.txt; }
-# wait_state SERVICE STATE SECONDS: polls until SERVICE reports STATE.
+# has_fault SERVICE FAULT: FAULT is among SERVICE's faults (always, for "").
+has_fault() {
+    [ -z "$2" ] && return 0
+    case ",$(col "$1" 3)," in *",$2,"*) return 0 ;; esac
+    return 1
+}
+# wait_state SERVICE STATE SECONDS [FAULT]: polls until SERVICE reports
+# STATE (and, given FAULT, that fault among its faults).
 wait_state() {
     end=$(($(date +%s) + $3))
     while :; do
         tandem status > /tmp/status.txt 2>&1
-        [ "$(col "$1" 2)" = "$2" ] && { sed 's/^/  | /' /tmp/status.txt; return 0; }
+        if [ "$(col "$1" 2)" = "$2" ] && has_fault "$1" "${4:-}"; then
+            sed 's/^/  | /' /tmp/status.txt
+            return 0
+        fi
         [ "$(date +%s)" -ge "$end" ] && { sed 's/^/  | /' /tmp/status.txt; return 1; }
         sleep 1
     done
@@ -69,12 +79,26 @@ for i in vcan0 vcan1; do
 done
 
 # 2. iceoryx2 works here: the pipeline over its shared-memory bus.
+CFG=/tmp/tandem-vcan.toml
+# The installation's config with the bus names changed, and the two
+# watchdogs relaxed: under software emulation the guest stalls for tens of
+# milliseconds at a time (can-io's tick lateness p99 ≈ 17 ms, max ≈ 250 ms
+# measured here), so the 20 ms telemetry watchdog fired now and then with no
+# fault on the wire. Their own behaviour is unit- and e2e-tested elsewhere;
+# here a flap would only blur which fault the checks see.
+sed -e 's/^name = "can0"$/name = "vcan0"/' -e 's/^name = "can1"$/name = "vcan1"/' \
+    -e 's/^telemetry_timeout_ms = .*/telemetry_timeout_ms = 300.0/' \
+    -e 's/^command_watchdog_cycles = .*/command_watchdog_cycles = 30/' \
+    /etc/tandem/tandem.toml > "$CFG"
+if [ "$(grep -c -e '^name = "vcan[01]"$' -e '^telemetry_timeout_ms = 300.0$' -e '^command_watchdog_cycles = 30$' "$CFG")" != 4 ]; then
+    bad "deploy/config/tandem.toml changed shape: expected [[can.bus]] names can0/can1 and the [safety] watchdog keys"
+fi
 export TANDEM_IPC_PREFIX=vmshm_
-tandem run --sim > /tmp/shm-run.log 2>&1 &
+tandem run --sim --config "$CFG" > /tmp/shm-run.log 2>&1 &
 run=$!
-if wait_state can-io active 90; then
-    sleep 3
-    snap
+# Active once, then still active after the chain has run a while.
+if wait_state can-io active 90 && sleep 3 && wait_state can-io active 30; then
+    :
 else
     bad "shared-memory pipeline: can-io never became active"
     tail -20 /tmp/shm-run.log
@@ -92,27 +116,19 @@ if ! tandem run --help 2>&1 | grep -q -- '--bus'; then
     exit 1
 fi
 vmtest socketcan_backend present
-CFG=/tmp/tandem-vcan.toml
-# The installation's config with only the bus names changed.
-sed -e 's/^name = "can0"$/name = "vcan0"/' -e 's/^name = "can1"$/name = "vcan1"/' \
-    /etc/tandem/tandem.toml > "$CFG"
-if [ "$(grep -c '^name = "vcan[01]"$' "$CFG")" != 2 ]; then
-    bad "the config's [[can.bus]] names were not can0/can1; cannot point them at vcan0/vcan1"
-fi
 export TANDEM_IPC_PREFIX=vmcan_
 rx0=$(stat vcan0 rx_packets); rx1=$(stat vcan1 rx_packets)
 tandem run --sim --bus socketcan --config "$CFG" > /tmp/can-run.log 2>&1 &
 run=$!
-if wait_state can-io active 90; then
-    sleep 3
-    snap
+if wait_state can-io active 90 && sleep 3 && wait_state can-io active 30; then
+    :
 else
     bad "over SocketCAN: can-io never became active"
     tail -20 /tmp/can-run.log
 fi
 vmtest can_canio_state "$(col can-io 2)"
 vmtest can_wecc_cycles "$(col wecc 4)"
-vmtest can_commands_cycles "$(col can-io 4)"
+vmtest can_canio_cycles "$(col can-io 4)"
 vmtest can_vcan0_rx $(($(stat vcan0 rx_packets) - rx0))
 vmtest can_vcan1_rx $(($(stat vcan1 rx_packets) - rx1))
 # What the wire carries, by direction, seen by a third socket.
@@ -124,7 +140,7 @@ done
 
 # 4. A pulled interface: safe state, reason bus_error; back when it returns.
 ip link set vcan1 down
-wait_state can-io safe 30 || bad "vcan1 down: can-io did not enter the safe state"
+wait_state can-io safe 30 bus_error || bad "vcan1 down: can-io did not enter the safe state with bus_error"
 vmtest down_canio_state "$(col can-io 2)"
 vmtest down_canio_faults "$(col can-io 3)"
 ip link set vcan1 up
@@ -148,18 +164,29 @@ t1=$(injected total)
 vmtest inject_total $((${t0:-0} + ${t1:-0}))
 sleep 2
 if pidof tandem-can-io > /dev/null; then vmtest inject_canio_alive yes; else vmtest inject_canio_alive no; fi
-if wait_state can-io active 30; then
-    vmtest inject_recovery by_itself
-else
-    note "can-io $(col can-io 2) ($(col can-io 3)) after the injection; trying tandem resume"
-    tandem resume
-    if wait_state can-io active 30; then vmtest inject_recovery after_resume; else vmtest inject_recovery none; fi
-fi
+# Counted and ignored: nothing here may latch the safe state.
+wait_state can-io active 30 || bad "after the malformed frames can-io is not active"
 vmtest inject_canio_state "$(col can-io 2)"
 rej1=$(col can-io 6)
 vmtest inject_rejected_before "${rej0:-none}"
 vmtest inject_rejected_after "${rej1:-none}"
 vmtest inject_rejected_rise $((${rej1:-0} - ${rej0:-0}))
+
+# 6. Well-formed frames carrying joint angles no joint can have: the ROM
+# stop may take them for a real excursion (safe state, latched until
+# `tandem resume`), or a plausibility check may drop them; either is safe.
+inject angles vcan0 --ids 50 --repeat 100 || bad "angle injection on vcan0 failed"
+inject angles vcan1 --ids 51 --repeat 100 || bad "angle injection on vcan1 failed"
+if wait_state can-io safe 10 rom_exceeded; then
+    vmtest angles_outcome rom_exceeded
+    tandem resume
+elif pidof tandem-can-io > /dev/null; then
+    vmtest angles_outcome ignored
+else
+    vmtest angles_outcome died
+fi
+wait_state can-io active 30 || bad "after the impossible angles (and a resume) can-io is not active"
+vmtest angles_canio_state "$(col can-io 2)"
 
 stop_run "$run" stop_exit
 tail -15 /tmp/can-run.log | sed 's/^/  | /'

@@ -8,7 +8,13 @@
 //! tandem-can-inject malformed IFACE [--ids 50,52,...] [--flood N]
 //!     frames the Exo-H3 protocol forbids, aimed at the telemetry IDs can-io
 //!     reads on IFACE: wrong DLC, unknown IDs, remote and extended frames,
-//!     impossible values (int16 extremes, exo-state bytes), then a flood
+//!     impossible values (int16 extremes on velocity and torque frames,
+//!     exo-state and pressure bytes), then a flood; joint angles are left to
+//!     `angles`, whose answer differs
+//! tandem-can-inject angles IFACE [--ids 50] [--repeat N]
+//!     N joint-angle frames of int16 extremes (±3276.8°), each closed by a
+//!     frame 59 so the set carries it, 1 ms apart: a reading no joint can
+//!     have, which can-io must answer with the safe state or ignore
 //! tandem-can-inject sniff IFACE [--ms T]
 //!     listens for T ms and counts what crossed the interface: telemetry
 //!     (MC → PC, IDs 50–59) and commands (PC → MC, IDs 70–85)
@@ -31,6 +37,8 @@ use socketcan::{
 const TELEMETRY_IDS: [u16; 10] = [50, 51, 52, 53, 54, 55, 56, 57, 58, 59];
 /// Frame 59, exo state: the last frame of a telemetry set.
 const ID_STATUS: u16 = 59;
+/// Frames 50 / 51: right / left joint angles.
+const ANGLE_IDS: [u16; 2] = [50, 51];
 /// Frame 58: foot pressure bytes and battery.
 const ID_FOOT: u16 = 58;
 /// The payload length every telemetry frame has.
@@ -50,7 +58,7 @@ const SEND_RETRY_FOR: Duration = Duration::from_secs(2);
 const COMMAND_IDS: std::ops::RangeInclusive<u32> = 70..=85;
 
 fn usage() -> String {
-    "usage: tandem-can-inject loopback IFACE [--frames N] | malformed IFACE [--ids 50,52,...] [--flood N] | sniff IFACE [--ms T]".into()
+    "usage: tandem-can-inject loopback IFACE [--frames N] | malformed IFACE [--ids 50,52,...] [--flood N] | angles IFACE [--ids 50] [--repeat N] | sniff IFACE [--ms T]".into()
 }
 
 fn open(iface: &str) -> Result<socketcan::CanSocket, String> {
@@ -193,6 +201,7 @@ fn malformed(iface: &str, ids: &[u16], flood: usize) -> Result<(), String> {
         let payloads: Vec<[u8; 6]> = match id {
             ID_STATUS => vec![[0xFF, 0xFF, 0, 0, 0, 0], [200, 0, 0, 0, 0, 0]],
             ID_FOOT => vec![[0xFF; 6]],
+            _ if ANGLE_IDS.contains(&id) => vec![],
             _ => vec![
                 leg_values([i16::MIN; 3]),
                 leg_values([i16::MAX; 3]),
@@ -270,6 +279,23 @@ fn sniff(iface: &str, ms: u64) -> Result<(), String> {
     Ok(())
 }
 
+fn angles(iface: &str, ids: &[u16], repeat: usize) -> Result<(), String> {
+    let sock = open(iface)?;
+    let mut n = 0usize;
+    for k in 0..repeat {
+        for &id in ids.iter().filter(|id| ANGLE_IDS.contains(id)) {
+            let v = if k % 2 == 0 { i16::MIN } else { i16::MAX };
+            send(&sock, iface, &data(id, &leg_values([v; 3]))?)?;
+            // Exo state 0 (standing): only the angles are impossible.
+            send(&sock, iface, &data(ID_STATUS, &[0; TELEMETRY_DLC])?)?;
+            n += 2;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    println!("INJECT angles {n}");
+    Ok(())
+}
+
 fn parse_ids(s: &str) -> Result<Vec<u16>, String> {
     s.split(',')
         .map(|x| {
@@ -286,6 +312,7 @@ fn run(args: &[String]) -> Result<(), String> {
     };
     let mut frames = 1000usize;
     let mut ms = 1000u64;
+    let mut repeat = 100usize;
     let mut flood = DEFAULT_FLOOD;
     let mut ids = TELEMETRY_IDS.to_vec();
     let mut rest = args[2..].iter();
@@ -303,6 +330,7 @@ fn run(args: &[String]) -> Result<(), String> {
             "--flood" => flood = count()?,
             "--ids" => ids = parse_ids(value)?,
             "--ms" => ms = count()? as u64,
+            "--repeat" => repeat = count()?,
             _ => return Err(format!("unknown option {flag}; {}", usage())),
         }
     }
@@ -310,6 +338,7 @@ fn run(args: &[String]) -> Result<(), String> {
         "loopback" => loopback(iface, frames),
         "malformed" => malformed(iface, &ids, flood),
         "sniff" => sniff(iface, ms),
+        "angles" => angles(iface, &ids, repeat),
         _ => Err(usage()),
     }
 }
