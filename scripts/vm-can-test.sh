@@ -40,16 +40,17 @@ BINARIES=(tandem tandem-can-io tandem-sim tandem-imu-ingest tandem-trajectory
 say() { echo "vm-can-test: $*" >&2; }
 die() { echo "vm-can-test: error: $*" >&2; exit 1; }
 
+sudo=""
+if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then sudo=sudo; fi
+
 # --- host packages (apt-get update only when something is missing) ---
 need=()
 for p in qemu-system-x86 busybox-static cpio; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then
-    sudo=""
-    if [ "$(id -u)" != 0 ]; then
-        command -v sudo >/dev/null || die "missing Debian packages ${need[*]}; install them as root: apt-get install -y ${need[*]}"
-        sudo=sudo
+    if [ "$(id -u)" != 0 ] && [ -z "$sudo" ]; then
+        die "missing Debian packages ${need[*]}; install them as root: apt-get install -y ${need[*]}"
     fi
     say "installing ${need[*]}"
     $sudo apt-get update -qq >/dev/null
@@ -66,14 +67,15 @@ ldd "$BUSYBOX" >/dev/null 2>&1 \
 mkdir -p "$VM"
 kpkg=$(apt-cache depends "$KERNEL_META" 2>/dev/null | awk '/Depends: linux-image-/{print $2; exit}')
 if [ -z "$kpkg" ]; then
-    apt-get update -qq >/dev/null 2>&1 || true
+    $sudo apt-get update -qq >/dev/null 2>&1 || true
     kpkg=$(apt-cache depends "$KERNEL_META" 2>/dev/null | awk '/Depends: linux-image-/{print $2; exit}')
 fi
 [ -n "$kpkg" ] || die "apt does not know $KERNEL_META; add a Debian main source to /etc/apt/sources.list and run apt-get update"
 KDIR=$VM/kernel/$kpkg
 if [ ! -f "$KDIR/.complete" ]; then
     say "fetching the guest kernel $kpkg (vmlinuz and CAN modules only)"
-    rm -rf "$KDIR" "$VM/download"
+    # A newer kernel package replaces the cached one.
+    rm -rf "$VM/kernel" "$VM/download"
     mkdir -p "$KDIR" "$VM/download"
     # apt-get download as root warns that it cannot drop privileges; harmless.
     (cd "$VM/download" && apt-get download "$kpkg" 2>&1 | grep -v -i unsandboxed || true)
@@ -180,9 +182,9 @@ num() { [[ $1 =~ ^[0-9]+$ ]] && [ "$1" -ge "$2" ]; }
 
 echo "vm-can-test: guest kernel $KVER, qemu exit $qrc"
 if [ "$qrc" = 124 ] || [ "$qrc" = 137 ]; then
-    echo "vm-can-test: FAIL: the VM did not finish within $TIMEOUT s; see the end of $LOG:" >&2
-    tail -20 "$LOG" >&2
-    exit 1
+    echo "  FAIL  the VM did not finish within $TIMEOUT s (raise TANDEM_VM_TIMEOUT if the host is loaded); its last lines:"
+    tail -15 "$LOG" | sed 's/^/        /'
+    fails=$((fails + 1))
 fi
 check modules_loaded   "can, can-raw, can-dev, vcan loaded"         '[ "$v" = 4 ]'
 check vcan_up          "vcan0 and vcan1 up"                          '[ "$v" = "vcan0,vcan1" ]'
@@ -218,6 +220,10 @@ fi
 result=$(sed -n 's/^VMTEST-RESULT //p' "$LOG" | tail -1)
 if [ "$result" != ok ]; then
     echo "  FAIL  guest result: ${result:-none (the guest did not finish)}; qemu exit $qrc"
+    fails=$((fails + 1))
+elif [ "$qrc" != 1 ]; then
+    # isa-debug-exit makes qemu exit (rc << 1) | 1: 1 is the guest's 0.
+    echo "  FAIL  the serial log says ok but qemu exited $qrc, not 1 (guest status 0 through isa-debug-exit)"
     fails=$((fails + 1))
 fi
 if [ "$fails" -gt 0 ]; then
