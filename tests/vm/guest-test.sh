@@ -179,7 +179,12 @@ inject angles vcan0 --ids 50 --repeat 100 || bad "angle injection on vcan0 faile
 inject angles vcan1 --ids 51 --repeat 100 || bad "angle injection on vcan1 failed"
 if wait_state can-io safe 10 rom_exceeded; then
     vmtest angles_outcome rom_exceeded
-    tandem resume
+    # can-io refuses a resume while the latest angle is still outside the
+    # ROM; the simulator's next set brings it back, so try a few times.
+    for _ in 1 2 3; do
+        tandem resume
+        wait_state can-io active 10 && break
+    done
 elif pidof tandem-can-io > /dev/null; then
     vmtest angles_outcome ignored
 else
