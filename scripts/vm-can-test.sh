@@ -213,8 +213,9 @@ else
     check inject_canio_alive   "can-io survived the injection"                 '[ "$v" = yes ]'
     check inject_canio_state   "after the injection: can-io active"            '[ "$v" = active ]'
     check inject_rejected_rise "can-io counted the malformed frames"           'num "$v" 1'
-    check angles_outcome       "impossible angles: safe state or ignored"      '[ "$v" = rom_exceeded ] || [ "$v" = ignored ]'
-    check angles_canio_state   "after them (and a resume): can-io active"      '[ "$v" = active ]'
+    check angles_outcome       "impossible angles ignored, no ROM latch"        '[ "$v" = ignored ]'
+    check angles_rejected_rise "impossible angles counted as rejected"          '[ "$v" -gt 0 ]'
+    check angles_canio_state   "after them: can-io active"                      '[ "$v" = active ]'
     check stop_exit            "tandem run stopped cleanly on SIGINT"          '[ "$v" = 0 ]'
 fi
 result=$(sed -n 's/^VMTEST-RESULT //p' "$LOG" | tail -1)

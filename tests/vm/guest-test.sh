@@ -172,25 +172,24 @@ vmtest inject_rejected_before "${rej0:-none}"
 vmtest inject_rejected_after "${rej1:-none}"
 vmtest inject_rejected_rise $((${rej1:-0} - ${rej0:-0}))
 
-# 6. Well-formed frames carrying joint angles no joint can have: the ROM
-# stop may take them for a real excursion (safe state, latched until
-# `tandem resume`), or a plausibility check may drop them; either is safe.
+# 6. Well-formed frames carrying joint angles no joint can have (±3276.8°):
+# can-io drops them as implausible and counts them; they must not pass for
+# a ROM excursion (no latch), and can-io stays active on the real stream.
+rej2=$(col can-io 6)
 inject angles vcan0 --ids 50 --repeat 100 || bad "angle injection on vcan0 failed"
 inject angles vcan1 --ids 51 --repeat 100 || bad "angle injection on vcan1 failed"
-if wait_state can-io safe 10 rom_exceeded; then
+sleep 2
+if wait_state can-io safe 3 rom_exceeded; then
     vmtest angles_outcome rom_exceeded
-    # can-io refuses a resume while the latest angle is still outside the
-    # ROM; the simulator's next set brings it back, so try a few times.
-    for _ in 1 2 3; do
-        tandem resume
-        wait_state can-io active 10 && break
-    done
+    tandem resume
 elif pidof tandem-can-io > /dev/null; then
     vmtest angles_outcome ignored
 else
     vmtest angles_outcome died
 fi
-wait_state can-io active 30 || bad "after the impossible angles (and a resume) can-io is not active"
+rej3=$(col can-io 6)
+vmtest angles_rejected_rise $((${rej3:-0} - ${rej2:-0}))
+wait_state can-io active 30 || bad "after the impossible angles can-io is not active"
 vmtest angles_canio_state "$(col can-io 2)"
 
 stop_run "$run" stop_exit

@@ -243,6 +243,7 @@ impl CanIoLoop {
             + self.counters.foreign_commands
             + self.counters.refused_resumes
             + t.malformed
+            + t.implausible
             + self.bus.wire_counters().malformed;
     }
 
@@ -257,7 +258,7 @@ impl CanIoLoop {
             None => String::new(),
         };
         format!(
-            "bus {}{failing}, bus faults {}, tx refused {} (queue full {}, unrouted {}), error frames {}, rx overruns {}, malformed {} (wire {}, telemetry dlc {}, unknown id {}), rx budget exhausted {}",
+            "bus {}{failing}, bus faults {}, tx refused {} (queue full {}, unrouted {}), error frames {}, rx overruns {}, malformed {} (wire {}, telemetry dlc {}, unknown id {}), implausible values {}, rx budget exhausted {}",
             h.state.name(),
             self.canio.counters.bus_faults,
             self.counters.bus_tx_errors,
@@ -269,6 +270,7 @@ impl CanIoLoop {
             w.malformed,
             t.malformed,
             t.unknown_id,
+            t.implausible,
             w.rx_budget_exhausted,
         )
     }

@@ -33,8 +33,8 @@ use tandem_contract::{Leg, N_JOINTS};
 use tandem_control::safety::RomLimits;
 use tandem_control::wecc::{FrictionParams, friction_duty, saturate_duty};
 use tandem_h3::{
-    BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut,
-    WireCounters, encode_communication_mode, encode_control_type, encode_duty,
+    ALL_JOINTS_FRESH, BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet,
+    TriggerOut, WireCounters, encode_communication_mode, encode_control_type, encode_duty,
 };
 
 /// Frames can-io may send in one tick (mode, control type, two duty frames).
@@ -118,6 +118,8 @@ pub struct CanIo {
     assembler: TelemetryAssembler,
     telemetry: Option<TelemetrySet>,
     telemetry_ns: u64,
+    /// A set fresh in every joint has arrived (`telemetry_ns` is its time).
+    fresh_seen: bool,
     command: Option<DriveCommand>,
     phase: Phase,
     /// Faults that clear by themselves.
@@ -154,6 +156,7 @@ impl CanIo {
             assembler: TelemetryAssembler::new(),
             telemetry: None,
             telemetry_ns: 0,
+            fresh_seen: false,
             command: None,
             phase: Phase::Starting,
             transient: 0,
@@ -252,8 +255,14 @@ impl CanIo {
     pub fn on_frame(&mut self, frame: &CanFrame, now_ns: u64) {
         if let Some(set) = self.assembler.push(frame) {
             self.counters.telemetry_sets += 1;
+            // A joint whose frames did not arrive (lost, or dropped as
+            // implausible) holds its last value, which is not news: only a
+            // set fresh in every joint feeds the telemetry watchdog.
+            if set.fresh_mask == ALL_JOINTS_FRESH {
+                self.telemetry_ns = now_ns;
+                self.fresh_seen = true;
+            }
             self.telemetry = Some(set);
-            self.telemetry_ns = now_ns;
         }
     }
 
@@ -322,7 +331,7 @@ impl CanIo {
         self.counters.ticks += 1;
 
         // Telemetry watchdog; the first sets get the same grace from start.
-        let since = now_ns.saturating_sub(if self.telemetry.is_some() {
+        let since = now_ns.saturating_sub(if self.fresh_seen {
             self.telemetry_ns
         } else {
             start

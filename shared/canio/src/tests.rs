@@ -621,17 +621,34 @@ fn a_flood_of_ten_thousand_frames_is_survived() {
 }
 
 #[test]
-fn impossible_values_reach_the_safe_state_not_a_panic() {
+fn impossible_values_are_counted_and_ignored_and_their_silence_is_safe() {
     let mut w = Wire::new(64);
     w.run(30, true);
-    // Angles of ±3276.7°, velocities at the field's limit.
-    for f in telemetry([3276.7; 6], [-3276.8; 6], 255) {
-        w.device.send(&f).unwrap();
+    assert_eq!(w.c.phase(), Phase::Active);
+    // Angles of ±3276.7° and velocities at the field's limit: no leg can
+    // do that, so the frames are dropped, not taken for a ROM excursion.
+    let impossible = |w: &mut Wire| {
+        for f in telemetry([3276.7; 6], [-3276.8; 6], 255) {
+            w.device.send(&f).unwrap();
+        }
+        w.step(false)
+    };
+    let out = impossible(&mut w);
+    assert_eq!(w.c.phase(), Phase::Active, "one bad set is held over");
+    assert!(duties(&out).is_some());
+    let t = w.c.telemetry_counters();
+    assert_eq!(t.implausible, 4, "{t:?}");
+    // Only such sets for longer than the telemetry timeout: no fresh
+    // joint data, so the telemetry watchdog stops the motors.
+    for _ in 0..25 {
+        impossible(&mut w);
     }
-    let out = w.step(false);
     assert_eq!(w.c.phase(), Phase::Safe);
-    assert!(duties(&out).is_none());
-    assert_ne!(w.c.faults() & fault::ROM_EXCEEDED, 0);
+    assert_eq!(w.c.last_safe_reason(), fault::TELEMETRY_TIMEOUT);
+    assert_eq!(w.c.faults() & fault::ROM_EXCEEDED, 0, "nothing latched");
+    // Good telemetry again: recovers by itself.
+    w.run(20, true);
+    assert_eq!(w.c.phase(), Phase::Active);
 }
 
 #[test]

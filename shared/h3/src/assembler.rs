@@ -57,7 +57,30 @@ pub struct TelemetryCounters {
     pub unknown_id: u64,
     /// A frame that arrived twice within one set (the later one wins).
     pub duplicates: u64,
+    /// Well-formed frames carrying a value no joint can have (see
+    /// [`PLAUSIBLE`]): ignored, so the leg is not fresh in that set.
+    pub implausible: u64,
 }
+
+/// Physical bounds of the telemetry, in device units; a value beyond is a
+/// sensor or encoding fault, not a state of the leg. They lie well outside
+/// what the device can do (ROM within ±105°, actuator peak 152 Nm: H3_CAN.md),
+/// so a real excursion past the ROM still reaches can-io's ROM stop.
+pub struct Plausible {
+    /// |angle|, degrees: half a turn.
+    pub angle_deg: f64,
+    /// |velocity|, degrees/s: twice a sprint's peak knee speed.
+    pub velocity_deg_s: f64,
+    /// |joint or motor torque|, Nm: above the actuator's 152 Nm peak.
+    pub torque_nm: f64,
+}
+
+/// The bounds the assembler applies.
+pub const PLAUSIBLE: Plausible = Plausible {
+    angle_deg: 180.0,
+    velocity_deg_s: 2000.0,
+    torque_nm: 250.0,
+};
 
 /// Collects frames 50..58 into a set; frame 59 closes it. Allocation-free.
 #[derive(Debug, Clone, Default)]
@@ -94,6 +117,10 @@ impl TelemetryAssembler {
         };
         if let Telemetry::Status(st) = t {
             return Some(self.close(st.exo_state));
+        }
+        if !plausible(&t) {
+            self.counters.implausible += 1;
+            return None;
         }
         let bit = 1u16 << (frame.id - id::ANGLE_RIGHT);
         if self.arrived & bit != 0 {
@@ -157,4 +184,20 @@ impl TelemetryAssembler {
         }
         self.current
     }
+}
+
+/// Every value of a leg frame within [`PLAUSIBLE`]; other frames pass.
+fn plausible(t: &Telemetry) -> bool {
+    let Telemetry::LegValues {
+        quantity, values, ..
+    } = t
+    else {
+        return true;
+    };
+    let bound = match quantity {
+        LegQuantity::Angle => PLAUSIBLE.angle_deg,
+        LegQuantity::Velocity => PLAUSIBLE.velocity_deg_s,
+        LegQuantity::JointTorque | LegQuantity::MotorTorque => PLAUSIBLE.torque_nm,
+    };
+    values.iter().all(|v| v.abs() <= bound)
 }

@@ -417,6 +417,35 @@ fn assembler_counts_malformed_unknown_and_duplicate_frames() {
     assert_eq!(asm.counters.sets, 0);
 }
 
+#[test]
+fn implausible_values_are_dropped_and_their_leg_is_not_fresh() {
+    let mut asm = TelemetryAssembler::new();
+    for f in full_set([10.0; 6]) {
+        asm.push(&f);
+    }
+    // Right angles beyond half a turn (a sensor or encoding fault); left
+    // angles at the bound, which a joint could report.
+    let b = PLAUSIBLE.angle_deg;
+    let mut frames = full_set([20.0; 6]);
+    frames[0] = encode_leg_values(LegQuantity::Angle, Leg::Right, [b + 0.1, 20.0, 20.0]);
+    frames[1] = encode_leg_values(LegQuantity::Angle, Leg::Left, [b, -b, 20.0]);
+    let s = frames
+        .iter()
+        .find_map(|f| asm.push(f))
+        .expect("frame 59 closes the set");
+    assert_eq!(asm.counters.implausible, 1, "{:?}", asm.counters);
+    assert_eq!(asm.counters.malformed, 0);
+    assert_eq!(s.fresh_mask, 0b111_000, "right leg not fresh");
+    assert!((s.theta_rad[0] - 10f64.to_radians()).abs() < 1e-12, "held");
+    assert!((s.theta_rad[3] - b.to_radians()).abs() < 1e-12);
+    // Velocities and torques have their own bounds.
+    let over = |q: LegQuantity, v: f64| encode_leg_values(q, Leg::Left, [0.0, v, 0.0]);
+    asm.push(&over(LegQuantity::Velocity, PLAUSIBLE.velocity_deg_s + 1.0));
+    asm.push(&over(LegQuantity::JointTorque, -PLAUSIBLE.torque_nm - 1.0));
+    asm.push(&over(LegQuantity::MotorTorque, PLAUSIBLE.torque_nm - 1.0));
+    assert_eq!(asm.counters.implausible, 3);
+}
+
 // ---- MemoryBus -----------------------------------------------------------
 
 #[test]

@@ -716,15 +716,17 @@ fn a_set_of_byte_vectors_assembles_to_si_in_joint_order() {
         // Angles, 0.1°: right 90°, −30°, 12.3°; left 45°, 105°, −0.1°.
         frame(50, &[0x84, 0x03, 0xD4, 0xFE, 0x7B, 0x00]),
         frame(51, &[0xC2, 0x01, 0x1A, 0x04, 0xFF, 0xFF]),
-        // Velocities, 0.1°/s: right 180°/s, 0, 0; left 0, 0, −3276.8°/s.
+        // Velocities, 0.1°/s: right 180°/s, 0, 0; left 0, 0, −1000°/s.
+        // (The field's own limits are decoded above; the assembler drops
+        // values no joint can have, tested with its counters.)
         frame(52, &[0x08, 0x07, 0, 0, 0, 0]),
-        frame(53, &[0, 0, 0, 0, 0x00, 0x80]),
+        frame(53, &[0, 0, 0, 0, 0xF0, 0xD8]),
         // Joint torques, 0.1 Nm: right 1, −2, 3 Nm; left 0.1, 0, 0.
         frame(54, &[0x0A, 0x00, 0xEC, 0xFF, 0x1E, 0x00]),
         frame(55, &[0x01, 0x00, 0, 0, 0, 0]),
-        // Motor torques: right 0; left 0, 0, 3276.7 Nm.
+        // Motor torques: right 0; left 0, 0, 152 Nm (the actuator's peak).
         frame(56, &[0; 6]),
-        frame(57, &[0, 0, 0, 0, 0xFF, 0x7F]),
+        frame(57, &[0, 0, 0, 0, 0xF0, 0x05]),
         frame(58, &[9, 8, 7, 6, 244, 0]),
     ];
     for f in &set {
@@ -738,9 +740,9 @@ fn a_set_of_byte_vectors_assembles_to_si_in_joint_order() {
         assert!((s.theta_rad[j] - deg[j] * core::f64::consts::PI / 180.0).abs() < 1e-12);
     }
     assert!((s.omega_rad_s[0] - core::f64::consts::PI).abs() < 1e-12);
-    assert!((s.omega_rad_s[5] + 3276.8f64.to_radians()).abs() < 1e-12);
+    assert!((s.omega_rad_s[5] + 1000f64.to_radians()).abs() < 1e-12);
     let tau_joint = [1.0, -2.0, 3.0, 0.1, 0.0, 0.0];
-    let tau_motor = [0.0, 0.0, 0.0, 0.0, 0.0, 3276.7];
+    let tau_motor = [0.0, 0.0, 0.0, 0.0, 0.0, 152.0];
     for j in 0..6 {
         assert!(
             (s.tau_joint_nm[j] - tau_joint[j]).abs() < 1e-12,
