@@ -223,6 +223,7 @@ pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
         "p99 µs".into(),
         "p99.9 µs".into(),
         "max µs".into(),
+        "last safe reason".into(),
     ]];
     for s in statuses.values() {
         let l = s.latency_us;
@@ -237,9 +238,10 @@ pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
             format!("{:.1}", l[1]),
             format!("{:.1}", l[2]),
             format!("{:.1}", l[3]),
+            fault_names(s.last_safe_reason),
         ]);
     }
-    let mut widths = [0usize; 10];
+    let mut widths = [0usize; 11];
     for r in &rows {
         for (w, c) in widths.iter_mut().zip(r) {
             *w = (*w).max(c.chars().count());
@@ -251,7 +253,7 @@ pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
         for (i, (c, w)) in r.iter().zip(widths).enumerate() {
             let pad = w - c.chars().count();
             // Text left, numbers right.
-            if i < 3 {
+            if i < 3 || i == 10 {
                 line.push_str(c);
                 line.push_str(&" ".repeat(pad));
             } else {
@@ -498,6 +500,7 @@ mod tests {
         let mut c = status(ServiceId::CanIo, 100);
         c.state = ServiceState::Safe.code();
         c.faults = fault::COMMAND_TIMEOUT;
+        c.last_safe_reason = fault::COMMAND_TIMEOUT;
         m.insert(c.service, c);
         m.insert(ServiceId::Wecc.code(), status(ServiceId::Wecc, 100));
         let t = status_table(&m);
@@ -517,7 +520,8 @@ mod tests {
                 "12.5",
                 "80.0",
                 "150.2",
-                "900.0"
+                "900.0",
+                "command_timeout"
             ]
         );
         assert!(lines[2].starts_with("wecc"));
