@@ -150,6 +150,40 @@ pub fn feet(a: &[f64; 2]) -> Value {
     json!({"right": a[0], "left": a[1]})
 }
 
+/// A new MCAP file on `out` with tandem's options: zstd chunks, no
+/// profile, `tandem-record` as the library. Shared by every writer so a
+/// recovered file is written the same way as the original.
+fn start<W: Write + Seek>(out: W) -> Result<Writer<W>, String> {
+    WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile("")
+        .library("tandem-record")
+        .create(out)
+        .map_err(|e| format!("cannot start the MCAP file: {e}"))
+}
+
+/// Refuses bytes that do not start with the MCAP magic, before a reader
+/// gives a less telling error deep inside the file.
+fn check_magic(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
+        return Err("not an MCAP file (no MCAP magic at the start)".into());
+    }
+    Ok(())
+}
+
+/// The messages of a file; the end magic is not required, so a file cut
+/// short still reads up to its damage.
+fn message_stream(bytes: &[u8]) -> Result<mcap::MessageStream<'_>, String> {
+    mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))
+}
+
+/// The records of a file in order, end magic not required (see [`message_stream`]).
+fn record_reader(bytes: &[u8]) -> Result<mcap::read::LinearReader<'_>, String> {
+    mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("cannot read the MCAP file: {e}"))
+}
+
 /// The one MCAP writer of tandem: a JSON Schema per channel (encoding
 /// `jsonschema`), JSON messages (`json`), zstd chunks, summary on
 /// [`McapWriter::finish`]. Used by the lockstep experiments
@@ -170,12 +204,7 @@ impl<W: Write + Seek> McapWriter<W> {
         channels: &Channels,
         metadata: &BTreeMap<String, String>,
     ) -> Result<Self, String> {
-        let mut w = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .profile("")
-            .library("tandem-record")
-            .create(out)
-            .map_err(|e| format!("cannot start the MCAP file: {e}"))?;
+        let mut w = start(out)?;
         let mut ids = Vec::new();
         for &(topic, fields) in channels {
             let s = serde_json::to_vec(&schema(fields)).expect("schema is JSON");
@@ -313,11 +342,8 @@ pub struct Decoded {
 /// Reads every JSON message of an MCAP file, as far as it is intact.
 pub fn read(bytes: &[u8]) -> Result<Decoded, String> {
     let mut d = Decoded::default();
-    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
-        return Err("not an MCAP file (no MCAP magic at the start)".into());
-    }
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    check_magic(bytes)?;
+    let stream = message_stream(bytes)?;
     let mut n = 0usize;
     for m in stream {
         match m {
@@ -346,8 +372,7 @@ pub fn read(bytes: &[u8]) -> Result<Decoded, String> {
             "the file has no footer (cut short after {n} messages)"
         ));
     }
-    let records = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    let records = record_reader(bytes)?;
     for rec in records {
         match rec {
             Ok(Record::Metadata(m)) if m.name == "tandem" => d.metadata = m.metadata,
@@ -374,17 +399,9 @@ pub struct Recovered {
 /// schema, channel and times, and every metadata record read before the
 /// damage. A `recovered` metadata record says how many messages were saved.
 pub fn recover<W: Write + Seek>(bytes: &[u8], out: W) -> Result<(W, Recovered), String> {
-    if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
-        return Err("not an MCAP file (no MCAP magic at the start)".into());
-    }
-    let mut w = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .profile("")
-        .library("tandem-record")
-        .create(out)
-        .map_err(|e| format!("cannot start the MCAP file: {e}"))?;
-    let records = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    check_magic(bytes)?;
+    let mut w = start(out)?;
+    let records = record_reader(bytes)?;
     for rec in records {
         match rec {
             Ok(Record::Metadata(m)) => w.write_metadata(&m).map_err(|e| e.to_string())?,
@@ -392,8 +409,7 @@ pub fn recover<W: Write + Seek>(bytes: &[u8], out: W) -> Result<(W, Recovered), 
             Err(_) => break,
         }
     }
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("cannot read the MCAP file: {e}"))?;
+    let stream = message_stream(bytes)?;
     let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
     let mut messages = 0u64;
     let mut stopped = None;
