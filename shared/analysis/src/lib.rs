@@ -449,6 +449,70 @@ fn peak_flexion_asymmetry_deg(c: &[Cycle]) -> [f64; 3] {
     [0, 1, 2].map(|k| (peak(3 + k) - peak(k)).to_degrees())
 }
 
+/// Whether every one of `signals` (name, present) is there; if not, notes
+/// in `m.missing` which ones `what` lacks.
+fn need(m: &mut Metrics, what: &str, signals: &[(&str, bool)]) -> bool {
+    let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
+    if absent.is_empty() {
+        true
+    } else {
+        m.missing
+            .push(format!("{what}: missing {}", absent.join(", ")));
+        false
+    }
+}
+
+/// What one subject's own joint angles give; the student and the teacher
+/// get the same treatment.
+struct Gait {
+    /// Mean joint-angle cycles, rad.
+    cycles: Option<Vec<Cycle>>,
+    /// Peak-flexion asymmetry left − right, deg.
+    asymmetry_deg: Option<[f64; 3]>,
+    /// Foot clearance modelled from the angles with the leg geometry.
+    clearance: Option<[Clearance; 2]>,
+    /// Foot clearance from the recorded foot heights, when there are any.
+    clearance_recorded: Option<[Clearance; 2]>,
+}
+
+/// [`Gait`] of the subject `who` from `angles` (rad, contract order; named
+/// `angles_name` in the notes), cut into `steps`; `foot_m` are the recorded
+/// foot heights (m, `[right, left]`), `obstacle` the per-sample flags.
+#[allow(clippy::too_many_arguments)]
+fn gait(
+    m: &mut Metrics,
+    who: &str,
+    angles_name: &str,
+    angles: Option<&[JointArray]>,
+    steps: &LegSteps,
+    leg: &LegGeometry,
+    foot_m: Option<&[[f64; 2]]>,
+    t_s: &[f64],
+    obstacle: Option<&[u8]>,
+) -> Gait {
+    let mut g = Gait {
+        cycles: None,
+        asymmetry_deg: None,
+        clearance: None,
+        clearance_recorded: None,
+    };
+    let present = [(angles_name, angles.is_some())];
+    if need(m, &format!("{who} asymmetry"), &present) {
+        g.cycles = cycles(angles.expect("checked"), steps, 1.0);
+        g.asymmetry_deg = g.cycles.as_deref().map(peak_flexion_asymmetry_deg);
+    }
+    if need(m, &format!("{who} foot clearance"), &present) {
+        let h: Vec<[f64; 2]> = angles
+            .expect("checked")
+            .iter()
+            .map(|a| leg.foot_heights(a))
+            .collect();
+        g.clearance = Some(clearance(&h, steps, t_s, obstacle));
+        g.clearance_recorded = foot_m.map(|h| clearance(h, steps, t_s, obstacle));
+    }
+    g
+}
+
 fn clearance(
     height: &[[f64; 2]],
     steps: &LegSteps,
@@ -548,17 +612,6 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     };
     m.student_stride_s = student.as_ref().map(strides);
     m.teacher_stride_s = teacher.as_ref().map(strides);
-
-    let need = |m: &mut Metrics, what: &str, signals: &[(&str, bool)]| -> bool {
-        let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
-        if absent.is_empty() {
-            true
-        } else {
-            m.missing
-                .push(format!("{what}: missing {}", absent.join(", ")));
-            false
-        }
-    };
 
     if let Some(st) = &student {
         // Transparency: the interaction torque the strain gauges see.
@@ -675,78 +728,38 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             });
             m.correlation = Some(per.map(|v| MeanSd::of(&v)));
         }
-        if need(
+        let g = gait(
             &mut m,
-            "student asymmetry",
-            &[(
-                "student angles (`state.theta_rad`)",
-                r.theta_act_rad.is_some(),
-            )],
-        ) {
-            m.cycles_student_rad = cycles(r.theta_act_rad.as_ref().expect("checked"), st, 1.0);
-            m.asymmetry_student_deg = m
-                .cycles_student_rad
-                .as_deref()
-                .map(peak_flexion_asymmetry_deg);
-        }
-        if need(
-            &mut m,
-            "student foot clearance",
-            &[(
-                "student angles (`state.theta_rad`)",
-                r.theta_act_rad.is_some(),
-            )],
-        ) {
-            let h: Vec<[f64; 2]> = r
-                .theta_act_rad
-                .as_ref()
-                .expect("checked")
-                .iter()
-                .map(|a| p.student_leg.foot_heights(a))
-                .collect();
-            m.clearance_student = Some(clearance(&h, st, &r.t_s, r.teacher_obstacle.as_deref()));
-            m.clearance_student_recorded = r
-                .student_foot_m
-                .as_ref()
-                .map(|h| clearance(h, st, &r.t_s, r.teacher_obstacle.as_deref()));
-        }
+            "student",
+            "student angles (`state.theta_rad`)",
+            r.theta_act_rad.as_deref(),
+            st,
+            &p.student_leg,
+            r.student_foot_m.as_deref(),
+            &r.t_s,
+            r.teacher_obstacle.as_deref(),
+        );
+        m.cycles_student_rad = g.cycles;
+        m.asymmetry_student_deg = g.asymmetry_deg;
+        m.clearance_student = g.clearance;
+        m.clearance_student_recorded = g.clearance_recorded;
     }
     if let Some(tt) = &teacher {
-        if need(
+        let g = gait(
             &mut m,
-            "teacher asymmetry",
-            &[(
-                "teacher angles (`teacher.theta_rad`)",
-                r.teacher_rad.is_some(),
-            )],
-        ) {
-            m.cycles_teacher_rad = cycles(r.teacher_rad.as_ref().expect("checked"), tt, 1.0);
-            m.asymmetry_teacher_deg = m
-                .cycles_teacher_rad
-                .as_deref()
-                .map(peak_flexion_asymmetry_deg);
-        }
-        if need(
-            &mut m,
-            "teacher foot clearance",
-            &[(
-                "teacher angles (`teacher.theta_rad`)",
-                r.teacher_rad.is_some(),
-            )],
-        ) {
-            let h: Vec<[f64; 2]> = r
-                .teacher_rad
-                .as_ref()
-                .expect("checked")
-                .iter()
-                .map(|a| p.teacher_leg.foot_heights(a))
-                .collect();
-            m.clearance_teacher = Some(clearance(&h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
-            m.clearance_teacher_recorded = r
-                .teacher_foot_m
-                .as_ref()
-                .map(|h| clearance(h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
-        }
+            "teacher",
+            "teacher angles (`teacher.theta_rad`)",
+            r.teacher_rad.as_deref(),
+            tt,
+            &p.teacher_leg,
+            r.teacher_foot_m.as_deref(),
+            &r.t_s,
+            r.teacher_obstacle.as_deref(),
+        );
+        m.cycles_teacher_rad = g.cycles;
+        m.asymmetry_teacher_deg = g.asymmetry_deg;
+        m.clearance_teacher = g.clearance;
+        m.clearance_teacher_recorded = g.clearance_recorded;
     }
     m
 }
