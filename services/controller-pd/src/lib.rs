@@ -19,9 +19,10 @@
 //! previous torque (0 before the first) and is counted.
 use tandem_contract::N_JOINTS;
 use tandem_contract::codes::encode_name;
-use tandem_contract::sample::{InteractionTorque, Reference, Stage, Status};
+use tandem_contract::sample::{InteractionTorque, Reference, Status};
 use tandem_control::DT_CONTROL_S;
-use tandem_ipc::{IpcError, Pub, Sub};
+pub use tandem_service::controller::Ports;
+use tandem_service::controller::{self, TorqueLaw};
 
 /// Name this controller publishes under (`tandem set controller pd`).
 pub const PD_CONTROLLER: &str = "pd";
@@ -165,22 +166,12 @@ impl Pd {
         }
     }
 
-    /// The loop body: answers every queued reference, stamping
-    /// [`Stage::Controller`]. Returns how many were published and the
-    /// newest one's latency from its cycle start, ns.
+    /// The loop body, [`controller::run_once`] with this law: answers every
+    /// queued reference in order, stamped `Stage::Controller`. Returns how
+    /// many were published and the newest one's latency from its cycle
+    /// start, ns.
     pub fn run_once(&mut self, ports: &Ports, clock: impl Fn() -> u64) -> (u32, Option<u64>) {
-        let mut n = 0;
-        let mut latency = None;
-        while let Some(r) = ports.reference.next() {
-            let mut t = self.step(&r);
-            let now = clock();
-            t.header.stamp(Stage::Controller, now);
-            if ports.torque.publish(t).is_ok() {
-                n += 1;
-                latency = Some(now.saturating_sub(t.header.cycle_start_ns));
-            }
-        }
-        (n, latency)
+        controller::run_once(self, ports, clock)
     }
 
     pub fn fill_status(&self, s: &mut Status) {
@@ -189,17 +180,12 @@ impl Pd {
     }
 }
 
-/// The ports the loop body uses, opened once at start.
-pub struct Ports {
-    pub reference: Sub<Reference>,
-    pub torque: Pub<InteractionTorque>,
-}
+impl TorqueLaw for Pd {
+    fn torque(&mut self, r: &Reference) -> InteractionTorque {
+        self.step(r)
+    }
 
-impl Ports {
-    pub fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
-        Ok(Ports {
-            reference: ipc.subscriber(&tandem_contract::topic::REFERENCE)?,
-            torque: ipc.publisher(&tandem_contract::topic::INTERACTION_TORQUE)?,
-        })
+    fn fill_status(&self, s: &mut Status) {
+        Pd::fill_status(self, s)
     }
 }

@@ -4,7 +4,7 @@
 //!
 //! Input: `tandem/reference` (wakes the stage). Output:
 //! `tandem/interaction_torque`, one per reference, header copied and
-//! [`Stage::Controller`] stamped.
+//! `Stage::Controller` stamped.
 //!
 //! Operator commands: `SetProfile` (a `[profiles.NAME]` of the config, all
 //! joints) and `SetImpedance` (the joints of the mask, each its own
@@ -16,25 +16,11 @@ use tandem_config::Config;
 use tandem_contract::Joint;
 use tandem_contract::codes::{CommandKind, decode_name, fault};
 use tandem_contract::sample::ALL_JOINTS;
-use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Stage, Status};
+use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Status};
 use tandem_control::impedance::{ImpedanceParams, JointSelection};
 use tandem_control::stages::ImpedanceStage;
-use tandem_ipc::{IpcError, Pub, Sub};
-
-/// The ports the loop body uses, opened once at start.
-pub struct Ports {
-    pub reference: Sub<Reference>,
-    pub torque: Pub<InteractionTorque>,
-}
-
-impl Ports {
-    pub fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
-        Ok(Ports {
-            reference: ipc.subscriber(&tandem_contract::topic::REFERENCE)?,
-            torque: ipc.publisher(&tandem_contract::topic::INTERACTION_TORQUE)?,
-        })
-    }
-}
+pub use tandem_service::controller::Ports;
+use tandem_service::controller::{self, TorqueLaw};
 
 /// The service's state between cycles.
 pub struct ImpedanceService {
@@ -121,23 +107,12 @@ impl ImpedanceService {
         self.stage.step(r)
     }
 
-    /// The loop body: answers every queued reference in order (the filter's
-    /// state needs each cycle) and publishes each torque stamped
-    /// [`Stage::Controller`]. Returns how many were published and the newest
-    /// one's latency from its cycle start, ns.
+    /// The loop body, [`controller::run_once`] with this law: answers every
+    /// queued reference in order, stamped `Stage::Controller`. Returns how
+    /// many were published and the newest one's latency from its cycle
+    /// start, ns.
     pub fn run_once(&mut self, ports: &Ports, clock: impl Fn() -> u64) -> (u32, Option<u64>) {
-        let mut n = 0;
-        let mut latency = None;
-        while let Some(r) = ports.reference.next() {
-            let mut t = self.cycle(&r);
-            let now = clock();
-            t.header.stamp(Stage::Controller, now);
-            if ports.torque.publish(t).is_ok() {
-                n += 1;
-                latency = Some(now.saturating_sub(t.header.cycle_start_ns));
-            }
-        }
-        (n, latency)
+        controller::run_once(self, ports, clock)
     }
 
     pub fn fill_status(&self, s: &mut Status) {
@@ -152,5 +127,19 @@ impl ImpedanceService {
 
     pub fn refused_commands(&self) -> u64 {
         self.refused_commands
+    }
+}
+
+impl TorqueLaw for ImpedanceService {
+    fn torque(&mut self, r: &Reference) -> InteractionTorque {
+        self.cycle(r)
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) {
+        ImpedanceService::on_command(self, c)
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        ImpedanceService::fill_status(self, s)
     }
 }

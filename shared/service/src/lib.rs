@@ -14,6 +14,8 @@
 //! `<service>_stage.json` (cycles, system allocations and page faults since
 //! the loop started) there: what `tandem audit` reads, for every service
 //! alike.
+pub mod controller;
+
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tandem_config::Config;
