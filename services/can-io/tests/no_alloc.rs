@@ -10,6 +10,7 @@
 use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, open_bus};
 use tandem_canio::{CanIo, Phase};
 use tandem_contract::codes::{CommandKind, ControlType};
+use tandem_contract::sample::tests_support::{zero_command, zero_status};
 use tandem_contract::sample::{DriveCommand, OperatorCommand, Stage, Status};
 use tandem_contract::topic;
 use tandem_h3::CanBus;
@@ -25,18 +26,9 @@ static A: PoolAllocator = PoolAllocator;
 
 fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
     OperatorCommand {
-        header: Default::default(),
         seq,
         kind: kind.code(),
-        mode: 0,
-        joints: 0,
-        reserved: [0; 5],
-        impedance: [tandem_contract::sample::ImpedanceWire {
-            k_low_nm_per_rad: 0.0,
-            k_high_nm_per_rad: 0.0,
-            f_cut_hz: 0.0,
-        }; 6],
-        name: [0; 32],
+        ..zero_command()
     }
 }
 
@@ -68,18 +60,8 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
             .unwrap();
         let mut chain = LatencyHistogram::new();
         let mut status = Status {
-            header: Default::default(),
             service: 1,
-            state: 0,
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
-            cycles: 0,
-            deadline_misses: 0,
-            rejected_inputs: 0,
-            last_command_seq: 0,
-            latency_us: [0.0; 4],
+            ..zero_status()
         };
         let readout = PlantReadout {
             battery_v: 40.0,

@@ -1,12 +1,13 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! and the PD does what its doc says.
-use iceoryx2::prelude::*;
 use tandem_contract::codes::{ReferenceSource, decode_name};
 use tandem_contract::sample::{Header, InteractionTorque, Reference};
 use tandem_contract::topic;
 use tandem_controller_pd::{PD_CONTROLLER, Pd, PdGains, Ports};
-use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
+use tandem_ipc::IsolatedIpc;
+use tandem_rt::pool::{
+    PoolAllocator, assert_warm_cycles_allocate_nothing, warm_system_allocations,
+};
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -29,45 +30,35 @@ fn reference(cycle: u64, e: f64, gain: f64) -> Reference {
 
 #[test]
 fn the_cycle_body_allocates_nothing_after_warm_up() {
-    let prefix = format!("tdm_pd_alloc_{}_", std::process::id());
-    let mut c = Config::default();
-    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
-    let ipc = Ipc::with_config("pd-alloc", &c).unwrap();
+    let ipc = IsolatedIpc::new("pd-alloc").unwrap();
     let ports = Ports::open(&ipc).unwrap();
     let ref_pub = ipc.publisher::<Reference>(&topic::REFERENCE).unwrap();
     let out = ipc
         .subscriber::<InteractionTorque>(&topic::INTERACTION_TORQUE)
         .unwrap();
     let mut pd = Pd::new(PdGains::new(100.0, 2.0).unwrap());
-    let warm_publish = (0..20)
-        .map(|_| {
-            count_allocations(|| {
-                ports
-                    .torque
-                    .publish(pd.step(&reference(0, 0.0, 1.0)))
-                    .unwrap()
-            })
-            .1
-        })
-        .last()
-        .unwrap();
+    let warm_publish = warm_system_allocations(20, || {
+        ports
+            .torque
+            .publish(pd.step(&reference(0, 0.0, 1.0)))
+            .unwrap()
+    });
     assert_eq!(
         warm_publish, 0,
         "a warm publish reaches the system allocator"
     );
     while out.next().is_some() {}
-    for k in 1..200u64 {
-        ref_pub.publish(reference(k, 0.1, 1.0)).unwrap();
-        let ((n, _), allocs) = count_allocations(|| pd.run_once(&ports, || 1));
-        assert_eq!(n, 1);
-        if k >= 10 {
-            assert_eq!(allocs, 0, "cycle {k}");
-        }
-        let t = out.latest().unwrap();
-        assert_eq!(decode_name(&t.controller), Some(PD_CONTROLLER));
-    }
-    drop((ports, ref_pub, out, ipc));
-    remove_shm_files(&prefix);
+    assert_warm_cycles_allocate_nothing(
+        1..200,
+        10,
+        |k| ref_pub.publish(reference(k, 0.1, 1.0)).unwrap(),
+        |_| pd.run_once(&ports, || 1).0,
+        |_, n| {
+            assert_eq!(n, 1);
+            let t = out.latest().unwrap();
+            assert_eq!(decode_name(&t.controller), Some(PD_CONTROLLER));
+        },
+    );
 }
 
 #[test]

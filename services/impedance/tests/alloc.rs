@@ -1,13 +1,14 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block).
-use iceoryx2::prelude::*;
 use tandem_contract::codes::{CommandKind, ReferenceSource, encode_name};
 use tandem_contract::sample::{
     Header, ImpedanceWire, InteractionTorque, OperatorCommand, Reference,
 };
 use tandem_contract::topic;
 use tandem_impedance::{ImpedanceService, Ports};
-use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
+use tandem_ipc::IsolatedIpc;
+use tandem_rt::pool::{
+    PoolAllocator, assert_warm_cycles_allocate_nothing, warm_system_allocations,
+};
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -47,10 +48,7 @@ fn command(kind: CommandKind) -> OperatorCommand {
 
 #[test]
 fn the_cycle_body_allocates_nothing_after_warm_up() {
-    let prefix = format!("tdm_imp_alloc_{}_", std::process::id());
-    let mut c = Config::default();
-    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
-    let ipc = Ipc::with_config("imp-alloc", &c).unwrap();
+    let ipc = IsolatedIpc::new("imp-alloc").unwrap();
     let ports = Ports::open(&ipc).unwrap();
     let ref_pub = ipc.publisher::<Reference>(&topic::REFERENCE).unwrap();
     let out = ipc
@@ -60,33 +58,30 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
     let mut set = command(CommandKind::SetProfile);
     set.name = encode_name("Z_stiff").unwrap();
     z.on_command(&set);
-    let warm_publish = (0..20)
-        .map(|_| count_allocations(|| ports.torque.publish(z.cycle(&reference(0))).unwrap()).1)
-        .last()
-        .unwrap();
+    let warm_publish =
+        warm_system_allocations(20, || ports.torque.publish(z.cycle(&reference(0))).unwrap());
     assert_eq!(
         warm_publish, 0,
         "a warm publish reaches the system allocator"
     );
     while out.next().is_some() {}
     let mut last = None;
-    for k in 1..200u64 {
-        ref_pub.publish(reference(k)).unwrap();
-        let ((n, _), allocs) = count_allocations(|| z.run_once(&ports, || 1));
-        assert_eq!(n, 1);
-        if k >= 10 {
-            assert_eq!(allocs, 0, "cycle {k}");
-        }
-        last = out.latest();
-    }
+    assert_warm_cycles_allocate_nothing(
+        1..200,
+        10,
+        |k| ref_pub.publish(reference(k)).unwrap(),
+        |_| z.run_once(&ports, || 1).0,
+        |_, n| {
+            assert_eq!(n, 1);
+            last = out.latest();
+        },
+    );
     let t = last.unwrap();
     assert!(
         t.tau_des_nm.iter().all(|&x| x > 1.0),
         "Z_stiff renders a torque: {:?}",
         t.tau_des_nm
     );
-    drop((ports, ref_pub, out, ipc));
-    remove_shm_files(&prefix);
 }
 
 #[test]

@@ -1,12 +1,13 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! renders only the selected controller, and degrades without it.
-use iceoryx2::prelude::*;
 use tandem_contract::codes::encode_name;
 use tandem_contract::sample::tests_support::zero_joint_state;
 use tandem_contract::sample::{DriveCommand, Header, InteractionTorque, JointState};
 use tandem_contract::topic;
-use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
+use tandem_ipc::IsolatedIpc;
+use tandem_rt::pool::{
+    PoolAllocator, assert_warm_cycles_allocate_nothing, warm_system_allocations,
+};
 use tandem_wecc::{CONTROLLER_DEADLINE_NS, Ports, Rendered, WeccService};
 
 #[global_allocator]
@@ -33,10 +34,7 @@ fn service() -> WeccService {
 
 #[test]
 fn the_cycle_body_allocates_nothing_after_warm_up() {
-    let prefix = format!("tdm_wecc_alloc_{}_", std::process::id());
-    let mut c = Config::default();
-    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
-    let ipc = Ipc::with_config("wecc-alloc", &c).unwrap();
+    let ipc = IsolatedIpc::new("wecc-alloc").unwrap();
     let ports = Ports::open(&ipc).unwrap();
     let s_pub = ipc.publisher::<JointState>(&topic::JOINT_STATE).unwrap();
     let t_pub = ipc
@@ -46,32 +44,35 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         .subscriber::<DriveCommand>(&topic::DRIVE_COMMAND)
         .unwrap();
     let mut w = service();
-    let warm_publish = (0..20u64)
+    // The commands are made first, so only the publish is counted.
+    let mut commands = (0..20u64)
         .map(|k| {
             w.on_state(state(k), 0);
-            let c = w.on_time(u64::MAX / 2).unwrap();
-            count_allocations(|| ports.drive.publish(c).unwrap()).1
+            w.on_time(u64::MAX / 2).unwrap()
         })
-        .last()
-        .unwrap();
+        .collect::<Vec<_>>()
+        .into_iter();
+    let warm_publish = warm_system_allocations(20, || {
+        ports.drive.publish(commands.next().unwrap()).unwrap()
+    });
     assert_eq!(
         warm_publish, 0,
         "a warm publish reaches the system allocator"
     );
     while out.next().is_some() {}
-    for k in 20..200u64 {
-        s_pub.publish(state(k)).unwrap();
-        t_pub.publish(torque(k, "impedance", 5.0)).unwrap();
-        let now = k * 10_000_000;
-        let ((n, _), allocs) = count_allocations(|| w.run_once(&ports, || now));
-        assert_eq!(n, 1, "cycle {k}");
-        if k >= 30 {
-            assert_eq!(allocs, 0, "cycle {k}");
-        }
-        assert_eq!(out.latest().unwrap().header.cycle, k);
-    }
-    drop((ports, s_pub, t_pub, out, ipc));
-    remove_shm_files(&prefix);
+    assert_warm_cycles_allocate_nothing(
+        20..200,
+        30,
+        |k| {
+            s_pub.publish(state(k)).unwrap();
+            t_pub.publish(torque(k, "impedance", 5.0)).unwrap();
+        },
+        |k| w.run_once(&ports, || k * 10_000_000).0,
+        |k, n| {
+            assert_eq!(n, 1, "cycle {k}");
+            assert_eq!(out.latest().unwrap().header.cycle, k);
+        },
+    );
 }
 
 #[test]

@@ -398,6 +398,59 @@ pub mod tests_support {
             reserved: [0; 4],
         }
     }
+
+    /// A reference at cycle 0 with every field zero (no gain, no source).
+    pub const fn zero_reference() -> Reference {
+        Reference {
+            header: Header::new(0, 0),
+            theta_des_rad: [0.0; N_JOINTS],
+            theta_act_rad: [0.0; N_JOINTS],
+            gain: 0.0,
+            blend: 0.0,
+            teacher_age_s: 0.0,
+            source: 0,
+            active: 0,
+            clamped: 0,
+            teacher_stale: 0,
+            reserved: [0; 4],
+        }
+    }
+
+    /// An operator command of kind 0 (none) with every field zero, seq 1.
+    pub const fn zero_command() -> OperatorCommand {
+        OperatorCommand {
+            header: Header::new(0, 0),
+            seq: 1,
+            kind: 0,
+            mode: 0,
+            joints: 0,
+            reserved: [0; 5],
+            impedance: [ImpedanceWire {
+                k_low_nm_per_rad: 0.0,
+                k_high_nm_per_rad: 0.0,
+                f_cut_hz: 0.0,
+            }; N_JOINTS],
+            name: [0; 32],
+        }
+    }
+
+    /// A status with every field zero.
+    pub const fn zero_status() -> Status {
+        Status {
+            header: Header::new(0, 0),
+            service: 0,
+            state: 0,
+            mode: 0,
+            reserved: [0; 5],
+            faults: 0,
+            last_safe_reason: 0,
+            cycles: 0,
+            deadline_misses: 0,
+            rejected_inputs: 0,
+            last_command_seq: 0,
+            latency_us: [0.0; 4],
+        }
+    }
 }
 
 #[cfg(test)]

@@ -283,6 +283,47 @@ pub fn remove_shm_files(prefix: &str) -> usize {
         .count()
 }
 
+/// A node in an installation of its own, for a test: the prefix is unique
+/// to this process and `name`, so parallel tests never see each other's
+/// samples; the installation's files in /dev/shm are removed on drop
+/// (declare it first, so every port opened on it drops before it).
+pub struct IsolatedIpc {
+    ipc: Option<Ipc>,
+    prefix: String,
+}
+
+impl IsolatedIpc {
+    /// The node `name` (also part of the prefix) in its own installation.
+    pub fn new(name: &str) -> Result<IsolatedIpc, IpcError> {
+        let prefix = format!("tdm_{}_{}_", name.replace('-', "_"), std::process::id());
+        let mut c = Config::default();
+        c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| {
+            IpcError(format!(
+                "prefix {prefix:?} is not an iceoryx2 file name ({e:?}); give a short node name of letters, digits and '-'"
+            ))
+        })?;
+        Ok(IsolatedIpc {
+            ipc: Some(Ipc::with_config(name, &c)?),
+            prefix,
+        })
+    }
+}
+
+impl core::ops::Deref for IsolatedIpc {
+    type Target = Ipc;
+    fn deref(&self) -> &Ipc {
+        self.ipc.as_ref().expect("present until drop")
+    }
+}
+
+impl Drop for IsolatedIpc {
+    fn drop(&mut self) {
+        // The node goes first: its files are only stale once it is gone.
+        self.ipc.take();
+        remove_shm_files(&self.prefix);
+    }
+}
+
 /// Names of the live nodes of this installation.
 pub fn live_nodes() -> Result<Vec<String>, IpcError> {
     let config = config()?;

@@ -159,3 +159,38 @@ pub fn count_system_allocations<R>(f: impl FnOnce() -> R) -> (R, u64) {
     COUNTING.with(|on| on.set(false));
     (r, SYSTEM_CALLS.with(|c| c.get()) - before)
 }
+
+/// The system allocations of the last of `rounds` calls of `f`: what `f`
+/// costs once warm (the pool's free list fills during the first calls).
+/// For tests of a loop's publish path; only meaningful when
+/// [`PoolAllocator`] is the global allocator.
+pub fn warm_system_allocations(rounds: usize, mut f: impl FnMut()) -> u64 {
+    let mut last = 0;
+    for _ in 0..rounds {
+        last = count_system_allocations(&mut f).1;
+    }
+    last
+}
+
+/// The zero-allocation test of a loop body: for every cycle `k` of
+/// `cycles`, `prepare(k)` (not counted: the test playing the other
+/// processes), then `body(k)` counted, then `check(k, result)`. Panics
+/// naming the first cycle from `warm_from` on whose body called the system
+/// allocator. Only meaningful when [`PoolAllocator`] is the global
+/// allocator.
+pub fn assert_warm_cycles_allocate_nothing<R>(
+    cycles: core::ops::Range<u64>,
+    warm_from: u64,
+    mut prepare: impl FnMut(u64),
+    mut body: impl FnMut(u64) -> R,
+    mut check: impl FnMut(u64, R),
+) {
+    for k in cycles {
+        prepare(k);
+        let (r, allocs) = count_system_allocations(|| body(k));
+        if k >= warm_from {
+            assert_eq!(allocs, 0, "cycle {k}: system allocations in a warm cycle");
+        }
+        check(k, r);
+    }
+}
