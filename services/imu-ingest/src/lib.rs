@@ -26,10 +26,10 @@
 //! `fault::DEVICE_FAULT` in its status and prints one line on stderr.
 use std::time::Duration;
 
-use tandem_contract::N_JOINTS;
 use tandem_contract::codes::fault;
 use tandem_contract::sample::{Header, ImuSample, Stage, Status, TeacherAngles};
-use tandem_control::imu::{CalibrationBuilder, CalibrationError, ImuToJoints};
+pub use tandem_control::imu::CalibrationState;
+use tandem_control::imu::{CalibrationError, ImuToJoints, StandingCalibration};
 use tandem_ipc::{IpcError, Pub, Sub};
 
 /// Environment variable naming a replay CSV (overrides `imu.source`).
@@ -177,21 +177,10 @@ impl ImuSource for ReplaySource {
     }
 }
 
-/// Standing calibration progress.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CalibrationState {
-    Collecting(CalibrationBuilder),
-    Done,
-    /// Refused: running uncalibrated.
-    Refused(CalibrationError),
-}
-
 /// IMU samples → calibrated teacher angles.
 pub struct Ingest {
-    imu: ImuToJoints,
-    calibration: CalibrationState,
+    imu: StandingCalibration,
     need: usize,
-    max_spread_rad: f64,
     cycles: u64,
 }
 
@@ -200,53 +189,38 @@ impl Ingest {
     /// when no joint's spread exceeds `max_spread_rad`.
     pub fn new(samples: usize, max_spread_rad: f64) -> Ingest {
         Ingest {
-            imu: ImuToJoints::default(),
-            calibration: CalibrationState::Collecting(CalibrationBuilder::new(samples)),
+            imu: StandingCalibration::new(samples, max_spread_rad),
             need: samples.max(1),
-            max_spread_rad,
             cycles: 0,
         }
     }
 
     pub fn calibration(&self) -> &CalibrationState {
-        &self.calibration
+        self.imu.state()
     }
 
     pub fn converter(&self) -> &ImuToJoints {
-        &self.imu
+        self.imu.converter()
     }
 
     /// One IMU sample → teacher angles (header stamped by the caller).
     /// Returns the refusal the first time the calibration is refused.
     pub fn step(&mut self, s: &ImuSample) -> (TeacherAngles, Option<CalibrationError>) {
         self.cycles += 1;
-        let (theta, valid) = self.imu.step(&s.quat, s.present);
         let mut refused = None;
-        let mut out_valid = valid;
-        if let CalibrationState::Collecting(b) = &mut self.calibration {
-            out_valid = 0;
-            if s.present & ALL_IMUS == ALL_IMUS && valid == tandem_contract::sample::ALL_JOINTS {
-                let _ = b.add(&self.imu.raw_rad());
-            }
-            if b.len() >= self.need {
-                match b.finish([0.0; N_JOINTS], self.max_spread_rad) {
-                    Ok(c) => {
-                        self.imu.set_calibration(c);
-                        self.calibration = CalibrationState::Done;
-                    }
-                    Err(e) => {
-                        refused = Some(e);
-                        self.calibration = CalibrationState::Refused(e);
-                    }
-                }
-            }
+        let collecting = self.imu.collecting();
+        // The teacher is asked to stand still until the calibration is done.
+        let (theta, valid) = self.imu.step(&s.quat, s.present, true);
+        if collecting && self.imu.collected() >= self.need {
+            refused = self.imu.finish().err();
         }
         let t = TeacherAngles {
             header: s.header,
             theta_rad: theta,
             sample_ns: s.stamp_ns,
             seq: s.seq,
-            valid: out_valid,
+            // Angles are not meaningful before the calibration ends.
+            valid: if collecting { 0 } else { valid },
             imu_present: s.present,
             reserved: [0; 6],
         };
@@ -282,8 +256,8 @@ impl Ingest {
 
     pub fn fill_status(&self, s: &mut Status) {
         s.cycles = self.cycles;
-        s.rejected_inputs = self.imu.rejected_segments();
-        s.faults = match self.calibration {
+        s.rejected_inputs = self.imu.converter().rejected_segments();
+        s.faults = match self.imu.state() {
             CalibrationState::Refused(_) => fault::DEVICE_FAULT,
             _ => 0,
         };

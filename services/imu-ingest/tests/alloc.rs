@@ -1,10 +1,9 @@
 //! The per-sample body allocates nothing once warm (no system allocation); replay parsing and pacing; calibration gating.
-use iceoryx2::prelude::*;
 use tandem_contract::sample::{Header, ImuSample, TeacherAngles};
 use tandem_contract::topic;
 use tandem_imu_ingest::{CalibrationState, ImuSource, Ingest, ReplaySource, SuitSource};
-use tandem_ipc::{Ipc, remove_shm_files};
-use tandem_rt::pool::{PoolAllocator, count_system_allocations as count_allocations};
+use tandem_ipc::IsolatedIpc;
+use tandem_rt::pool::{PoolAllocator, assert_warm_cycles_allocate_nothing};
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -26,10 +25,7 @@ fn sample(seq: u64, present: u8) -> ImuSample {
 
 #[test]
 fn the_sample_body_allocates_nothing_after_warm_up() {
-    let prefix = format!("tdm_imu_alloc_{}_", std::process::id());
-    let mut c = Config::default();
-    c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
-    let ipc = Ipc::with_config("imu-alloc", &c).unwrap();
+    let ipc = IsolatedIpc::new("imu-alloc").unwrap();
     let mut source = SuitSource {
         sub: ipc.subscriber(&topic::IMU_RAW).unwrap(),
     };
@@ -41,31 +37,24 @@ fn the_sample_body_allocates_nothing_after_warm_up() {
         .subscriber::<TeacherAngles>(&topic::TEACHER_ANGLES)
         .unwrap();
     let mut ingest = Ingest::new(20, 0.05);
-    let mut per_publish = 0;
-    for k in 0..200u64 {
-        raw.publish(sample(k, 0x3f)).unwrap();
-        let ((n, _), allocs) =
-            count_allocations(|| ingest.run_once(&mut source, &out, || 1, |_| {}));
-        assert_eq!(n, 1);
-        if k == 40 {
-            per_publish = allocs;
-        }
-        if k > 40 {
-            assert_eq!(allocs, per_publish, "sample {k}");
-        }
-        let t = sub.latest().unwrap();
-        assert_eq!(t.seq, k);
-        // The sample that completes the calibration was converted before it.
-        assert_eq!(
-            t.valid == 0,
-            k < 20,
-            "valid only once calibrated (sample {k})"
-        );
-    }
-    assert_eq!(per_publish, 0, "a warm sample reaches the system allocator");
+    assert_warm_cycles_allocate_nothing(
+        0..200,
+        40,
+        |k| raw.publish(sample(k, 0x3f)).unwrap(),
+        |_| ingest.run_once(&mut source, &out, || 1, |_| {}).0,
+        |k, n| {
+            assert_eq!(n, 1);
+            let t = sub.latest().unwrap();
+            assert_eq!(t.seq, k);
+            // The sample that completes the calibration was converted before it.
+            assert_eq!(
+                t.valid == 0,
+                k < 20,
+                "valid only once calibrated (sample {k})"
+            );
+        },
+    );
     assert_eq!(ingest.calibration(), &CalibrationState::Done);
-    drop((source, raw, out, sub, ipc));
-    remove_shm_files(&prefix);
 }
 
 #[test]

@@ -600,6 +600,103 @@ impl ImuToJoints {
     }
 }
 
+/// Where a [`StandingCalibration`] is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationState {
+    /// Taking the raw angles of the standing teacher.
+    Collecting(CalibrationBuilder),
+    /// Accepted: the angles are calibrated.
+    Done,
+    /// Refused: running uncalibrated.
+    Refused(CalibrationError),
+}
+
+/// The teacher's angles with the standing calibration taken from the stream
+/// itself: while [`CalibrationState::Collecting`], every sample with all six
+/// joints valid adds its raw angles; [`StandingCalibration::finish`] ends
+/// the collection (upright stance with flat feet expected, all offsets
+/// measured from zero) and the angles are calibrated from then on, or, if
+/// refused, stay uncalibrated. One implementation for imu-ingest (finishes
+/// after a number of samples) and the lockstep world (finishes when the
+/// simulated teacher starts walking). Does not allocate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StandingCalibration {
+    imu: ImuToJoints,
+    state: CalibrationState,
+    max_spread_rad: f64,
+}
+
+impl StandingCalibration {
+    /// Collects at least `min_samples` samples; accepted when no joint's
+    /// peak-to-peak spread exceeds `max_spread_rad`, rad.
+    pub fn new(min_samples: usize, max_spread_rad: f64) -> StandingCalibration {
+        StandingCalibration {
+            imu: ImuToJoints::default(),
+            state: CalibrationState::Collecting(CalibrationBuilder::new(min_samples)),
+            max_spread_rad,
+        }
+    }
+
+    pub fn state(&self) -> &CalibrationState {
+        &self.state
+    }
+
+    pub fn converter(&self) -> &ImuToJoints {
+        &self.imu
+    }
+
+    pub fn collecting(&self) -> bool {
+        matches!(self.state, CalibrationState::Collecting(_))
+    }
+
+    /// Samples collected so far (0 once finished).
+    pub fn collected(&self) -> usize {
+        match &self.state {
+            CalibrationState::Collecting(b) => b.len(),
+            _ => 0,
+        }
+    }
+
+    /// One IMU frame, as [`ImuToJoints::step`]; while collecting and
+    /// `standing` (the caller's word that the teacher stands still), the
+    /// frame's raw angles join the calibration when all six joints are valid.
+    pub fn step(
+        &mut self,
+        quats: &[[f64; 4]; N_SEGMENTS],
+        present_mask: u8,
+        standing: bool,
+    ) -> (JointArray, u8) {
+        let (theta, valid) = self.imu.step(quats, present_mask);
+        if let CalibrationState::Collecting(b) = &mut self.state
+            && standing
+            && valid == tandem_contract::sample::ALL_JOINTS
+        {
+            // Raw angles of an all-valid frame are finite: never refused.
+            let _ = b.add(&self.imu.raw_rad());
+        }
+        (theta, valid)
+    }
+
+    /// Ends the collection: the offsets are set, or the refusal is kept in
+    /// the state and returned. Nothing happens once finished.
+    pub fn finish(&mut self) -> Result<(), CalibrationError> {
+        let CalibrationState::Collecting(b) = &self.state else {
+            return Ok(());
+        };
+        match b.finish([0.0; N_JOINTS], self.max_spread_rad) {
+            Ok(c) => {
+                self.imu.set_calibration(c);
+                self.state = CalibrationState::Done;
+                Ok(())
+            }
+            Err(e) => {
+                self.state = CalibrationState::Refused(e);
+                Err(e)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -941,6 +1038,70 @@ mod tests {
         let (t, _) = conv.step(&q, ALL_SEGMENTS);
         assert!(t.iter().all(|v| v.abs() < 1e-12), "{t:?}");
         assert!(close(conv.raw_rad()[0], 0.1));
+    }
+
+    #[test]
+    fn standing_calibration_takes_only_standing_all_valid_frames() {
+        let mut c = StandingCalibration::new(3, 0.01);
+        let tilted = leg_quats(forward(0.1), IDENTITY, IDENTITY);
+        // A frame with a shank missing, and frames the caller says are not
+        // standing, are not collected.
+        c.step(&tilted, ALL_SEGMENTS & !0b10, true);
+        c.step(
+            &leg_quats(forward(0.5), IDENTITY, IDENTITY),
+            ALL_SEGMENTS,
+            false,
+        );
+        assert_eq!(c.collected(), 0);
+        for _ in 0..3 {
+            let (t, _) = c.step(&tilted, ALL_SEGMENTS, true);
+            assert!(close(t[0], 0.1), "uncalibrated while collecting: {t:?}");
+        }
+        assert_eq!(c.collected(), 3);
+        assert_eq!(c.finish(), Ok(()));
+        assert_eq!(c.state(), &CalibrationState::Done);
+        let (t, _) = c.step(&tilted, ALL_SEGMENTS, true);
+        assert!(t.iter().all(|v| v.abs() < 1e-12), "calibrated: {t:?}");
+        assert_eq!(c.collected(), 0, "nothing collected once done");
+        assert_eq!(c.finish(), Ok(()), "finishing again changes nothing");
+    }
+
+    #[test]
+    fn a_refused_standing_calibration_leaves_the_angles_raw() {
+        let mut short = StandingCalibration::new(5, 0.01);
+        short.step(
+            &leg_quats(forward(0.1), IDENTITY, IDENTITY),
+            ALL_SEGMENTS,
+            true,
+        );
+        let e = short.finish().unwrap_err();
+        assert!(matches!(
+            e,
+            CalibrationError::TooFewSamples { got: 1, need: 5 }
+        ));
+        assert_eq!(short.state(), &CalibrationState::Refused(e));
+        assert!(!short.collecting());
+        let mut moved = StandingCalibration::new(2, 0.01);
+        moved.step(
+            &leg_quats(forward(0.1), IDENTITY, IDENTITY),
+            ALL_SEGMENTS,
+            true,
+        );
+        moved.step(
+            &leg_quats(forward(0.3), IDENTITY, IDENTITY),
+            ALL_SEGMENTS,
+            true,
+        );
+        assert!(matches!(
+            moved.finish(),
+            Err(CalibrationError::TeacherMoved { .. })
+        ));
+        let (t, _) = moved.step(
+            &leg_quats(forward(0.2), IDENTITY, IDENTITY),
+            ALL_SEGMENTS,
+            true,
+        );
+        assert!(close(t[0], 0.2), "no offset applied: {t:?}");
     }
 
     #[test]

@@ -13,9 +13,9 @@
 use tandem_canio::{CanIo, CanIoParams, Phase};
 use tandem_config::Config;
 use tandem_contract::codes::ReferenceSource;
-use tandem_contract::sample::{ALL_JOINTS, Header, JointState, TeacherAngles};
+use tandem_contract::sample::{Header, JointState, TeacherAngles};
 use tandem_contract::{JointArray, Leg, N_JOINTS};
-use tandem_control::imu::{CalibrationBuilder, ImuToJoints};
+use tandem_control::imu::StandingCalibration;
 use tandem_control::selector::VirtualTeacher;
 use tandem_control::stages::{ImpedanceStage, TrajectoryStage, WeccStage};
 use tandem_h3::{CanBus, MemoryBus, memory_bus_pair};
@@ -157,9 +157,7 @@ pub struct World {
     // control chain
     pc_bus: MemoryBus,
     canio: CanIo,
-    imu: ImuToJoints,
-    calibration: Option<CalibrationBuilder>,
-    calibration_max_spread_rad: f64,
+    imu: StandingCalibration,
     teacher_angles: Option<TeacherAngles>,
     trajectory: TrajectoryStage,
     impedance: ImpedanceStage,
@@ -223,11 +221,10 @@ impl World {
             sim_bus,
             pc_bus,
             canio: CanIo::new(canio_params(config)),
-            imu: ImuToJoints::default(),
-            calibration: Some(CalibrationBuilder::new(
+            imu: StandingCalibration::new(
                 config.imu.calibration_samples as usize,
-            )),
-            calibration_max_spread_rad: config.imu.calibration_max_spread_deg.to_radians(),
+                config.imu.calibration_max_spread_deg.to_radians(),
+            ),
             teacher_angles: None,
             trajectory,
             impedance: config.impedance_stage(&s.profile)?,
@@ -275,21 +272,12 @@ impl World {
         // The teacher's suit at 200 Hz, ingested as imu-ingest does.
         if let Some(frame) = self.device.teacher_step(now_s) {
             self.counters.imu_frames += 1;
-            let (theta, valid) = self.imu.step(&frame.quat, frame.present_mask);
-            if self.calibration.is_some() {
-                if self.device.teacher.walking() {
-                    // Standing is over: the offsets of the mounts are known.
-                    let builder = self.calibration.take().expect("checked");
-                    match builder.finish([0.0; N_JOINTS], self.calibration_max_spread_rad) {
-                        Ok(c) => self.imu.set_calibration(c),
-                        Err(_) => self.counters.calibration_failed = true,
-                    }
-                } else if valid == ALL_JOINTS {
-                    let raw = self.imu.raw_rad();
-                    if let Some(b) = self.calibration.as_mut() {
-                        let _ = b.add(&raw);
-                    }
-                }
+            let walking = self.device.teacher.walking();
+            let (theta, valid) = self.imu.step(&frame.quat, frame.present_mask, !walking);
+            if walking && self.imu.collecting() && self.imu.finish().is_err() {
+                // Standing is over: the offsets of the mounts are known, or
+                // (refused) stay in the teacher's angles.
+                self.counters.calibration_failed = true;
             }
             let t = TeacherAngles {
                 header: Header::new(0, now_ns),
