@@ -1,13 +1,10 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! and the PD does what its doc says.
 use tandem_contract::codes::{ReferenceSource, decode_name};
-use tandem_contract::sample::{Header, InteractionTorque, Reference};
-use tandem_contract::topic;
-use tandem_controller_pd::{PD_CONTROLLER, Pd, PdGains, Ports};
-use tandem_ipc::IsolatedIpc;
-use tandem_rt::pool::{
-    PoolAllocator, assert_warm_cycles_allocate_nothing, warm_system_allocations,
-};
+use tandem_contract::sample::{Header, Reference};
+use tandem_controller_pd::{PD_CONTROLLER, Pd, PdGains};
+use tandem_rt::pool::PoolAllocator;
+use tandem_service::controller::assert_run_once_allocates_nothing;
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -30,34 +27,12 @@ fn reference(cycle: u64, e: f64, gain: f64) -> Reference {
 
 #[test]
 fn the_cycle_body_allocates_nothing_after_warm_up() {
-    let ipc = IsolatedIpc::new("pd-alloc").unwrap();
-    let ports = Ports::open(&ipc).unwrap();
-    let ref_pub = ipc.publisher::<Reference>(&topic::REFERENCE).unwrap();
-    let out = ipc
-        .subscriber::<InteractionTorque>(&topic::INTERACTION_TORQUE)
-        .unwrap();
     let mut pd = Pd::new(PdGains::new(100.0, 2.0).unwrap());
-    let warm_publish = warm_system_allocations(20, || {
-        ports
-            .torque
-            .publish(pd.step(&reference(0, 0.0, 1.0)))
-            .unwrap()
-    });
-    assert_eq!(
-        warm_publish, 0,
-        "a warm publish reaches the system allocator"
-    );
-    while out.next().is_some() {}
-    assert_warm_cycles_allocate_nothing(
-        1..200,
-        10,
-        |k| ref_pub.publish(reference(k, 0.1, 1.0)).unwrap(),
-        |_| pd.run_once(&ports, || 1).0,
-        |_, n| {
-            assert_eq!(n, 1);
-            let t = out.latest().unwrap();
-            assert_eq!(decode_name(&t.controller), Some(PD_CONTROLLER));
-        },
+    assert_run_once_allocates_nothing(
+        "pd-alloc",
+        &mut pd,
+        |k| reference(k, 0.1, 1.0),
+        |t| assert_eq!(decode_name(&t.controller), Some(PD_CONTROLLER)),
     );
 }
 

@@ -1,14 +1,9 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block).
 use tandem_contract::codes::{CommandKind, ReferenceSource, encode_name};
-use tandem_contract::sample::{
-    Header, ImpedanceWire, InteractionTorque, OperatorCommand, Reference,
-};
-use tandem_contract::topic;
-use tandem_impedance::{ImpedanceService, Ports};
-use tandem_ipc::IsolatedIpc;
-use tandem_rt::pool::{
-    PoolAllocator, assert_warm_cycles_allocate_nothing, warm_system_allocations,
-};
+use tandem_contract::sample::{Header, ImpedanceWire, OperatorCommand, Reference};
+use tandem_impedance::ImpedanceService;
+use tandem_rt::pool::PoolAllocator;
+use tandem_service::controller::assert_run_once_allocates_nothing;
 
 #[global_allocator]
 static A: PoolAllocator = PoolAllocator;
@@ -48,34 +43,12 @@ fn command(kind: CommandKind) -> OperatorCommand {
 
 #[test]
 fn the_cycle_body_allocates_nothing_after_warm_up() {
-    let ipc = IsolatedIpc::new("imp-alloc").unwrap();
-    let ports = Ports::open(&ipc).unwrap();
-    let ref_pub = ipc.publisher::<Reference>(&topic::REFERENCE).unwrap();
-    let out = ipc
-        .subscriber::<InteractionTorque>(&topic::INTERACTION_TORQUE)
-        .unwrap();
     let mut z = ImpedanceService::new(tandem_config::Config::embedded()).unwrap();
     let mut set = command(CommandKind::SetProfile);
     set.name = encode_name("Z_stiff").unwrap();
     z.on_command(&set);
-    let warm_publish =
-        warm_system_allocations(20, || ports.torque.publish(z.cycle(&reference(0))).unwrap());
-    assert_eq!(
-        warm_publish, 0,
-        "a warm publish reaches the system allocator"
-    );
-    while out.next().is_some() {}
     let mut last = None;
-    assert_warm_cycles_allocate_nothing(
-        1..200,
-        10,
-        |k| ref_pub.publish(reference(k)).unwrap(),
-        |_| z.run_once(&ports, || 1).0,
-        |_, n| {
-            assert_eq!(n, 1);
-            last = out.latest();
-        },
-    );
+    assert_run_once_allocates_nothing("imp-alloc", &mut z, reference, |t| last = Some(*t));
     let t = last.unwrap();
     assert!(
         t.tau_des_nm.iter().all(|&x| x > 1.0),

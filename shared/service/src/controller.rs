@@ -100,3 +100,48 @@ pub fn serve<L: TorqueLaw>(start: impl FnOnce() -> Result<(Shell, L), String>) -
     shell.finish();
     ExitCode::SUCCESS
 }
+
+/// The zero-allocation test of a controller's loop, for the controller's
+/// own tests (the test binary must have
+/// [`tandem_rt::pool::PoolAllocator`] as its global allocator): in an
+/// installation of its own, a warm publish of `law`'s torque must not reach
+/// the system allocator, and neither may [`run_once`] from the tenth of 200
+/// cycles on, each answering `reference(k)` with exactly one torque, which
+/// `check` sees. Panics naming what allocated.
+pub fn assert_run_once_allocates_nothing<L: TorqueLaw>(
+    name: &str,
+    law: &mut L,
+    reference: impl Fn(u64) -> Reference,
+    mut check: impl FnMut(&InteractionTorque),
+) {
+    use tandem_rt::pool::{assert_warm_cycles_allocate_nothing, warm_system_allocations};
+    let ipc = tandem_ipc::IsolatedIpc::new(name).expect("a test installation");
+    let ports = Ports::open(&ipc).expect("the controller's ports");
+    let ref_pub = ipc
+        .publisher::<Reference>(&tandem_contract::topic::REFERENCE)
+        .expect("a reference publisher");
+    let out = ipc
+        .subscriber::<InteractionTorque>(&tandem_contract::topic::INTERACTION_TORQUE)
+        .expect("a torque subscriber");
+    let warm_publish = warm_system_allocations(20, || {
+        ports
+            .torque
+            .publish(law.torque(&reference(0)))
+            .expect("publish")
+    });
+    assert_eq!(
+        warm_publish, 0,
+        "a warm publish reaches the system allocator"
+    );
+    while out.next().is_some() {}
+    assert_warm_cycles_allocate_nothing(
+        1..200,
+        10,
+        |k| ref_pub.publish(reference(k)).expect("publish"),
+        |_| run_once(law, &ports, || 1).0,
+        |k, n| {
+            assert_eq!(n, 1, "cycle {k}: one torque per reference");
+            check(&out.latest().expect("the torque"));
+        },
+    );
+}
