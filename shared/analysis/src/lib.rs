@@ -451,7 +451,7 @@ fn peak_flexion_asymmetry_deg(c: &[Cycle]) -> [f64; 3] {
 
 /// Whether every one of `signals` (name, present) is there; if not, notes
 /// in `m.missing` which ones `what` lacks.
-fn need(m: &mut Metrics, what: &str, signals: &[(&str, bool)]) -> bool {
+fn note_missing(m: &mut Metrics, what: &str, signals: &[(&str, bool)]) -> bool {
     let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
     if absent.is_empty() {
         true
@@ -459,6 +459,32 @@ fn need(m: &mut Metrics, what: &str, signals: &[(&str, bool)]) -> bool {
         m.missing
             .push(format!("{what}: missing {}", absent.join(", ")));
         false
+    }
+}
+
+/// The signal `(name, value)` that `what` needs, or `None` after noting
+/// its absence in `m.missing`.
+fn need<'a, T: ?Sized>(
+    m: &mut Metrics,
+    what: &str,
+    signal: (&str, Option<&'a T>),
+) -> Option<&'a T> {
+    note_missing(m, what, &[(signal.0, signal.1.is_some())]);
+    signal.1
+}
+
+/// Both signals `(name, value)` that `what` needs, or `None` after noting
+/// in `m.missing` which ones are absent.
+fn need_both<'a, A: ?Sized, B: ?Sized>(
+    m: &mut Metrics,
+    what: &str,
+    a: (&str, Option<&'a A>),
+    b: (&str, Option<&'a B>),
+) -> Option<(&'a A, &'a B)> {
+    if note_missing(m, what, &[(a.0, a.1.is_some()), (b.0, b.1.is_some())]) {
+        Some((a.1?, b.1?))
+    } else {
+        None
     }
 }
 
@@ -496,17 +522,12 @@ fn gait(
         clearance: None,
         clearance_recorded: None,
     };
-    let present = [(angles_name, angles.is_some())];
-    if need(m, &format!("{who} asymmetry"), &present) {
-        g.cycles = cycles(angles.expect("checked"), steps, 1.0);
+    if let Some(a) = need(m, &format!("{who} asymmetry"), (angles_name, angles)) {
+        g.cycles = cycles(a, steps, 1.0);
         g.asymmetry_deg = g.cycles.as_deref().map(peak_flexion_asymmetry_deg);
     }
-    if need(m, &format!("{who} foot clearance"), &present) {
-        let h: Vec<[f64; 2]> = angles
-            .expect("checked")
-            .iter()
-            .map(|a| leg.foot_heights(a))
-            .collect();
+    if let Some(a) = need(m, &format!("{who} foot clearance"), (angles_name, angles)) {
+        let h: Vec<[f64; 2]> = a.iter().map(|a| leg.foot_heights(a)).collect();
         g.clearance = Some(clearance(&h, steps, t_s, obstacle));
         g.clearance_recorded = foot_m.map(|h| clearance(h, steps, t_s, obstacle));
     }
@@ -615,22 +636,18 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
 
     if let Some(st) = &student {
         // Transparency: the interaction torque the strain gauges see.
-        if need(
+        if let Some((tj, tg)) = need_both(
             &mut m,
             "transparency",
-            &[
-                (
-                    "joint torque (`state.tau_joint_nm`)",
-                    r.tau_joint_nm.is_some(),
-                ),
-                (
-                    "gravity torque (`command.tau_gravity_nm`)",
-                    r.tau_gravity_nm.is_some(),
-                ),
-            ],
+            (
+                "joint torque (`state.tau_joint_nm`)",
+                r.tau_joint_nm.as_deref(),
+            ),
+            (
+                "gravity torque (`command.tau_gravity_nm`)",
+                r.tau_gravity_nm.as_deref(),
+            ),
         ) {
-            let tj = r.tau_joint_nm.as_ref().expect("checked");
-            let tg = r.tau_gravity_nm.as_ref().expect("checked");
             let inter: Vec<JointArray> = tj
                 .iter()
                 .zip(tg)
@@ -643,16 +660,12 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             m.transparency = Some(per.map(|v| MeanSd::of(&v)));
             m.cycles_interaction_nm_per_kg = cycles(&inter, st, 1.0 / mass);
         }
-        if need(
+        if let Some((td, te)) = need_both(
             &mut m,
             "effective stiffness and torque rate",
-            &[
-                ("τ_des (`torque.tau_des_nm`)", r.tau_des_nm.is_some()),
-                ("θ_e (`torque.theta_e_rad`)", r.theta_e_rad.is_some()),
-            ],
+            ("τ_des (`torque.tau_des_nm`)", r.tau_des_nm.as_deref()),
+            ("θ_e (`torque.theta_e_rad`)", r.theta_e_rad.as_deref()),
         ) {
-            let td = r.tau_des_nm.as_ref().expect("checked");
-            let te = r.theta_e_rad.as_ref().expect("checked");
             let mut k = [f64::NAN; 3];
             for (kind, kv) in k.iter_mut().enumerate() {
                 let (mut x, mut y) = (Vec::new(), Vec::new());
@@ -707,22 +720,18 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 m.peak_torque_nm_per_kg = Some(peak);
             }
         }
-        if need(
+        if let Some((s, t)) = need_both(
             &mut m,
             "correlation",
-            &[
-                (
-                    "student angles (`state.theta_rad`)",
-                    r.theta_act_rad.is_some(),
-                ),
-                (
-                    "teacher angles (`teacher.theta_rad`)",
-                    r.teacher_rad.is_some(),
-                ),
-            ],
+            (
+                "student angles (`state.theta_rad`)",
+                r.theta_act_rad.as_deref(),
+            ),
+            (
+                "teacher angles (`teacher.theta_rad`)",
+                r.teacher_rad.as_deref(),
+            ),
         ) {
-            let s = r.theta_act_rad.as_ref().expect("checked");
-            let t = r.teacher_rad.as_ref().expect("checked");
             let per = pooled(st, |j, (a, b)| {
                 pearson(&joint(&t[a..=b], j), &joint(&s[a..=b], j))
             });
