@@ -12,8 +12,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{CommandKind, ControlType, ServiceId, ServiceState, fault};
+use tandem_contract::sample::tests_support::zero_command;
 use tandem_contract::sample::{
-    ALL_JOINTS, CanBatch, DriveCommand, ImpedanceWire, JointState, OperatorCommand, Stage, Status,
+    ALL_JOINTS, CanBatch, DriveCommand, JointState, OperatorCommand, Stage, Status,
 };
 use tandem_contract::topic;
 use tandem_h3::{CanFrame, Telemetry, decode_telemetry, id};
@@ -115,18 +116,9 @@ fn wait_status(
 
 fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
     OperatorCommand {
-        header: Default::default(),
         seq,
         kind: kind.code(),
-        mode: 0,
-        joints: 0,
-        reserved: [0; 5],
-        impedance: [ImpedanceWire {
-            k_low_nm_per_rad: 0.0,
-            k_high_nm_per_rad: 0.0,
-            f_cut_hz: 0.0,
-        }; 6],
-        name: [0; 32],
+        ..zero_command()
     }
 }
 
