@@ -1,6 +1,7 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block),
 //! and the PD does what its doc says.
 use tandem_contract::codes::{ReferenceSource, decode_name};
+use tandem_contract::sample::tests_support::zero_reference;
 use tandem_contract::sample::{Header, Reference};
 use tandem_controller_pd::{PD_CONTROLLER, Pd, PdGains};
 use tandem_rt::pool::PoolAllocator;
@@ -13,15 +14,11 @@ fn reference(cycle: u64, e: f64, gain: f64) -> Reference {
     Reference {
         header: Header::new(cycle, cycle * 10_000_000),
         theta_des_rad: [e; 6],
-        theta_act_rad: [0.0; 6],
         gain,
         blend: 1.0,
-        teacher_age_s: 0.0,
         source: ReferenceSource::Imu.code(),
         active: ReferenceSource::Imu.code(),
-        clamped: 0,
-        teacher_stale: 0,
-        reserved: [0; 4],
+        ..zero_reference()
     }
 }
 

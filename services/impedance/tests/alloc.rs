@@ -1,5 +1,6 @@
 //! The per-cycle body allocates nothing once warm (no call reaches the system allocator: tandem_rt::pool recycles iceoryx2's per-sample block).
 use tandem_contract::codes::{CommandKind, ReferenceSource, encode_name};
+use tandem_contract::sample::tests_support::{zero_command, zero_reference};
 use tandem_contract::sample::{Header, ImpedanceWire, OperatorCommand, Reference};
 use tandem_impedance::ImpedanceService;
 use tandem_rt::pool::PoolAllocator;
@@ -12,32 +13,23 @@ fn reference(cycle: u64) -> Reference {
     Reference {
         header: Header::new(cycle, cycle * 10_000_000),
         theta_des_rad: [0.2; 6],
-        theta_act_rad: [0.0; 6],
         gain: 1.0,
         blend: 1.0,
-        teacher_age_s: 0.0,
         source: ReferenceSource::Imu.code(),
         active: ReferenceSource::Imu.code(),
-        clamped: 0,
-        teacher_stale: 0,
-        reserved: [0; 4],
+        ..zero_reference()
     }
 }
 
 fn command(kind: CommandKind) -> OperatorCommand {
     OperatorCommand {
-        header: Header::default(),
-        seq: 1,
         kind: kind.code(),
-        mode: 0,
-        joints: 0,
-        reserved: [0; 5],
         impedance: [ImpedanceWire {
             k_low_nm_per_rad: 100.0,
             k_high_nm_per_rad: 50.0,
             f_cut_hz: 1.0,
         }; 6],
-        name: [0; 32],
+        ..zero_command()
     }
 }
 
