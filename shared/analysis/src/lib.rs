@@ -449,6 +449,91 @@ fn peak_flexion_asymmetry_deg(c: &[Cycle]) -> [f64; 3] {
     [0, 1, 2].map(|k| (peak(3 + k) - peak(k)).to_degrees())
 }
 
+/// Whether every one of `signals` (name, present) is there; if not, notes
+/// in `m.missing` which ones `what` lacks.
+fn note_missing(m: &mut Metrics, what: &str, signals: &[(&str, bool)]) -> bool {
+    let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
+    if absent.is_empty() {
+        true
+    } else {
+        m.missing
+            .push(format!("{what}: missing {}", absent.join(", ")));
+        false
+    }
+}
+
+/// The signal `(name, value)` that `what` needs, or `None` after noting
+/// its absence in `m.missing`.
+fn need<'a, T: ?Sized>(
+    m: &mut Metrics,
+    what: &str,
+    signal: (&str, Option<&'a T>),
+) -> Option<&'a T> {
+    note_missing(m, what, &[(signal.0, signal.1.is_some())]);
+    signal.1
+}
+
+/// Both signals `(name, value)` that `what` needs, or `None` after noting
+/// in `m.missing` which ones are absent.
+fn need_both<'a, A: ?Sized, B: ?Sized>(
+    m: &mut Metrics,
+    what: &str,
+    a: (&str, Option<&'a A>),
+    b: (&str, Option<&'a B>),
+) -> Option<(&'a A, &'a B)> {
+    if note_missing(m, what, &[(a.0, a.1.is_some()), (b.0, b.1.is_some())]) {
+        Some((a.1?, b.1?))
+    } else {
+        None
+    }
+}
+
+/// What one subject's own joint angles give; the student and the teacher
+/// get the same treatment.
+struct Gait {
+    /// Mean joint-angle cycles, rad.
+    cycles: Option<Vec<Cycle>>,
+    /// Peak-flexion asymmetry left − right, deg.
+    asymmetry_deg: Option<[f64; 3]>,
+    /// Foot clearance modelled from the angles with the leg geometry.
+    clearance: Option<[Clearance; 2]>,
+    /// Foot clearance from the recorded foot heights, when there are any.
+    clearance_recorded: Option<[Clearance; 2]>,
+}
+
+/// [`Gait`] of the subject `who` from `angles` (rad, contract order; named
+/// `angles_name` in the notes), cut into `steps`; `foot_m` are the recorded
+/// foot heights (m, `[right, left]`), `obstacle` the per-sample flags.
+#[allow(clippy::too_many_arguments)]
+fn gait(
+    m: &mut Metrics,
+    who: &str,
+    angles_name: &str,
+    angles: Option<&[JointArray]>,
+    steps: &LegSteps,
+    leg: &LegGeometry,
+    foot_m: Option<&[[f64; 2]]>,
+    t_s: &[f64],
+    obstacle: Option<&[u8]>,
+) -> Gait {
+    let mut g = Gait {
+        cycles: None,
+        asymmetry_deg: None,
+        clearance: None,
+        clearance_recorded: None,
+    };
+    if let Some(a) = need(m, &format!("{who} asymmetry"), (angles_name, angles)) {
+        g.cycles = cycles(a, steps, 1.0);
+        g.asymmetry_deg = g.cycles.as_deref().map(peak_flexion_asymmetry_deg);
+    }
+    if let Some(a) = need(m, &format!("{who} foot clearance"), (angles_name, angles)) {
+        let h: Vec<[f64; 2]> = a.iter().map(|a| leg.foot_heights(a)).collect();
+        g.clearance = Some(clearance(&h, steps, t_s, obstacle));
+        g.clearance_recorded = foot_m.map(|h| clearance(h, steps, t_s, obstacle));
+    }
+    g
+}
+
 fn clearance(
     height: &[[f64; 2]],
     steps: &LegSteps,
@@ -549,35 +634,20 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
     m.student_stride_s = student.as_ref().map(strides);
     m.teacher_stride_s = teacher.as_ref().map(strides);
 
-    let need = |m: &mut Metrics, what: &str, signals: &[(&str, bool)]| -> bool {
-        let absent: Vec<&str> = signals.iter().filter(|s| !s.1).map(|s| s.0).collect();
-        if absent.is_empty() {
-            true
-        } else {
-            m.missing
-                .push(format!("{what}: missing {}", absent.join(", ")));
-            false
-        }
-    };
-
     if let Some(st) = &student {
         // Transparency: the interaction torque the strain gauges see.
-        if need(
+        if let Some((tj, tg)) = need_both(
             &mut m,
             "transparency",
-            &[
-                (
-                    "joint torque (`state.tau_joint_nm`)",
-                    r.tau_joint_nm.is_some(),
-                ),
-                (
-                    "gravity torque (`command.tau_gravity_nm`)",
-                    r.tau_gravity_nm.is_some(),
-                ),
-            ],
+            (
+                "joint torque (`state.tau_joint_nm`)",
+                r.tau_joint_nm.as_deref(),
+            ),
+            (
+                "gravity torque (`command.tau_gravity_nm`)",
+                r.tau_gravity_nm.as_deref(),
+            ),
         ) {
-            let tj = r.tau_joint_nm.as_ref().expect("checked");
-            let tg = r.tau_gravity_nm.as_ref().expect("checked");
             let inter: Vec<JointArray> = tj
                 .iter()
                 .zip(tg)
@@ -590,16 +660,12 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
             m.transparency = Some(per.map(|v| MeanSd::of(&v)));
             m.cycles_interaction_nm_per_kg = cycles(&inter, st, 1.0 / mass);
         }
-        if need(
+        if let Some((td, te)) = need_both(
             &mut m,
             "effective stiffness and torque rate",
-            &[
-                ("τ_des (`torque.tau_des_nm`)", r.tau_des_nm.is_some()),
-                ("θ_e (`torque.theta_e_rad`)", r.theta_e_rad.is_some()),
-            ],
+            ("τ_des (`torque.tau_des_nm`)", r.tau_des_nm.as_deref()),
+            ("θ_e (`torque.theta_e_rad`)", r.theta_e_rad.as_deref()),
         ) {
-            let td = r.tau_des_nm.as_ref().expect("checked");
-            let te = r.theta_e_rad.as_ref().expect("checked");
             let mut k = [f64::NAN; 3];
             for (kind, kv) in k.iter_mut().enumerate() {
                 let (mut x, mut y) = (Vec::new(), Vec::new());
@@ -654,99 +720,55 @@ pub fn analyze(r: &Recording, p: &Params) -> Metrics {
                 m.peak_torque_nm_per_kg = Some(peak);
             }
         }
-        if need(
+        if let Some((s, t)) = need_both(
             &mut m,
             "correlation",
-            &[
-                (
-                    "student angles (`state.theta_rad`)",
-                    r.theta_act_rad.is_some(),
-                ),
-                (
-                    "teacher angles (`teacher.theta_rad`)",
-                    r.teacher_rad.is_some(),
-                ),
-            ],
+            (
+                "student angles (`state.theta_rad`)",
+                r.theta_act_rad.as_deref(),
+            ),
+            (
+                "teacher angles (`teacher.theta_rad`)",
+                r.teacher_rad.as_deref(),
+            ),
         ) {
-            let s = r.theta_act_rad.as_ref().expect("checked");
-            let t = r.teacher_rad.as_ref().expect("checked");
             let per = pooled(st, |j, (a, b)| {
                 pearson(&joint(&t[a..=b], j), &joint(&s[a..=b], j))
             });
             m.correlation = Some(per.map(|v| MeanSd::of(&v)));
         }
-        if need(
+        let g = gait(
             &mut m,
-            "student asymmetry",
-            &[(
-                "student angles (`state.theta_rad`)",
-                r.theta_act_rad.is_some(),
-            )],
-        ) {
-            m.cycles_student_rad = cycles(r.theta_act_rad.as_ref().expect("checked"), st, 1.0);
-            m.asymmetry_student_deg = m
-                .cycles_student_rad
-                .as_deref()
-                .map(peak_flexion_asymmetry_deg);
-        }
-        if need(
-            &mut m,
-            "student foot clearance",
-            &[(
-                "student angles (`state.theta_rad`)",
-                r.theta_act_rad.is_some(),
-            )],
-        ) {
-            let h: Vec<[f64; 2]> = r
-                .theta_act_rad
-                .as_ref()
-                .expect("checked")
-                .iter()
-                .map(|a| p.student_leg.foot_heights(a))
-                .collect();
-            m.clearance_student = Some(clearance(&h, st, &r.t_s, r.teacher_obstacle.as_deref()));
-            m.clearance_student_recorded = r
-                .student_foot_m
-                .as_ref()
-                .map(|h| clearance(h, st, &r.t_s, r.teacher_obstacle.as_deref()));
-        }
+            "student",
+            "student angles (`state.theta_rad`)",
+            r.theta_act_rad.as_deref(),
+            st,
+            &p.student_leg,
+            r.student_foot_m.as_deref(),
+            &r.t_s,
+            r.teacher_obstacle.as_deref(),
+        );
+        m.cycles_student_rad = g.cycles;
+        m.asymmetry_student_deg = g.asymmetry_deg;
+        m.clearance_student = g.clearance;
+        m.clearance_student_recorded = g.clearance_recorded;
     }
     if let Some(tt) = &teacher {
-        if need(
+        let g = gait(
             &mut m,
-            "teacher asymmetry",
-            &[(
-                "teacher angles (`teacher.theta_rad`)",
-                r.teacher_rad.is_some(),
-            )],
-        ) {
-            m.cycles_teacher_rad = cycles(r.teacher_rad.as_ref().expect("checked"), tt, 1.0);
-            m.asymmetry_teacher_deg = m
-                .cycles_teacher_rad
-                .as_deref()
-                .map(peak_flexion_asymmetry_deg);
-        }
-        if need(
-            &mut m,
-            "teacher foot clearance",
-            &[(
-                "teacher angles (`teacher.theta_rad`)",
-                r.teacher_rad.is_some(),
-            )],
-        ) {
-            let h: Vec<[f64; 2]> = r
-                .teacher_rad
-                .as_ref()
-                .expect("checked")
-                .iter()
-                .map(|a| p.teacher_leg.foot_heights(a))
-                .collect();
-            m.clearance_teacher = Some(clearance(&h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
-            m.clearance_teacher_recorded = r
-                .teacher_foot_m
-                .as_ref()
-                .map(|h| clearance(h, tt, &r.t_s, r.teacher_obstacle.as_deref()));
-        }
+            "teacher",
+            "teacher angles (`teacher.theta_rad`)",
+            r.teacher_rad.as_deref(),
+            tt,
+            &p.teacher_leg,
+            r.teacher_foot_m.as_deref(),
+            &r.t_s,
+            r.teacher_obstacle.as_deref(),
+        );
+        m.cycles_teacher_rad = g.cycles;
+        m.asymmetry_teacher_deg = g.asymmetry_deg;
+        m.clearance_teacher = g.clearance;
+        m.clearance_teacher_recorded = g.clearance_recorded;
     }
     m
 }
