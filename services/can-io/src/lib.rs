@@ -125,6 +125,10 @@ pub struct CanIoLoop {
     pub ports: Ports,
     /// Actual wake − scheduled tick time, ns (the tick lateness of the audit).
     pub tick_lateness: LatencyHistogram,
+    /// Command take − the cycle's scheduled start, ns: what the 100 Hz
+    /// deadline judges (a command taken more than one period after its
+    /// cycle started missed it).
+    pub since_cycle_start: LatencyHistogram,
     pub counters: LoopCounters,
     start_ns: u64,
 }
@@ -141,6 +145,7 @@ impl CanIoLoop {
             bus,
             ports,
             tick_lateness: LatencyHistogram::new(),
+            since_cycle_start: LatencyHistogram::new(),
             counters: LoopCounters::default(),
             start_ns,
         }
@@ -163,7 +168,9 @@ impl CanIoLoop {
     }
 
     /// One tick; returns the cycle's `JointState` when this tick started a
-    /// cycle. `chain` records the chain latency (command take − cycle start).
+    /// cycle. `chain` records the chain latency (command take − the cycle's
+    /// state published), [`CanIoLoop::since_cycle_start`] take − the
+    /// cycle's scheduled start.
     pub fn tick(&mut self, wake: &Wake, chain: &mut LatencyHistogram) -> Option<JointState> {
         self.bus.poll(wake.woke_ns);
         while let Some((f, t)) = self.bus.recv_timed() {
@@ -183,7 +190,18 @@ impl CanIoLoop {
                 self.counters.foreign_commands += 1;
                 continue;
             }
-            chain.record_ns(now - start);
+            // The chain starts where the state was published (what the
+            // baselines measure too); a late wake-up at the cycle start is
+            // the tick lateness, and the deadline is judged on both.
+            let published = cmd.header.stamps_ns[Stage::CanIoState as usize];
+            chain.record_ns(
+                now - if (start..=now).contains(&published) {
+                    published
+                } else {
+                    start
+                },
+            );
+            self.since_cycle_start.record_ns(now - start);
             self.canio.on_command(&cmd);
         }
         self.ports.drive.clear_wakeups();

@@ -70,13 +70,16 @@ fn run() -> Result<(), String> {
     let faults_at_end = page_faults();
     summary("chain latency", &shell.stage_latency);
     summary("tick lateness", &lp.tick_lateness);
+    summary("command taken after cycle start", &lp.since_cycle_start);
     eprintln!("can-io: {}", lp.bus_summary());
     if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
         let dir = std::path::Path::new(&dir);
         let counts = counts_json(&lp, &shell.stage_latency, faults_at_start, faults_at_end);
+        let cycle = lp.since_cycle_start.hgrm();
         for (file, text) in [
             ("chain_latency.hgrm", shell.stage_latency.hgrm()),
             ("tick_lateness.hgrm", lp.tick_lateness.hgrm()),
+            ("cycle_latency.hgrm", cycle),
             ("can_io.json", counts),
         ] {
             let path = dir.join(file);
@@ -91,10 +94,12 @@ fn run() -> Result<(), String> {
     Ok(())
 }
 
-/// Cycles whose command arrived more than one control period after the
-/// cycle start: the 100 Hz deadline (architecture, "Timing").
-fn deadline_misses(chain: &LatencyHistogram) -> u64 {
-    chain.histogram().count_between(DEADLINE_NS + 1, u64::MAX)
+/// Cycles whose command was taken more than one control period after the
+/// cycle's scheduled start: the 100 Hz deadline (architecture, "Timing").
+fn deadline_misses(since_cycle_start: &LatencyHistogram) -> u64 {
+    since_cycle_start
+        .histogram()
+        .count_between(DEADLINE_NS + 1, u64::MAX)
 }
 
 /// One period of the 100 Hz chain, ns.
@@ -114,7 +119,7 @@ fn counts_json(
         lp.canio.counters.cycles,
         chain.histogram().len(),
         lp.counters.missed_ticks,
-        deadline_misses(chain),
+        deadline_misses(&lp.since_cycle_start),
         lp.counters.foreign_commands,
         maj1.saturating_sub(maj0),
         min1.saturating_sub(min0),

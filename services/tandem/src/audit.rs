@@ -198,7 +198,18 @@ pub struct Figures {
     pub missed_ticks: u64,
 }
 
-/// `floor_late`: cyclictest's wake-ups at least one tick late.
+/// Ticks a 1 kHz loop skips for the wake-ups of `h`: a wake-up k whole
+/// ticks late skips k (cyclictest, like can-io, schedules its next wake-up
+/// past the intervals it overslept instead of bursting through them).
+pub fn skipped_ticks(h: &LatencyHistogram) -> u64 {
+    let tick_ns = u64::from(TICK_US) * 1000;
+    h.histogram()
+        .iter_recorded()
+        .map(|v| v.value_iterated_to() / tick_ns * v.count_at_value())
+        .sum()
+}
+
+/// `floor_late`: the ticks cyclictest skipped ([`skipped_ticks`]).
 pub fn verdict(
     th: &Audit,
     f: &Figures,
@@ -244,11 +255,11 @@ pub fn verdict(
         // it when cyclictest's own wake-ups were that late as often.
         why.push(match floor_late {
             Some(n) if n >= f.missed_ticks => format!(
-                "{} missed ticks: cyclictest woke a whole tick (1 ms) late {n} times in the same run: explained by the host's wake-up latency",
+                "{} missed ticks: cyclictest skipped {n} ticks (wake-ups whole ticks late) in the same run: explained by the host's wake-up latency",
                 f.missed_ticks
             ),
             Some(n) => format!(
-                "{} missed ticks: cyclictest woke a whole tick late only {n} times: {} not explained by the host",
+                "{} missed ticks: cyclictest skipped only {n} ticks: {} not explained by the host",
                 f.missed_ticks,
                 f.missed_ticks - n
             ),
@@ -752,10 +763,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         missed_ticks: getu("missed_ticks"),
     };
     let cyc_p = p(&cyclic).ok();
-    let late = cyclic.as_ref().ok().map(|h| {
-        h.histogram()
-            .count_between(u64::from(TICK_US) * 1000, u64::MAX)
-    });
+    let late = cyclic.as_ref().ok().map(skipped_ticks);
     let v = verdict(&config.audit, &figures, cyc_p.as_ref(), late);
     let source_name = if a.real {
         "the lab's buses, motors disabled"
@@ -942,7 +950,7 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
         s.push_str(&format!("- {l}\n"));
     }
     s.push_str(&format!(
-        "\nDeadline misses (chain > 10 ms): {}; missed ticks: {}; e-stop latency: {}; can-io loop page faults (major/minor): {}/{}.\n",
+        "\nDeadline misses (command taken > 10 ms after its cycle's scheduled start): {}; missed ticks: {}; e-stop latency: {}; can-io loop page faults (major/minor): {}/{}.\n",
         summary["deadline_misses"],
         summary["missed_ticks"],
         summary["estop_latency_ms"]
@@ -965,8 +973,8 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
             Err(e) => s.push_str(&format!("| {} | not run: {e} | | | | | |\n", x.name)),
         }
     }
-    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` are taken where can-io takes a command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
-    s.push_str("\n## Stages (each service's own histogram: its publish − the cycle start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` run from the cycle's state published to where can-io takes the command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
+    s.push_str("\n## Stages (each service's own histogram: its publish − the cycle's scheduled start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
     let f = |x: &Value| {
         x.as_f64()
             .map(|v| format!("{v:.1}"))
@@ -1180,6 +1188,19 @@ fn curve(h: &LatencyHistogram) -> Vec<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wake_up_k_ticks_late_skips_k_ticks() {
+        let mut h = LatencyHistogram::new();
+        for _ in 0..10 {
+            h.record_ns(500_000); // on time within the tick
+        }
+        h.record_ns(2_300_000); // two ticks skipped
+        h.record_ns(10_000_000);
+        h.record_ns(10_000_000); // ten each
+        assert_eq!(skipped_ticks(&h), 22);
+        assert_eq!(skipped_ticks(&LatencyHistogram::new()), 0);
+    }
 
     fn hist(values_us: &[u64]) -> LatencyHistogram {
         let mut h = LatencyHistogram::new();
