@@ -25,13 +25,15 @@
 //! path bumpless with fixed-size state.
 //!
 //! # Live teacher staleness (ARCHITECTURE.md, "stale teacher → fade to transparent")
-//! The teacher is *stale* when no valid sample is held, the newest sample is
-//! older than `teacher_stale_after_s` (or stamped more than that in the
-//! future: a clock fault), any joint of the newest sample is flagged invalid,
-//! or any of its values is non-finite. Partial coupling (some joints following
-//! the teacher, others not) is refused: a therapist moving a leg whose hip
-//! reference is missing would drive the knee against an unrelated hip, so one
-//! bad joint makes the whole teacher stale. While IMU is requested and the
+//! The teacher is *stale* when no valid sample is held, or the newest valid
+//! sample is older than `teacher_stale_after_s` (or stamped more than that in
+//! the future: a clock fault). A sample with any joint flagged invalid or any
+//! value non-finite is refused and counted, never rendered: partial coupling
+//! (some joints following the teacher, others not) would have a therapist
+//! drive the knee against an unrelated hip. A refused sample is a gap like a
+//! missing one: the last valid sample is held for up to
+//! `teacher_stale_after_s` (a suit drops single packets; one lost packet must
+//! not fade the coupling out), then the teacher is stale. While IMU is requested and the
 //! teacher is stale, the selector fades to transparent holding the last valid
 //! teacher angles; it fades back in after `teacher_recover_after_s` of
 //! continuously fresh data.
@@ -399,7 +401,6 @@ pub struct Selector {
     pending_phase: Option<f64>,
 
     teacher_stamp_s: Option<f64>,
-    teacher_latest_bad: bool,
     teacher_fresh_since_s: Option<f64>,
     teacher_usable: bool,
 
@@ -443,7 +444,6 @@ impl Selector {
             playback_phase: 0.0,
             pending_phase: None,
             teacher_stamp_s: None,
-            teacher_latest_bad: false,
             teacher_fresh_since_s: None,
             teacher_usable: false,
             now_s: 0.0,
@@ -668,10 +668,8 @@ impl Selector {
                     self.theta_imu = s.theta_rad;
                     self.teacher_stamp_s = Some(s.stamp_s);
                 }
-                self.teacher_latest_bad = false;
             } else {
                 self.rejected_teacher_samples += 1;
-                self.teacher_latest_bad = true;
             }
         }
         let limit = self.params.teacher_stale_after_s;
@@ -679,7 +677,7 @@ impl Selector {
             None => true,
             Some(stamp) => {
                 let age = now - stamp;
-                self.teacher_latest_bad || age > limit || age < -limit
+                age > limit || age < -limit
             }
         }
     }
@@ -1213,12 +1211,37 @@ mod tests {
                     rig.step(Some(s))
                 })
                 .collect();
-            assert!(outs[0].teacher_stale, "stale on the first bad sample");
+            // Refused samples are a gap: the last valid one is held until it
+            // is older than teacher_stale_after_s (0.05 s), then stale.
+            let first_stale = outs.iter().position(|o| o.teacher_stale).unwrap();
+            assert!(outs[first_stale].teacher_age_s > 0.05);
+            assert!(outs[first_stale].teacher_age_s < 0.05 + DT + EPS);
+            assert!(!outs[first_stale - 1].teacher_stale);
             // The refused sample never becomes θ_des: the last valid one is held.
             assert_fades_out_holding(&outs, IMU_THETA);
             assert_eq!(rig.sel.rejected_teacher_samples() - rejected_before, 130);
             assert_eq!(rig.sel.stale_events(), 1);
         }
+    }
+
+    #[test]
+    fn single_refused_samples_in_a_valid_stream_keep_the_coupling() {
+        let mut rig = stale_rig();
+        let rejected_before = rig.sel.rejected_teacher_samples();
+        let outs: Vec<_> = (0..200)
+            .map(|k| {
+                let t = rig.t;
+                let mut s = teacher_at(IMU_THETA, t).unwrap();
+                if k % 3 == 0 {
+                    s.valid_mask = ALL_JOINTS_VALID & !(1 << 2); // right ankle dropped
+                }
+                rig.step(Some(s))
+            })
+            .collect();
+        assert!(outs.iter().all(|o| !o.teacher_stale && o.gain == 1.0));
+        assert!(outs.iter().all(|o| o.theta_des_rad == IMU_THETA));
+        assert_eq!(rig.sel.rejected_teacher_samples() - rejected_before, 67);
+        assert_eq!(rig.sel.stale_events(), 0);
     }
 
     #[test]
