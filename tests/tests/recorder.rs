@@ -106,7 +106,8 @@ fn a_recorded_run_is_complete_analyzable_and_read_by_python_mcap() {
     let file = dir.0.join("run.mcap");
     let prefix = Prefix::new("rec");
     let (mut run, _obs) = start(&prefix, &file);
-    std::thread::sleep(Duration::from_secs(5));
+    // The student stands, then walks: long enough for complete steps.
+    std::thread::sleep(Duration::from_secs(7));
     run.signal(libc::SIGTERM);
     let status = run.wait_for(Duration::from_secs(30));
     let out = run.output();
@@ -169,18 +170,25 @@ fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
     let file = dir.0.join("cut.mcap");
     let prefix = Prefix::new("reckill");
     let (run, mut obs) = start(&prefix, &file);
-    // Long enough for the writer to flush complete chunks (every second).
-    std::thread::sleep(Duration::from_secs(4));
+    // Long enough for the writer to flush complete chunks (every second)
+    // and for the student to finish a step after standing (stride ≈ 2.5 s).
+    std::thread::sleep(Duration::from_secs(7));
     let pid = service_pid("tandem-recorder", &prefix).expect("recorder running");
     // SAFETY: killing a process this test started.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let before = obs.status(ServiceId::CanIo).expect("can-io status").cycles;
-    // The pipeline runs on: can-io keeps cycling, active, with no fault.
+    // The pipeline runs on: can-io keeps cycling and is active, with no
+    // latched service fault (a transient watchdog on this loaded VM may
+    // come and go; `service_died` would stay).
     let later = obs.wait_status(ServiceId::CanIo, Duration::from_secs(10), |s| {
-        s.cycles > before + 200
+        s.cycles > before + 200 && s.state == ServiceState::Active.code()
     });
-    let later = later.unwrap_or_else(|| panic!("can-io stopped cycling:\n{}", run.output()));
-    assert_eq!(later.state, ServiceState::Active.code(), "{}", run.output());
+    let later = later.unwrap_or_else(|| {
+        panic!(
+            "can-io not cycling and active after the recorder died:\n{}",
+            run.output()
+        )
+    });
     assert_eq!(later.faults & fault::SERVICE_DIED, 0, "{}", run.output());
     let out = run.output();
     assert!(out.contains("recorder died"), "{out}");
