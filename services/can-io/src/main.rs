@@ -25,13 +25,7 @@ use tandem_service::Shell;
 const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    tandem_service::exit(run())
 }
 
 fn run() -> Result<(), String> {

@@ -148,19 +148,9 @@ fn main() -> ExitCode {
         }
     };
     let mut status = Status {
-        header: Header::default(),
-        service: id.code(),
-        state: ServiceState::Active.code(),
-        mode: 0,
-        reserved: [0; 5],
-        faults: 0,
-        last_safe_reason: 0,
-        cycles: 0,
-        deadline_misses: 0,
-        rejected_inputs: 0,
-        last_command_seq: 0,
         // Distinct per service so a table shows whose row is whose.
         latency_us: [1.0, 2.0, 3.0, 4.0].map(|k| k * 10.0 * id.code() as f64),
+        ..Status::empty(id.code(), ServiceState::Active.code())
     };
     // Commands in the history were meant for an earlier run (as the shell does).
     while let Some(c) = commands.next() {

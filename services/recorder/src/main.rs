@@ -30,13 +30,7 @@ use tandem_rt::clock::monotonic_ns;
 const POLL: Duration = Duration::from_millis(1);
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("tandem-recorder: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    tandem_service::exit(run().map_err(|e| format!("tandem-recorder: {e}")))
 }
 
 fn run() -> Result<(), String> {

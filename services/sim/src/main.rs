@@ -16,13 +16,7 @@ use tandem_service::Shell;
 use tandem_sim_service::{EXTRA_ARGS, SimBus, SimOptions, Simulator, TICK_NS, open_bus};
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    tandem_service::exit(run())
 }
 
 fn run() -> Result<(), String> {

@@ -13,7 +13,7 @@ use tandem_contract::codes::{
     CommandKind, ReferenceSource, ServiceId, ServiceState, encode_name, fault,
 };
 use tandem_contract::sample::{Header, ImpedanceWire, OperatorCommand, Status};
-use tandem_contract::{Joint, N_JOINTS, topic};
+use tandem_contract::{Joint, topic};
 use tandem_control::impedance::ImpedanceParams;
 use tandem_ipc::{Ipc, Sub};
 use tandem_rt::clock::monotonic_ns;
@@ -61,20 +61,7 @@ pub struct ImpedanceSet {
 
 /// An empty command of `kind` with sequence number `seq`.
 pub fn command(kind: CommandKind, seq: u64) -> OperatorCommand {
-    OperatorCommand {
-        header: Header::new(0, monotonic_ns()),
-        seq,
-        kind: kind.code(),
-        mode: 0,
-        joints: 0,
-        reserved: [0; 5],
-        impedance: [ImpedanceWire {
-            k_low_nm_per_rad: 0.0,
-            k_high_nm_per_rad: 0.0,
-            f_cut_hz: 0.0,
-        }; N_JOINTS],
-        name: [0; 32],
-    }
+    OperatorCommand::empty(kind.code(), seq, monotonic_ns())
 }
 
 /// A validated `set` request: the command (seq still 0), who acts on it,

@@ -660,7 +660,6 @@ fn stop_all(sup: &mut Supervisor) -> bool {
 mod tests {
     use super::*;
     use tandem_contract::codes::{ServiceState, fault};
-    use tandem_contract::sample::Header;
 
     #[test]
     fn the_bus_follows_sim_and_shm_needs_the_simulator() {
@@ -771,20 +770,7 @@ mod tests {
             status_line(&m, "Z_zero"),
             "mode - | profile Z_zero | can-io - | chain p99 - | faults -"
         );
-        let st = |id: ServiceId| Status {
-            header: Header::default(),
-            service: id.code(),
-            state: ServiceState::Active.code(),
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
-            cycles: 0,
-            deadline_misses: 0,
-            rejected_inputs: 0,
-            last_command_seq: 0,
-            latency_us: [0.0; 4],
-        };
+        let st = |id: ServiceId| Status::empty(id.code(), ServiceState::Active.code());
         let mut can = st(ServiceId::CanIo);
         can.cycles = 5000;
         can.deadline_misses = 2;

@@ -293,6 +293,27 @@ pub struct OperatorCommand {
     pub name: [u8; 32],
 }
 
+impl OperatorCommand {
+    /// A command of `kind` ([`crate::codes::CommandKind`] code) numbered
+    /// `seq`, stamped at `now_ns`, every other field empty.
+    pub const fn empty(kind: u8, seq: u64, now_ns: u64) -> OperatorCommand {
+        OperatorCommand {
+            header: Header::new(0, now_ns),
+            seq,
+            kind,
+            mode: 0,
+            joints: 0,
+            reserved: [0; 5],
+            impedance: [ImpedanceWire {
+                k_low_nm_per_rad: 0.0,
+                k_high_nm_per_rad: 0.0,
+                f_cut_hz: 0.0,
+            }; N_JOINTS],
+            name: [0; 32],
+        }
+    }
+}
+
 /// A service's health and counters (every service → supervisor, status).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -320,6 +341,28 @@ pub struct Status {
     pub last_command_seq: u64,
     /// Latency of this service's stage from the cycle start, µs: p50, p99, p99.9, max.
     pub latency_us: [f64; 4],
+}
+
+impl Status {
+    /// The status of `service` in `state` (codes of
+    /// [`crate::codes::ServiceId`] and [`crate::codes::ServiceState`]) with
+    /// every counter zero.
+    pub const fn empty(service: u8, state: u8) -> Status {
+        Status {
+            header: Header::new(0, 0),
+            service,
+            state,
+            mode: 0,
+            reserved: [0; 5],
+            faults: 0,
+            last_safe_reason: 0,
+            cycles: 0,
+            deadline_misses: 0,
+            rejected_inputs: 0,
+            last_command_seq: 0,
+            latency_us: [0.0; 4],
+        }
+    }
 }
 
 /// One CAN frame in shared memory (the simulated bus between can-io and
@@ -418,38 +461,12 @@ pub mod tests_support {
 
     /// An operator command of kind 0 (none) with every field zero, seq 1.
     pub const fn zero_command() -> OperatorCommand {
-        OperatorCommand {
-            header: Header::new(0, 0),
-            seq: 1,
-            kind: 0,
-            mode: 0,
-            joints: 0,
-            reserved: [0; 5],
-            impedance: [ImpedanceWire {
-                k_low_nm_per_rad: 0.0,
-                k_high_nm_per_rad: 0.0,
-                f_cut_hz: 0.0,
-            }; N_JOINTS],
-            name: [0; 32],
-        }
+        OperatorCommand::empty(0, 1, 0)
     }
 
     /// A status with every field zero.
     pub const fn zero_status() -> Status {
-        Status {
-            header: Header::new(0, 0),
-            service: 0,
-            state: 0,
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
-            cycles: 0,
-            deadline_misses: 0,
-            rejected_inputs: 0,
-            last_command_seq: 0,
-            latency_us: [0.0; 4],
-        }
+        Status::empty(0, 0)
     }
 }
 

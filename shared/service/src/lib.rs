@@ -43,6 +43,18 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
+/// A service's `main`: the outcome of its `run`, an error printed on one
+/// line to stderr and turned into a failure exit status.
+pub fn exit(result: Result<(), String>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Installs SIGINT/SIGTERM handlers that only set a flag (async-signal-safe).
 pub fn install_signal_handlers() {
     // SAFETY: the handler only stores to an atomic.
@@ -272,18 +284,8 @@ impl Shell {
             last_seq = last_seq.max(c.seq);
         }
         let status = Status {
-            header: Header::default(),
-            service: id.code(),
-            state: ServiceState::Starting.code(),
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
-            cycles: 0,
-            deadline_misses: 0,
-            rejected_inputs: 0,
             last_command_seq: last_seq,
-            latency_us: [0.0; 4],
+            ..Status::empty(id.code(), ServiceState::Starting.code())
         };
         let shell = Shell {
             name,
