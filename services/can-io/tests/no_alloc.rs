@@ -9,7 +9,7 @@
 //! tick that published nothing, at most two per published sample otherwise.
 use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, open_bus};
 use tandem_canio::{CanIo, Phase};
-use tandem_contract::codes::{CommandKind, ControlType};
+use tandem_contract::codes::CommandKind;
 use tandem_contract::sample::tests_support::{zero_command, zero_status};
 use tandem_contract::sample::{DriveCommand, OperatorCommand, Stage, Status};
 use tandem_contract::topic;
@@ -91,18 +91,8 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
             {
                 let mut header = s.header;
                 header.stamp(Stage::Wecc, monotonic_ns());
-                wecc.publish(DriveCommand {
-                    header,
-                    duty_pct: [2.0; 6],
-                    tau_interaction_nm: [0.0; 6],
-                    tau_gravity_nm: [0.0; 6],
-                    tau_total_nm: [0.0; 6],
-                    control_type: ControlType::OpenLoop.code(),
-                    stance: 0,
-                    limited: 0,
-                    reserved: [0; 5],
-                })
-                .unwrap();
+                wecc.publish(DriveCommand::open_loop(header, [2.0; 6]))
+                    .unwrap();
             }
             let estop = (k == 1000).then(|| operator(CommandKind::EStop, 1));
             let phase = lp.canio.phase();

@@ -145,17 +145,7 @@ impl FakeWecc {
                 while let Some(s) = states.next() {
                     let mut header = s.header;
                     header.stamp(Stage::Wecc, tandem_rt::clock::monotonic_ns());
-                    let _ = drive.publish(DriveCommand {
-                        header,
-                        duty_pct: [0.0; 6],
-                        tau_interaction_nm: [0.0; 6],
-                        tau_gravity_nm: [0.0; 6],
-                        tau_total_nm: [0.0; 6],
-                        control_type: ControlType::OpenLoop.code(),
-                        stance: 0,
-                        limited: 0,
-                        reserved: [0; 5],
-                    });
+                    let _ = drive.publish(DriveCommand::open_loop(header, [0.0; 6]));
                     sent += 1;
                 }
             }

@@ -61,17 +61,7 @@ fn feed(c: &mut CanIo, frames: &[CanFrame], now: u64) {
 }
 
 fn command(cycle: u64, duty: f64) -> DriveCommand {
-    DriveCommand {
-        header: Header::new(cycle, 0),
-        duty_pct: [duty; 6],
-        tau_interaction_nm: [0.0; 6],
-        tau_gravity_nm: [0.0; 6],
-        tau_total_nm: [0.0; 6],
-        control_type: ControlType::OpenLoop.code(),
-        stance: 0,
-        limited: 0,
-        reserved: [0; 5],
-    }
+    DriveCommand::open_loop(Header::new(cycle, 0), [duty; 6])
 }
 
 fn commands(out: &TickOutput) -> Vec<Command> {

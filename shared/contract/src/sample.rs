@@ -258,6 +258,24 @@ pub struct DriveCommand {
     pub reserved: [u8; 5],
 }
 
+impl DriveCommand {
+    /// An open-loop command (control type 6) of `duty_pct` under `header`,
+    /// every torque zero: what a stand-in for wecc sends in tests and benches.
+    pub const fn open_loop(header: Header, duty_pct: JointArray) -> DriveCommand {
+        DriveCommand {
+            header,
+            duty_pct,
+            tau_interaction_nm: [0.0; N_JOINTS],
+            tau_gravity_nm: [0.0; N_JOINTS],
+            tau_total_nm: [0.0; N_JOINTS],
+            control_type: crate::codes::ControlType::OpenLoop.code(),
+            stance: 0,
+            limited: 0,
+            reserved: [0; 5],
+        }
+    }
+}
+
 /// Impedance parameters of one joint as they travel in an operator command.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
