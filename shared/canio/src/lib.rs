@@ -117,9 +117,8 @@ pub struct CanIo {
     p: CanIoParams,
     assembler: TelemetryAssembler,
     telemetry: Option<TelemetrySet>,
-    telemetry_ns: u64,
-    /// A set fresh in every joint has arrived (`telemetry_ns` is its time).
-    fresh_seen: bool,
+    /// Receive time of the last set fresh in every joint, ns; none yet.
+    telemetry_ns: Option<u64>,
     command: Option<DriveCommand>,
     phase: Phase,
     /// Faults that clear by themselves.
@@ -155,8 +154,7 @@ impl CanIo {
             p,
             assembler: TelemetryAssembler::new(),
             telemetry: None,
-            telemetry_ns: 0,
-            fresh_seen: false,
+            telemetry_ns: None,
             command: None,
             phase: Phase::Starting,
             transient: 0,
@@ -259,8 +257,7 @@ impl CanIo {
             // implausible) holds its last value, which is not news: only a
             // set fresh in every joint feeds the telemetry watchdog.
             if set.fresh_mask == ALL_JOINTS_FRESH {
-                self.telemetry_ns = now_ns;
-                self.fresh_seen = true;
+                self.telemetry_ns = Some(now_ns);
             }
             self.telemetry = Some(set);
         }
@@ -331,11 +328,7 @@ impl CanIo {
         self.counters.ticks += 1;
 
         // Telemetry watchdog; the first sets get the same grace from start.
-        let since = now_ns.saturating_sub(if self.fresh_seen {
-            self.telemetry_ns
-        } else {
-            start
-        });
+        let since = now_ns.saturating_sub(self.telemetry_ns.unwrap_or(start));
         let telemetry_late = since as f64 / NS_PER_S > self.p.telemetry_timeout_s;
         self.set_transient(fault::TELEMETRY_TIMEOUT, telemetry_late);
         if self.rom_exceeded() {
@@ -484,7 +477,7 @@ impl CanIo {
             heel_pressure: [0.0; 2],
             toe_pressure: [0.0; 2],
             battery_v: 0.0,
-            telemetry_ns: self.telemetry_ns,
+            telemetry_ns: self.telemetry_ns.unwrap_or(0),
             valid: 0,
             exo_state: 0,
             control_type: self.control_sent.unwrap_or(ControlType::Stopped).code(),
