@@ -1260,17 +1260,9 @@ mod tests {
     fn estop_latency_is_taken_from_can_ios_first_safe_status_after_the_send() {
         let status = |id: ServiceId, state: ServiceState, seq: u64, t: u64| Status {
             header: Header::new(1, t),
-            service: id.code(),
-            state: state.code(),
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
             cycles: 1,
-            deadline_misses: 0,
-            rejected_inputs: 0,
             last_command_seq: seq,
-            latency_us: [0.0; 4],
+            ..Status::empty(id.code(), state.code())
         };
         let mut p = EstopProbe::default();
         // Nothing counts before the send.

@@ -149,20 +149,10 @@ impl Rig {
 
     fn send(&mut self, kind: CommandKind, f: impl FnOnce(&mut OperatorCommand)) -> u64 {
         self.seq += 1;
-        let mut c = OperatorCommand {
-            header: Header::default(),
-            seq: self.seq,
-            kind: kind.code(),
-            mode: 0,
-            joints: 0,
-            reserved: [0; 5],
-            impedance: [ImpedanceWire {
-                k_low_nm_per_rad: 0.0,
-                k_high_nm_per_rad: 0.0,
-                f_cut_hz: 1.0,
-            }; 6],
-            name: [0; 32],
-        };
+        let mut c = OperatorCommand::empty(kind.code(), self.seq, 0);
+        for z in &mut c.impedance {
+            z.f_cut_hz = 1.0;
+        }
         f(&mut c);
         self.command.publish(c).unwrap();
         self.seq
