@@ -9,6 +9,9 @@
 //! frames and end the bus's tick, and, every 10th tick, stamp and publish
 //! the cycle's `JointState`. Nothing here allocates, locks or logs; what
 //! went wrong is counted and reported in `Status` and the exit summary.
+mod service;
+
+pub use service::CanIoService;
 use tandem_canio::{CanIo, Phase};
 use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, ServiceState, fault};

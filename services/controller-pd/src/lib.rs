@@ -18,9 +18,10 @@
 //! Bad input: a non-finite θ_e or a gain outside [0, 1] holds that joint's
 //! previous torque (0 before the first) and is counted.
 use tandem_contract::N_JOINTS;
-use tandem_contract::codes::encode_name;
+use tandem_contract::codes::{ServiceId, encode_name};
 use tandem_contract::sample::{InteractionTorque, Reference, Status};
 use tandem_control::DT_CONTROL_S;
+use tandem_service::Shell;
 pub use tandem_service::controller::Ports;
 use tandem_service::controller::{self, TorqueLaw};
 
@@ -181,6 +182,14 @@ impl Pd {
 }
 
 impl TorqueLaw for Pd {
+    const NAME: &'static str = "controller-pd";
+    const ID: ServiceId = ServiceId::Controller;
+
+    fn create(_shell: &Shell) -> Result<Self, String> {
+        let gains = PdGains::from_env().map_err(|e| format!("controller-pd: {e}"))?;
+        Ok(Pd::new(gains))
+    }
+
     fn torque(&mut self, r: &Reference) -> InteractionTorque {
         self.step(r)
     }

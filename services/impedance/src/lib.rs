@@ -14,11 +14,12 @@
 //! `fault::BAD_INPUT` until the next accepted command.
 use tandem_config::Config;
 use tandem_contract::Joint;
-use tandem_contract::codes::{CommandKind, decode_name, fault};
+use tandem_contract::codes::{CommandKind, ServiceId, decode_name, fault};
 use tandem_contract::sample::ALL_JOINTS;
 use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Status};
 use tandem_control::impedance::{ImpedanceParams, JointSelection};
 use tandem_control::stages::ImpedanceStage;
+use tandem_service::Shell;
 pub use tandem_service::controller::Ports;
 use tandem_service::controller::{self, TorqueLaw};
 
@@ -131,6 +132,13 @@ impl ImpedanceService {
 }
 
 impl TorqueLaw for ImpedanceService {
+    const NAME: &'static str = "impedance";
+    const ID: ServiceId = ServiceId::Impedance;
+
+    fn create(shell: &Shell) -> Result<Self, String> {
+        ImpedanceService::new(shell.config.clone()).map_err(|e| format!("impedance: {e}"))
+    }
+
     fn torque(&mut self, r: &Reference) -> InteractionTorque {
         self.cycle(r)
     }

@@ -27,10 +27,14 @@
 use std::time::Duration;
 
 use tandem_contract::codes::fault;
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{Header, ImuSample, Stage, Status, TeacherAngles};
 pub use tandem_control::imu::CalibrationState;
 use tandem_control::imu::{CalibrationError, ImuToJoints, StandingCalibration};
 use tandem_ipc::{IpcError, Pub, Sub};
+use tandem_rt::clock::monotonic_ns;
+use tandem_rt::latency::LatencyHistogram;
+use tandem_service::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
 
 /// Environment variable naming a replay CSV (overrides `imu.source`).
 pub const REPLAY_ENV: &str = "TANDEM_IMU_REPLAY";
@@ -291,5 +295,57 @@ pub fn open_source(
         (None, other) => Err(format!(
             "imu.source = \"{other}\" is not supported by this build: use \"sim\" (a publisher on tandem/imu_raw) or \"replay\""
         )),
+    }
+}
+
+/// The service: the source, the step and the output.
+pub struct ImuIngest {
+    pub source: Box<dyn ImuSource>,
+    pub out: Pub<TeacherAngles>,
+    pub ingest: Ingest,
+}
+
+impl Service for ImuIngest {
+    const NAME: &'static str = "imu-ingest";
+    const ID: ServiceId = ServiceId::ImuIngest;
+
+    fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
+        let source =
+            open_source(&shell.ipc, &shell.config).map_err(|e| format!("imu-ingest: {e}"))?;
+        let out = shell
+            .ipc
+            .publisher::<TeacherAngles>(&tandem_contract::topic::TEACHER_ANGLES)
+            .map_err(|e| format!("imu-ingest: {e}"))?;
+        let imu = &shell.config.imu;
+        let ingest = Ingest::new(
+            imu.calibration_samples as usize,
+            imu.calibration_max_spread_deg.to_radians(),
+        );
+        Ok(ImuIngest {
+            source,
+            out,
+            ingest,
+        })
+    }
+
+    fn wait(&mut self) {
+        self.source.wait(monotonic_ns(), IDLE_WAIT);
+    }
+
+    fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
+        let (n, refused) =
+            self.ingest
+                .run_once(self.source.as_mut(), &self.out, monotonic_ns, |ns| {
+                    latency.record_ns(ns)
+                });
+        if let Some(e) = refused {
+            // Once, during the start-up calibration.
+            eprintln!("imu-ingest: standing calibration refused, running uncalibrated: {e}");
+        }
+        active_if(n)
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.ingest.fill_status(s);
     }
 }

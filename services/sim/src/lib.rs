@@ -24,14 +24,15 @@
 //!   malformed frames the MC refused plus calls it dropped for a bad time.
 //! - `latency_us`: tick lateness (wake − scheduled), the sim's only stage.
 use tandem_config::Config;
-use tandem_contract::codes::{ServiceState, fault};
+use tandem_contract::codes::{ServiceId, ServiceState, fault};
 use tandem_contract::sample::{Header, ImuSample, Status};
 use tandem_contract::topic;
 use tandem_h3::{BusState, CanBus, CommMode};
 use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub};
-use tandem_rt::clock::{Wake, monotonic_ns};
-use tandem_service::ExtraArgs;
+use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
+use tandem_rt::latency::LatencyHistogram;
+use tandem_service::{ExtraArgs, Service, Shell};
 use tandem_sim::device::Device;
 use tandem_sim::mc::DriveMode;
 use tandem_sim::teacher::GaitMode;
@@ -286,5 +287,50 @@ impl Simulator {
         s.deadline_misses = self.counters.missed_ticks;
         s.rejected_inputs =
             c.wrong_dlc + c.unknown_id + c.unsupported + c.out_of_range + c.bad_time;
+    }
+}
+
+/// The service: the simulator, its 1 kHz clock and the wake it serves.
+pub struct SimService {
+    pub sim: Simulator,
+    schedule: Schedule,
+    wake: Option<Wake>,
+}
+
+impl Service for SimService {
+    const NAME: &'static str = "sim";
+    const ID: ServiceId = ServiceId::Sim;
+    const OPTIONS: &'static [&'static str] = EXTRA_ARGS;
+
+    fn create(shell: &Shell, options: &ExtraArgs) -> Result<Self, String> {
+        let sim_options = SimOptions::from_args(options)?;
+        let start = monotonic_ns();
+        let bus = open_bus(
+            SimBus::from_arg("sim", options.get("--bus"))?,
+            &shell.ipc,
+            &shell.config,
+        )?;
+        let sim = Simulator::with_bus(&shell.config, &sim_options, &shell.ipc, start, bus)?;
+        Ok(SimService {
+            sim,
+            schedule: Schedule::new(start, TICK_NS),
+            wake: None,
+        })
+    }
+
+    fn wait(&mut self) {
+        self.wake = Some(self.schedule.wait());
+    }
+
+    /// One millisecond of the world; the stage latency is the tick's lateness.
+    fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
+        let wake = self.wake?;
+        self.sim.tick(&wake);
+        latency.record_ns(wake.lateness_ns());
+        Some(self.sim.state())
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.sim.fill_status(s);
     }
 }

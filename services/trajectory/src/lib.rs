@@ -15,11 +15,15 @@
 //! the environment variable [`VIRTUAL_TEACHER_ENV`] when set (the format of
 //! `tandem virtual-teacher`, read by `tandem_lockstep::virtual_teacher::read`).
 use tandem_contract::codes::{CommandKind, ReferenceSource, fault};
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     JointState, OperatorCommand, Reference, Stage, Status, TeacherAngles,
 };
 use tandem_control::stages::TrajectoryStage;
 use tandem_ipc::{IpcError, Pub, Sub};
+use tandem_rt::clock::monotonic_ns;
+use tandem_rt::latency::LatencyHistogram;
+use tandem_service::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
 
 /// Environment variable naming a virtual-teacher file for playback.
 pub const VIRTUAL_TEACHER_ENV: &str = "TANDEM_VIRTUAL_TEACHER";
@@ -142,5 +146,55 @@ impl Trajectory {
     /// Commands refused (unknown source, playback without a virtual teacher).
     pub fn refused_commands(&self) -> u64 {
         self.refused_commands
+    }
+}
+
+/// The service: the step and its ports.
+pub struct TrajectoryService {
+    pub trajectory: Trajectory,
+    pub ports: Ports,
+}
+
+impl Service for TrajectoryService {
+    const NAME: &'static str = "trajectory";
+    const ID: ServiceId = ServiceId::Trajectory;
+
+    /// The stage from the config, with the virtual teacher of
+    /// [`VIRTUAL_TEACHER_ENV`] when set.
+    fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
+        let mut stage = shell.config.trajectory_stage()?;
+        if let Ok(path) = std::env::var(VIRTUAL_TEACHER_ENV) {
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                format!("trajectory: cannot read {VIRTUAL_TEACHER_ENV}={path}: {e}; give a file written by `tandem virtual-teacher`")
+            })?;
+            let vt = tandem_lockstep::virtual_teacher::read(&text)
+                .map_err(|e| format!("trajectory: {VIRTUAL_TEACHER_ENV}={path}: {e}"))?;
+            stage.selector_mut().set_virtual_teacher(vt);
+        }
+        let ports = Ports::open(&shell.ipc).map_err(|e| format!("trajectory: {e}"))?;
+        Ok(TrajectoryService {
+            trajectory: Trajectory::new(stage),
+            ports,
+        })
+    }
+
+    fn wait(&mut self) {
+        self.ports.joint_state.wait(IDLE_WAIT);
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) {
+        self.trajectory.on_command(c);
+    }
+
+    fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
+        let (n, newest) = self.trajectory.run_once(&self.ports, monotonic_ns);
+        if let Some(ns) = newest {
+            latency.record_ns(ns);
+        }
+        active_if(n)
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.trajectory.fill_status(s);
     }
 }

@@ -17,12 +17,18 @@
 //! torque if that one arrived, else by `step_without_controller` — the
 //! guard ramps the interaction torque to zero at the rate limit — and the
 //! service reports `degraded` (counted in `Status.deadline_misses`).
+use std::time::Duration;
+
 use tandem_contract::codes::{CommandKind, decode_name, encode_name, fault};
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     DriveCommand, InteractionTorque, JointState, OperatorCommand, Stage, Status,
 };
 use tandem_control::stages::{IMPEDANCE_CONTROLLER, WeccStage};
 use tandem_ipc::{IpcError, Pub, Sub};
+use tandem_rt::clock::monotonic_ns;
+use tandem_rt::latency::LatencyHistogram;
+use tandem_service::{ExtraArgs, Service, Shell};
 
 /// Controller rendered at start.
 pub const DEFAULT_CONTROLLER: &str = IMPEDANCE_CONTROLLER;
@@ -246,5 +252,67 @@ impl WeccService {
         } else {
             0
         }) | (if degraded { fault::UPSTREAM_SILENT } else { 0 });
+    }
+}
+
+/// Between cycles wecc also polls `joint_state` this often: a cycle whose
+/// controller is gone must still be noticed and rendered.
+pub const POLL: Duration = Duration::from_millis(1);
+
+/// The shortest wait on the controller's torque: below this the wait is
+/// not worth a wake-up, the deadline is checked at the next poll.
+const MIN_WAIT: Duration = Duration::from_micros(50);
+
+/// The service: the step and its ports.
+pub struct Wecc {
+    pub wecc: WeccService,
+    pub ports: Ports,
+}
+
+impl Service for Wecc {
+    const NAME: &'static str = "wecc";
+    const ID: ServiceId = ServiceId::Wecc;
+
+    fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
+        let stage = shell
+            .config
+            .wecc_stage()
+            .map_err(|e| format!("wecc: {e}"))?;
+        let ports = Ports::open(&shell.ipc).map_err(|e| format!("wecc: {e}"))?;
+        Ok(Wecc {
+            wecc: WeccService::new(stage),
+            ports,
+        })
+    }
+
+    /// On the controller's torque, until the open cycle's deadline, and at
+    /// most [`POLL`].
+    fn wait(&mut self) {
+        let wait = self
+            .wecc
+            .until_deadline_ns(monotonic_ns())
+            .map(|ns| Duration::from_nanos(ns).max(MIN_WAIT))
+            .unwrap_or(POLL)
+            .min(POLL);
+        self.ports.torque.wait(wait);
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) {
+        self.wecc.on_command(c);
+    }
+
+    fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
+        let (n, newest) = self.wecc.run_once(&self.ports, monotonic_ns);
+        if let Some(ns) = newest {
+            latency.record_ns(ns);
+        }
+        (n > 0).then_some(match self.wecc.last_rendered() {
+            Some(Rendered::Degraded) => ServiceState::Degraded,
+            _ => ServiceState::Active,
+        })
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.wecc.fill_status(s);
     }
 }

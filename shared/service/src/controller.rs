@@ -3,21 +3,29 @@
 //! `tandem/interaction_torque` stamped [`Stage::Controller`], keep status
 //! and operator commands flowing. The built-in impedance service and the
 //! plug-in controllers differ only in their [`TorqueLaw`].
-use std::process::ExitCode;
-use std::time::Duration;
-
-use tandem_contract::codes::ServiceState;
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Stage, Status};
 use tandem_ipc::{Ipc, IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 
-use crate::Shell;
+use tandem_rt::latency::LatencyHistogram;
 
-/// Wake at least this often without `reference`, so status and commands keep flowing.
-pub const IDLE_WAIT: Duration = Duration::from_millis(50);
+use crate::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
 
-/// A control law: one reference in, its torque out.
-pub trait TorqueLaw {
+/// A control law: one reference in, its torque out. [`Controller`] of a
+/// law is a [`Service`]: a controller's `main` is
+/// `tandem_service::serve::<Controller<ItsLaw>>()`.
+pub trait TorqueLaw: Sized {
+    /// The service's name (see [`Service::NAME`]).
+    const NAME: &'static str;
+    /// Who it is in [`Status::service`] (a plug-in is
+    /// [`ServiceId::Controller`]).
+    const ID: ServiceId;
+
+    /// Builds the law from the config (and, for a plug-in, its own
+    /// environment); an error is one line naming the problem and the fix.
+    fn create(shell: &Shell) -> Result<Self, String>;
+
     /// The torque for `r` (header copied, not yet stamped). Called for
     /// every reference in order: a law with state (a filter, a derivative)
     /// needs each cycle. Runs in the loop: must not allocate, lock or log.
@@ -68,37 +76,42 @@ pub fn run_once(
     (n, latency)
 }
 
-/// A controller service's `main`: `start` builds the shell and the law
-/// (its error is printed as one line and the process exits with failure),
-/// then the ports are opened and the loop runs until the shell stops.
-pub fn serve<L: TorqueLaw>(start: impl FnOnce() -> Result<(Shell, L), String>) -> ExitCode {
-    let started = start().and_then(|(shell, law)| {
-        let ports = Ports::open(&shell.ipc).map_err(|e| format!("{}: {e}", shell.name))?;
-        Ok((shell, ports, law))
-    });
-    let (mut shell, ports, mut law) = match started {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    while !shell.stopping() {
-        ports.reference.wait(IDLE_WAIT);
-        let (n, latency) = run_once(&mut law, &ports, monotonic_ns);
-        let now = monotonic_ns();
-        if let Some(ns) = latency {
-            shell.stage_latency.record_ns(ns);
-        }
-        shell.poll_commands(|c| law.on_command(c));
-        law.fill_status(shell.status_mut());
-        if n > 0 {
-            shell.set_state(ServiceState::Active, now);
-        }
-        shell.maybe_publish_status(now);
+/// A controller service: a law and its ports (`tandem/reference` in,
+/// `tandem/interaction_torque` out).
+pub struct Controller<L> {
+    pub law: L,
+    pub ports: Ports,
+}
+
+impl<L: TorqueLaw> Service for Controller<L> {
+    const NAME: &'static str = L::NAME;
+    const ID: ServiceId = L::ID;
+
+    fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
+        let law = L::create(shell)?;
+        let ports = Ports::open(&shell.ipc).map_err(|e| format!("{}: {e}", L::NAME))?;
+        Ok(Controller { law, ports })
     }
-    shell.finish();
-    ExitCode::SUCCESS
+
+    fn wait(&mut self) {
+        self.ports.reference.wait(IDLE_WAIT);
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) {
+        self.law.on_command(c);
+    }
+
+    fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
+        let (n, newest) = run_once(&mut self.law, &self.ports, monotonic_ns);
+        if let Some(ns) = newest {
+            latency.record_ns(ns);
+        }
+        active_if(n)
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.law.fill_status(s);
+    }
 }
 
 /// The zero-allocation test of a controller's loop, for the controller's

@@ -15,6 +15,9 @@
 //! the loop started) there: what `tandem audit` reads, for every service
 //! alike.
 pub mod controller;
+mod serve;
+
+pub use serve::{IDLE_WAIT, Service, active_if, serve};
 
 use std::sync::atomic::{AtomicBool, Ordering};
 

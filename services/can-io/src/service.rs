@@ -1,0 +1,143 @@
+//! can-io as a [`Service`]: the 1 kHz schedule is its wait, one tick its
+//! step; at exit the safe frames, the summaries and the audit's files.
+use tandem_canio::CanIo;
+use tandem_contract::codes::{ServiceId, ServiceState};
+use tandem_contract::sample::{OperatorCommand, Status};
+use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
+use tandem_rt::latency::LatencyHistogram;
+use tandem_rt::setup::page_faults;
+use tandem_service::{ExtraArgs, HGRM_DIR_ENV, Service, Shell};
+
+use crate::{Backend, CanIoLoop, Ports, TICK_NS, motors_disabled_arg, open_bus};
+
+/// The service: the loop body, its clock and the wake it serves.
+pub struct CanIoService {
+    pub lp: CanIoLoop,
+    schedule: Schedule,
+    wake: Option<Wake>,
+    /// Page faults when the loop started: the audit wants those of the
+    /// loop alone, not the start-up's (mapping, prefaulting).
+    faults_at_start: (u64, u64),
+}
+
+impl Service for CanIoService {
+    const NAME: &'static str = "can-io";
+    const ID: ServiceId = ServiceId::CanIo;
+    const OPTIONS: &'static [&'static str] = &["--bus", "--motors-disabled"];
+
+    fn create(shell: &Shell, options: &ExtraArgs) -> Result<Self, String> {
+        let backend = Backend::from_arg("can-io", options.get("--bus"))?;
+        let motors_disabled = motors_disabled_arg(options.get("--motors-disabled"))?;
+        let bus = open_bus(backend, &shell.ipc, &shell.config)?;
+        let ports = Ports::open(&shell.ipc).map_err(|e| format!("can-io: {e}"))?;
+        let mut canio = CanIo::new(tandem_lockstep::canio_params(&shell.config));
+        canio.set_bus_error_hold_s(shell.config.can.bus_error_hold_ms * 1e-3);
+        canio.set_motors_disabled(motors_disabled);
+        if motors_disabled {
+            eprintln!("can-io: motors disabled: control type 0 only, no duty frames");
+        }
+        let start = monotonic_ns();
+        Ok(CanIoService {
+            lp: CanIoLoop::new(canio, bus, ports, start),
+            schedule: Schedule::new(start, TICK_NS),
+            wake: None,
+            faults_at_start: (0, 0),
+        })
+    }
+
+    fn start(&mut self, _now_ns: u64) {
+        self.faults_at_start = page_faults();
+    }
+
+    /// Until the next 1 kHz tick (absolute time, missed ticks skipped).
+    fn wait(&mut self) {
+        self.wake = Some(self.schedule.wait());
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) {
+        self.lp.on_operator(c);
+    }
+
+    fn step(&mut self, _now_ns: u64, chain: &mut LatencyHistogram) -> Option<ServiceState> {
+        let wake = self.wake?;
+        self.lp.tick(&wake, chain);
+        Some(self.lp.state())
+    }
+
+    fn fill_status(&self, s: &mut Status) {
+        self.lp.fill_status(s);
+    }
+
+    fn stop(&mut self, shell: &mut Shell) {
+        self.lp.stop_safely(monotonic_ns());
+        let faults_at_end = page_faults();
+        let lp = &self.lp;
+        summary("chain latency", &shell.stage_latency);
+        summary("tick lateness", &lp.tick_lateness);
+        summary("command taken after cycle start", &lp.since_cycle_start);
+        eprintln!("can-io: {}", lp.bus_summary());
+        if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
+            let dir = std::path::Path::new(&dir);
+            let counts = counts_json(
+                lp,
+                &shell.stage_latency,
+                self.faults_at_start,
+                faults_at_end,
+            );
+            for (file, text) in [
+                ("chain_latency.hgrm", shell.stage_latency.hgrm()),
+                ("tick_lateness.hgrm", lp.tick_lateness.hgrm()),
+                ("cycle_latency.hgrm", lp.since_cycle_start.hgrm()),
+                ("can_io.json", counts),
+            ] {
+                let path = dir.join(file);
+                if let Err(err) = std::fs::write(&path, text) {
+                    eprintln!(
+                        "can-io: cannot write {} ({err}); check that {HGRM_DIR_ENV} names a writable directory",
+                        path.display()
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Cycles whose command was taken more than one control period after the
+/// cycle's scheduled start: the 100 Hz deadline (docs/architecture.md, "Timing").
+fn deadline_misses(since_cycle_start: &LatencyHistogram) -> u64 {
+    since_cycle_start
+        .histogram()
+        .count_between(DEADLINE_NS + 1, u64::MAX)
+}
+
+/// One period of the 100 Hz chain, ns.
+const DEADLINE_NS: u64 = 10 * TICK_NS;
+
+/// The counters the audit reads next to the percentile files (one JSON
+/// object; page faults of the loop alone, from getrusage).
+fn counts_json(
+    lp: &CanIoLoop,
+    chain: &LatencyHistogram,
+    (maj0, min0): (u64, u64),
+    (maj1, min1): (u64, u64),
+) -> String {
+    format!(
+        "{{\"ticks\": {}, \"cycles\": {}, \"commands\": {}, \"missed_ticks\": {}, \"deadline_misses\": {}, \"foreign_commands\": {}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}\n",
+        lp.tick_lateness.histogram().len(),
+        lp.canio.counters.cycles,
+        chain.histogram().len(),
+        lp.counters.missed_ticks,
+        deadline_misses(&lp.since_cycle_start),
+        lp.counters.foreign_commands,
+        maj1.saturating_sub(maj0),
+        min1.saturating_sub(min0),
+    )
+}
+
+fn summary(what: &str, h: &LatencyHistogram) {
+    let p = h.percentiles();
+    eprintln!(
+        "can-io: {what}: n {} p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, p99.99 {:.1} µs, max {:.1} µs",
+        p.count, p.p50_us, p.p99_us, p.p999_us, p.p9999_us, p.max_us
+    );
+}
