@@ -1,7 +1,7 @@
 //! can-io's loop body: the 1 kHz clock master around the pure
 //! [`tandem_canio::CanIo`] step.
 //!
-//! Per tick (architecture, "Timing"): poll the bus (renews its receive
+//! Per tick (docs/architecture.md, "Timing"): poll the bus (renews its receive
 //! budget), drain it into the telemetry assembler (with the kernel's
 //! receive time when the backend has one), hand the bus health to the step,
 //! take the chain's `DriveCommand`s (recording the chain latency

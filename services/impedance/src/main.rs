@@ -1,5 +1,5 @@
 //! tandem-impedance: wait on `reference`, step Z(s), publish
-//! `interaction_torque` as controller `impedance` (architecture row "impedance").
+//! `interaction_torque` as controller `impedance` (docs/architecture.md, row "impedance").
 #[global_allocator]
 static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
 

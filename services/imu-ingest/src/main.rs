@@ -1,5 +1,5 @@
 //! tandem-imu-ingest: wait on the IMU source, orientations → calibrated
-//! teacher angles, publish `teacher_angles` (architecture row "imu-ingest").
+//! teacher angles, publish `teacher_angles` (docs/architecture.md, row "imu-ingest").
 #[global_allocator]
 static ALLOCATOR: tandem_rt::pool::PoolAllocator = tandem_rt::pool::PoolAllocator;
 

@@ -5,7 +5,7 @@
 //! tick it encodes the latest [`DriveCommand`] to the duty frames 83/84,
 //! adding friction compensation from the freshest joint velocity (the
 //! paper: controller-independent, a direct input to the motor driver). It
-//! is the last line of safety (architecture, "Safety", layer 3): duty
+//! is the last line of safety (docs/architecture.md, "Safety layers", layer 3): duty
 //! saturation, a hard ROM stop, a command watchdog and a telemetry
 //! watchdog, each putting the motors into the safe state within one tick
 //! and saying why.

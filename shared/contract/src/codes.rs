@@ -129,7 +129,7 @@ wire_enum! {
 }
 
 wire_enum! {
-    /// The processes of the architecture.
+    /// The processes of docs/architecture.md.
     ServiceId {
         CanIo = 1 => "can-io",
         ImuIngest = 2 => "imu-ingest",

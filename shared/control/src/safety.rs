@@ -1,5 +1,5 @@
-//! Safety module (paper, Methods, "Virtual Interaction Control"; ARCHITECTURE
-//! "Safety" layers 1 and 2).
+//! Safety module (paper, Methods, "Virtual Interaction Control";
+//! docs/architecture.md, "Safety layers" 1 and 2).
 //!
 //! Part 1, in trajectory: desired angles clamped to the robot's and the
 //! patient's range of motion ([`RomLimits`], [`RomClamp`]).

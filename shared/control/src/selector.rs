@@ -24,7 +24,7 @@
 //! snapshot and a fade back to the target is started; this is what keeps every
 //! path bumpless with fixed-size state.
 //!
-//! # Live teacher staleness (ARCHITECTURE.md, "stale teacher → fade to transparent")
+//! # Live teacher staleness (docs/architecture.md, "Safety layers": a stale teacher fades to transparent)
 //! The teacher is *stale* when no valid sample is held, or the newest valid
 //! sample is older than `teacher_stale_after_s` (or stamped more than that in
 //! the future: a clock fault). A sample with any joint flagged invalid or any

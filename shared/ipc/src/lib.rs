@@ -6,7 +6,7 @@
 //!   never see each other's services.
 //! - A topic is a publish-subscribe service plus an event service of the
 //!   same name; publishing notifies, so the next stage wakes on its input
-//!   (the 100 Hz chain is event-driven, architecture "Timing").
+//!   (the 100 Hz chain is event-driven, docs/architecture.md "Timing").
 //! - A subscriber's listener is created by its first [`Sub::wait`]: a
 //!   subscriber that only polls (can-io's drive commands, wecc's joint
 //!   state, every service's operator commands) has none, so publishers do

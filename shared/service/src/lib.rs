@@ -1,5 +1,5 @@
 //! The shell every tandem service runs in, so that each service's `main`
-//! reads like its row in the architecture table: open inputs, open outputs,
+//! reads like its row in the table of docs/architecture.md: open inputs, open outputs,
 //! loop { wait, step, publish }.
 //!
 //! The shell: reads `--config FILE` (default: the embedded config), applies
