@@ -8,7 +8,7 @@ use tandem_bench::baseline::{Chain, args, finish};
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
 
-const TICK_NS: u64 = 1_000_000;
+use tandem_contract::timing::TICK_NS;
 
 fn main() -> ExitCode {
     match run() {

@@ -14,7 +14,7 @@ use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Refer
 use tandem_rt::clock::{Schedule, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
 
-const TICK_NS: u64 = 1_000_000;
+use tandem_contract::timing::TICK_NS;
 const ROLES: [&str; 5] = ["trajectory", "controller", "wecc", "recorder", "monitor"];
 
 fn main() -> ExitCode {

@@ -25,7 +25,7 @@ use tandem_rt::latency::LatencyHistogram;
 use tandem_socketcan::{End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
-pub const TICK_NS: u64 = 1_000_000;
+pub use tandem_contract::timing::TICK_NS;
 
 /// A CAN backend as the loop uses it: the non-blocking [`CanBus`] plus the
 /// end of a tick (the simulated bus publishes the tick's frames as one

@@ -2,6 +2,7 @@
 //! step; at exit the safe frames, the summaries and the audit's files.
 use tandem_canio::CanIo;
 use tandem_contract::codes::{ServiceId, ServiceState};
+use tandem_contract::timing::DEADLINE_NS;
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
@@ -110,8 +111,6 @@ fn deadline_misses(since_cycle_start: &LatencyHistogram) -> u64 {
         .count_between(DEADLINE_NS + 1, u64::MAX)
 }
 
-/// One period of the 100 Hz chain, ns.
-const DEADLINE_NS: u64 = 10 * TICK_NS;
 
 /// The counters the audit reads next to the percentile files (one JSON
 /// object; page faults of the loop alone, from getrusage).

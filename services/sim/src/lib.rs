@@ -39,8 +39,8 @@ use tandem_sim::teacher::GaitMode;
 use tandem_socketcan::{End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
-pub const TICK_NS: u64 = 1_000_000;
-const TICK_S: f64 = 1e-3;
+pub use tandem_contract::timing::TICK_NS;
+use tandem_contract::timing::TICK_S;
 /// Plant steps one late tick may take to catch up with real time.
 pub const MAX_CATCHUP_STEPS: u64 = 10;
 

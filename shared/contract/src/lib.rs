@@ -5,6 +5,7 @@ pub mod codes;
 pub mod joint;
 pub mod layout;
 pub mod sample;
+pub mod timing;
 pub mod topic;
 
 pub use joint::{Joint, JointArray, JointKind, Leg, N_JOINTS};

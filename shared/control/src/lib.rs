@@ -11,4 +11,4 @@ pub mod wecc;
 pub use tandem_contract::{Joint, JointArray, JointKind, Leg, N_JOINTS};
 
 /// Period of the 100 Hz control cycle, s.
-pub const DT_CONTROL_S: f64 = 0.01;
+pub const DT_CONTROL_S: f64 = tandem_contract::timing::CYCLE_S;
