@@ -3,9 +3,12 @@
 //! ([`discrete_response`]), as CSV rows and as a two-panel PNG.
 
 use std::io::{self, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use clap::Args;
 use plotters::prelude::*;
+use tandem_config::Config;
+use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::{ImpedanceParams, discrete_response};
 
 /// Lowest frequency of the default sweep, Hz (Fig. 3 starts at 0.01 Hz).
@@ -245,6 +248,108 @@ fn plot_on<DB: DrawingBackend>(
         .draw()
         .map_err(|e| bad(&e))?;
     root.present().map_err(|e| bad(&e))?;
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct BodeArgs {
+    /// Profiles from the config, comma-separated (default: Z1..Z6 when no
+    /// --k-low is given).
+    #[arg(long, value_delimiter = ',', conflicts_with = "k_low")]
+    pub profile: Vec<String>,
+    /// Stiffness at low frequency, Nm/rad.
+    #[arg(long, requires_all = ["k_high", "f_cut"])]
+    pub k_low: Option<f64>,
+    /// Stiffness at high frequency, Nm/rad; several make a family.
+    #[arg(long, value_delimiter = ',', requires = "k_low")]
+    pub k_high: Vec<f64>,
+    /// Transition frequency, Hz.
+    #[arg(long, requires = "k_low")]
+    pub f_cut: Option<f64>,
+    /// Lowest frequency, Hz (default 0.01).
+    #[arg(long)]
+    pub f_min: Option<f64>,
+    /// Highest frequency, Hz (default 95 % of the 50 Hz Nyquist frequency).
+    #[arg(long)]
+    pub f_max: Option<f64>,
+    /// Points per curve, log-spaced (default 400).
+    #[arg(long)]
+    pub points: Option<usize>,
+    /// Write the CSV here instead of stdout.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Also draw the plot as a PNG.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+}
+
+/// `tandem bode`: the curves of `--k-low/--k-high/--f-cut`, else of the
+/// config's profiles (`load_config` is called only then), as CSV and PNG.
+pub fn run(
+    load_config: impl FnOnce() -> Result<Config, String>,
+    a: &BodeArgs,
+) -> Result<(), String> {
+    let freqs = if a.f_min.is_none() && a.f_max.is_none() && a.points.is_none() {
+        default_frequencies(DT_CONTROL_S)
+    } else {
+        let f_min = a.f_min.unwrap_or(DEFAULT_F_MIN_HZ);
+        let f_max = a.f_max.unwrap_or(0.95 * 0.5 / DT_CONTROL_S);
+        let points = a.points.unwrap_or(DEFAULT_POINTS);
+        if !(f_min > 0.0 && f_min < f_max && f_max <= 0.5 / DT_CONTROL_S) {
+            return Err(format!(
+                "--f-min {f_min} / --f-max {f_max}: need 0 < f-min < f-max <= 50 Hz (Nyquist of the 100 Hz loop)"
+            ));
+        }
+        if points < 2 {
+            return Err(format!("--points {points}: need at least 2"));
+        }
+        log_frequencies(f_min, f_max, points)
+    };
+    let mut curves = Vec::new();
+    if let Some(k_low) = a.k_low {
+        let f_cut = a.f_cut.expect("clap requires --f-cut with --k-low");
+        for (i, &k_high) in a.k_high.iter().enumerate() {
+            curves.push(BodeCurve {
+                name: if a.k_high.len() == 1 {
+                    format!("k_high={k_high}")
+                } else {
+                    format!("Z{}", i + 1)
+                },
+                params: crate::filter::impedance_params(k_low, k_high, f_cut)?,
+            });
+        }
+    } else {
+        let config = load_config()?;
+        let names: Vec<String> = if a.profile.is_empty() {
+            (1..=6).map(|i| format!("Z{i}")).collect()
+        } else {
+            a.profile.clone()
+        };
+        for name in names {
+            let p = config.profile(&name)?;
+            curves.push(BodeCurve {
+                name,
+                params: crate::filter::impedance_params(p.k_low, p.k_high, p.f_cut_hz)?,
+            });
+        }
+    }
+    let rows = bode_rows(&curves, &freqs, DT_CONTROL_S);
+    match &a.csv {
+        Some(path) => {
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(path)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?,
+            );
+            write_csv(&rows, &mut f).map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        None => {
+            let stdout = std::io::stdout();
+            write_csv(&rows, &mut stdout.lock()).map_err(|e| format!("stdout: {e}"))?;
+        }
+    }
+    if let Some(png) = &a.png {
+        plot_png(&curves, &rows, png)?;
+    }
     Ok(())
 }
 

@@ -8,6 +8,8 @@
 use std::fmt;
 use std::io::{self, BufRead, BufWriter, Write};
 
+use clap::Args;
+use tandem_control::DT_CONTROL_S;
 use tandem_control::impedance::{
     ImpedanceError, ImpedanceParams, JointImpedance, MAX_TRACKING_ERROR_RAD,
     is_valid_tracking_error,
@@ -156,6 +158,40 @@ pub fn run_filter(
     }
     out.flush().map_err(write_err)?;
     Ok(rows)
+}
+
+#[derive(Args)]
+pub struct ImpedanceArgs {
+    /// Stiffness at low frequency, Nm/rad.
+    #[arg(long)]
+    pub k_low: f64,
+    /// Stiffness at high frequency, Nm/rad.
+    #[arg(long)]
+    pub k_high: f64,
+    /// Transition frequency, Hz.
+    #[arg(long)]
+    pub f_cut: f64,
+}
+
+/// Validated Z(s) parameters from the command line's numbers.
+pub fn impedance_params(k_low: f64, k_high: f64, f_cut: f64) -> Result<ImpedanceParams, String> {
+    let p = ImpedanceParams {
+        k_low_nm_per_rad: k_low,
+        k_high_nm_per_rad: k_high,
+        f_cut_hz: f_cut,
+    };
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
+}
+
+/// `tandem filter`: Z(z) over stdin's CSV onto stdout.
+pub fn run(a: &ImpedanceArgs) -> Result<(), String> {
+    let p = impedance_params(a.k_low, a.k_high, a.f_cut)?;
+    let stdin = std::io::stdin();
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    run_filter(p, DT_CONTROL_S, stdin.lock(), &mut out).map_err(|e| e.to_string())?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -383,7 +383,7 @@ pub fn hot_loop_verdict(loops: &[HotLoop]) -> Option<(bool, Vec<String>)> {
 }
 
 /// Baseline (c): the ROS 1 relay, run with Debian's rospy when installed.
-const ROS1_RELAY: &str = include_str!("../../../bench/ros1/relay.py");
+const ROS1_RELAY: &str = include_str!("../../bench/ros1/relay.py");
 /// Debian's interpreter, where its rospy lives (not a virtualenv's).
 const SYSTEM_PYTHON: &str = "/usr/bin/python3";
 
@@ -499,7 +499,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     let base = std::env::var(PREFIX_ENV).unwrap_or_else(|_| "tdm_".into());
     let prefix = format!("{base}audit_{}_", std::process::id());
     let exe = std::env::current_exe().map_err(|e| format!("cannot find tandem: {e}"))?;
-    let bins = crate::run::bin_dir()?;
+    let bins = tandem_supervisor::run::bin_dir()?;
     let secs = a.duration;
     let dur_s = format!("{}", secs.ceil() as u64);
     let mut notes: Vec<String> = Vec::new();
@@ -643,7 +643,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         progress(tty, t, secs);
         if estop.sent_ns.is_none() && t >= estop_at {
             let now = monotonic_ns();
-            let mut c = crate::ops::command(CommandKind::EStop, now);
+            let mut c = tandem_supervisor::ops::command(CommandKind::EStop, now);
             c.header = Header::new(0, now);
             if command_pub.publish(c).is_ok() {
                 estop.sent_ns = Some(now);

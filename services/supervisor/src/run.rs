@@ -412,7 +412,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
         ));
     }
     let recorder_bin = match &a.record {
-        Some(f) => Some(crate::record::RecorderChild::check(&dir, f)?),
+        Some(f) => Some(crate::recorder::RecorderChild::check(&dir, f)?),
         None => None,
     };
     let mut sim_env = Vec::new();
@@ -457,7 +457,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
     // The recorder first, so the recording holds the start of every service.
     let mut recorder = None;
     if let (Some(bin), Some(f)) = (&recorder_bin, &a.record) {
-        let (r, msg) = crate::record::RecorderChild::start(bin, config_path, f)?;
+        let (r, msg) = crate::recorder::RecorderChild::start(bin, config_path, f)?;
         sup.say(&msg);
         recorder = Some(r);
     }
