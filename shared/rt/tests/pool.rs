@@ -35,7 +35,7 @@ fn blocks_freed_on_another_thread_stay_valid() {
     let sum = std::thread::spawn(move || v.into_iter().map(|b| b[0]).sum::<u64>())
         .join()
         .unwrap();
-    assert_eq!(sum, (0..100).sum());
+    assert_eq!(sum, (0..100).sum::<u64>());
     let again: Vec<Box<[u64; 4]>> = (0..100).map(|i| Box::new([i * 2; 4])).collect();
     assert_eq!(again[99][3], 198);
 }

@@ -199,41 +199,17 @@ impl LoopMark {
 }
 
 /// What a service did in its loop, from a mark to exit: the counters of
-/// `<service>_stage.json`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct LoopCounts {
-    /// Time from the mark to exit, ms.
-    pub span_ms: u64,
-    /// Calls into the system allocator by the loop's thread.
-    pub thread_allocations: u64,
-    /// Calls into the system allocator by any thread of the process.
-    pub process_allocations: u64,
-    /// Major page faults of the process (a page read from disk).
-    pub major_page_faults: u64,
-    /// Minor page faults of the process (a page mapped without I/O).
-    pub minor_page_faults: u64,
-}
+/// `<service>_stage.json` (one type with the audit that reads them).
+pub use tandem_rt::counters::{LoopCounts, StageCounters};
 
-impl LoopCounts {
-    fn since(m: &LoopMark, end: &LoopMark) -> LoopCounts {
-        LoopCounts {
-            span_ms: end.at_ns.saturating_sub(m.at_ns) / 1_000_000,
-            thread_allocations: m.allocs.thread_since(),
-            process_allocations: m.allocs.process_since(),
-            major_page_faults: end.faults.0.saturating_sub(m.faults.0),
-            minor_page_faults: end.faults.1.saturating_sub(m.faults.1),
-        }
-    }
-
-    fn json(&self) -> String {
-        format!(
-            "{{\"span_ms\": {}, \"thread_allocations\": {}, \"process_allocations\": {}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}",
-            self.span_ms,
-            self.thread_allocations,
-            self.process_allocations,
-            self.major_page_faults,
-            self.minor_page_faults
-        )
+/// The counters from mark `m` to `end`.
+fn counts_since(m: &LoopMark, end: &LoopMark) -> LoopCounts {
+    LoopCounts {
+        span_ms: end.at_ns.saturating_sub(m.at_ns) / 1_000_000,
+        thread_allocations: m.allocs.thread_since(),
+        process_allocations: m.allocs.process_since(),
+        major_page_faults: end.faults.0.saturating_sub(m.faults.0),
+        minor_page_faults: end.faults.1.saturating_sub(m.faults.1),
     }
 }
 
@@ -246,12 +222,14 @@ pub fn stage_json(
     loop_counts: Option<LoopCounts>,
     warm: Option<LoopCounts>,
 ) -> String {
-    let j = |c: Option<LoopCounts>| c.map(|c| c.json()).unwrap_or_else(|| "null".into());
-    format!(
-        "{{\"service\": \"{service}\", \"cycles\": {cycles}, \"stage_samples\": {samples}, \"loop\": {}, \"warm\": {}}}\n",
-        j(loop_counts),
-        j(warm)
-    )
+    StageCounters {
+        service: service.to_string(),
+        cycles,
+        stage_samples: samples,
+        loop_counts,
+        warm,
+    }
+    .to_json()
 }
 
 impl Shell {
@@ -353,8 +331,8 @@ impl Shell {
     pub fn loop_counts(&self) -> (Option<LoopCounts>, Option<LoopCounts>) {
         let end = LoopMark::now(monotonic_ns());
         (
-            self.loop_mark.map(|m| LoopCounts::since(&m, &end)),
-            self.warm_mark.map(|m| LoopCounts::since(&m, &end)),
+            self.loop_mark.map(|m| counts_since(&m, &end)),
+            self.warm_mark.map(|m| counts_since(&m, &end)),
         )
     }
 
