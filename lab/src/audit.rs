@@ -3,6 +3,7 @@
 //! wake-up floor, same priority and period as can-io) and the baselines
 //! side by side for the same duration, then writes one `.hgrm` per
 //! histogram, `summary.json`, `report.md` and a percentile plot.
+use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -10,13 +11,15 @@ use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
 use plotters::prelude::*;
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use tandem_config::{Audit, Config};
 use tandem_contract::codes::{CommandKind, ServiceId, ServiceState};
 use tandem_contract::sample::{Header, OperatorCommand, Status};
 use tandem_contract::topic;
-use tandem_ipc::{Ipc, PREFIX_ENV};
+use tandem_ipc::{Ipc, PREFIX_ENV, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
+use tandem_rt::counters::{LoopCounts, StageCounters};
 use tandem_rt::latency::{LatencyHistogram, Percentiles};
 
 /// The directory the services write their percentile files and counters into.
@@ -49,14 +52,6 @@ pub struct AuditArgs {
     /// Output directory (created).
     #[arg(long)]
     pub out: PathBuf,
-}
-
-/// A histogram's figures as the summary holds them, µs.
-fn dist_json(p: &Percentiles) -> Value {
-    json!({
-        "p50": p.p50_us, "p99": p.p99_us, "p999": p.p999_us,
-        "p9999": p.p9999_us, "max": p.max_us, "count": p.count,
-    })
 }
 
 /// Rebuilds a histogram from a `.hgrm` percentile file (values in µs).
@@ -315,23 +310,22 @@ pub struct HotLoop {
     pub service: String,
     /// The counters from the warm mark (1 s after the loop's first pass),
     /// else from the loop's first pass; None when the file was unreadable.
-    pub counts: Option<Value>,
+    pub counts: Option<LoopCounts>,
     /// "warm" or "loop": which mark `counts` starts at.
     pub since: &'static str,
 }
 
 /// Reads `<service>_stage.json`'s text into the counters the verdict uses.
 pub fn hot_loop(service: &str, text: &str) -> HotLoop {
-    let v: Option<Value> = serde_json::from_str(text).ok();
-    let pick = |k: &str| {
-        v.as_ref()
-            .and_then(|v| v.get(k))
-            .filter(|c| c.is_object())
-            .cloned()
-    };
-    let (counts, since) = match (pick("warm"), pick("loop")) {
-        (Some(w), _) => (Some(w), "warm"),
-        (None, l) => (l, "loop"),
+    hot_loop_of(service, StageCounters::from_json(text).as_ref())
+}
+
+/// The counters the verdict uses from a service's parsed stage file.
+pub fn hot_loop_of(service: &str, counters: Option<&StageCounters>) -> HotLoop {
+    let (counts, since) = match counters.map(|c| (c.warm, c.loop_counts)) {
+        Some((Some(w), _)) => (Some(w), "warm"),
+        Some((None, l)) => (l, "loop"),
+        None => (None, "loop"),
     };
     HotLoop {
         service: service.into(),
@@ -357,8 +351,7 @@ pub fn hot_loop_verdict(loops: &[HotLoop]) -> Option<(bool, Vec<String>)> {
             ));
             continue;
         };
-        let get = |k: &str| c.get(k).and_then(Value::as_u64).unwrap_or(0);
-        let (allocs, major) = (get("thread_allocations"), get("major_page_faults"));
+        let (allocs, major) = (c.thread_allocations, c.major_page_faults);
         if allocs > 0 || major > 0 {
             bad.push(format!(
                 "{}: {allocs} system allocations on the loop thread and {major} major page faults since the {} mark",
@@ -480,38 +473,121 @@ fn progress(tty: bool, t: f64, total: f64) {
     let _ = std::io::stdout().flush();
 }
 
-/// `tandem audit`.
-pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result<(), String> {
-    if !(a.duration.is_finite() && a.duration >= 2.0) {
-        return Err(format!(
-            "--duration {}: need at least 2 s (the e-stop is sent 1 s before the end)",
-            a.duration
-        ));
-    }
-    let out = &a.out;
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let out = out
-        .canonicalize()
-        .map_err(|e| format!("{}: {e}", out.display()))?;
-    let tools = ensure_tools();
-    // Private to this audit, under the caller's prefix when one is set, so
-    // a running session is never touched and a test's cleanup finds ours.
-    let base = std::env::var(PREFIX_ENV).unwrap_or_else(|_| "tdm_".into());
-    let prefix = format!("{base}audit_{}_", std::process::id());
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find tandem: {e}"))?;
-    let bins = tandem_supervisor::run::bin_dir()?;
-    let secs = a.duration;
-    let dur_s = format!("{}", secs.ceil() as u64);
-    let mut notes: Vec<String> = Vec::new();
+/// What one audit does, fixed from the arguments and the config before
+/// anything starts.
+pub struct AuditPlan {
+    /// The output directory (created, canonical: the services write into it).
+    pub out: PathBuf,
+    /// Seconds of measurement.
+    pub duration_s: f64,
+    pub load: Load,
+    /// On the lab's buses with the motors disabled instead of the simulator.
+    pub real: bool,
+    /// The iceoryx2 prefix private to this audit.
+    pub prefix: String,
+    /// This `tandem` executable (it runs `tandem run`).
+    pub exe: PathBuf,
+    /// Where the baselines' binaries are.
+    pub bins: PathBuf,
+    pub config_path: Option<PathBuf>,
+    /// Whether cyclictest and stress-ng are usable, else why not.
+    pub tools: Result<(), String>,
+}
 
+impl AuditPlan {
+    /// Checks the arguments, creates the output directory and installs the
+    /// tools when missing.
+    pub fn new(config_path: Option<&Path>, a: &AuditArgs) -> Result<AuditPlan, String> {
+        if !(a.duration.is_finite() && a.duration >= 2.0) {
+            return Err(format!(
+                "--duration {}: need at least 2 s (the e-stop is sent 1 s before the end)",
+                a.duration
+            ));
+        }
+        let out = &a.out;
+        std::fs::create_dir_all(out)
+            .map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+        let out = out
+            .canonicalize()
+            .map_err(|e| format!("{}: {e}", out.display()))?;
+        let tools = ensure_tools();
+        // Private to this audit, under the caller's prefix when one is set, so
+        // a running session is never touched and a test's cleanup finds ours.
+        let base = std::env::var(PREFIX_ENV).unwrap_or_else(|_| "tdm_".into());
+        let prefix = format!("{base}audit_{}_", std::process::id());
+        let exe = std::env::current_exe().map_err(|e| format!("cannot find tandem: {e}"))?;
+        let bins = tandem_supervisor::run::bin_dir()?;
+        Ok(AuditPlan {
+            out,
+            duration_s: a.duration,
+            load: a.load,
+            real: a.real,
+            prefix,
+            exe,
+            bins,
+            config_path: config_path.map(Path::to_path_buf),
+            tools,
+        })
+    }
+
+    /// `tandem run`'s option for the pipeline's source. On the lab's buses
+    /// the motors stay disabled: the audit measures the pipeline, it never
+    /// moves a patient.
+    fn source_arg(&self) -> &'static str {
+        if self.real {
+            "--motors-disabled"
+        } else {
+            "--sim"
+        }
+    }
+
+    /// The pipeline's source in words, for the summary.
+    fn source_name(&self) -> &'static str {
+        if self.real {
+            "the lab's buses, motors disabled"
+        } else {
+            "the simulated exoskeleton"
+        }
+    }
+}
+
+/// Everything the audit started, while it runs.
+struct Running {
+    stress: Option<Child>,
+    tandem: Child,
+    /// The run's clock: its --duration counts from here, and the e-stop
+    /// must reach can-io before the run stops it.
+    started: Instant,
+    cyclictest: Result<Child, String>,
+    baselines: Vec<(&'static str, Result<Child, String>)>,
+    ros1: Result<Child, String>,
+    /// The e-stop's ports, opened before the services start.
+    probe: Probe,
+    notes: Vec<String>,
+}
+
+/// The audit's own participant: sends the e-stop and reads its answer.
+struct Probe {
+    status_sub: Sub<Status>,
+    command_pub: Pub<OperatorCommand>,
+    /// The node the ports live on; dropped after them.
+    _ipc: Ipc,
+}
+
+/// Spawns stress-ng, `tandem run`, cyclictest and the baselines, in that
+/// order (the load is on before the pipeline starts).
+fn spawn(plan: &AuditPlan) -> Result<Running, String> {
+    let out = &plan.out;
+    let secs = plan.duration_s;
+    let mut notes = Vec::new();
     let mut stress = None;
-    if a.load != Load::None {
+    if plan.load != Load::None {
         if have("stress-ng") {
             let mut c = Command::new("stress-ng");
-            if matches!(a.load, Load::Cpu | Load::All) {
+            if matches!(plan.load, Load::Cpu | Load::All) {
                 c.args(["--cpu", "2"]);
             }
-            if matches!(a.load, Load::Io | Load::All) {
+            if matches!(plan.load, Load::Io | Load::All) {
                 c.args(["--io", "2"]);
             }
             c.args(["--timeout", &format!("{}s", secs.ceil() as u64 + 5)]);
@@ -521,153 +597,183 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         }
     }
 
-    let mut run_cmd = Command::new(&exe);
-    if let Some(p) = config_path {
+    let mut run_cmd = Command::new(&plan.exe);
+    if let Some(p) = &plan.config_path {
         run_cmd.arg("--config").arg(p);
     }
-    // On the lab's buses the motors stay disabled: the audit measures the
-    // pipeline, it never moves a patient. `tandem run`'s preflight refuses
-    // when the buses are missing; its line is passed on below.
-    let source = if a.real { "--motors-disabled" } else { "--sim" };
+    // `tandem run`'s preflight refuses when the buses are missing; its
+    // line is passed on by `collect`.
     run_cmd
-        .args(["run", source, "--duration", &format!("{secs}")])
-        .env(PREFIX_ENV, &prefix)
-        .env(HGRM_DIR_ENV, &out);
-    // The e-stop is sent, and its answer read, from ports opened before the
-    // services start: a participant joining mid-run makes every service
-    // update its connections (allocations the hot-loop verdict would count).
-    let ipc_cfg = tandem_ipc::config_with_prefix(&prefix).map_err(|e| e.to_string())?;
-    let ipc = Ipc::with_config("audit", &ipc_cfg).map_err(|e| format!("tandem audit: {e}"))?;
-    let status_sub = ipc
-        .subscriber::<Status>(&topic::STATUS)
-        .map_err(|e| format!("tandem audit: {e}"))?;
-    let command_pub = ipc
-        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
-        .map_err(|e| format!("tandem audit: {e}"))?;
-    let mut tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
-    // The run's clock: its --duration counts from here, and the e-stop
-    // must reach can-io before the run stops it.
+        .args(["run", plan.source_arg(), "--duration", &format!("{secs}")])
+        .env(PREFIX_ENV, &plan.prefix)
+        .env(HGRM_DIR_ENV, out);
+    let probe = Probe::open(&plan.prefix)?;
+    let tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
     let started = Instant::now();
-
-    let mut cyclictest = match &tools {
-        Ok(()) => {
-            let mut c = Command::new("cyclictest");
-            c.args([
-                "-m",
-                "-p",
-                &CYCLICTEST_PRIORITY.to_string(),
-                "-i",
-                &TICK_US.to_string(),
-                "-D",
-                &dur_s,
-                "-h",
-                "20000",
-                "-q",
-            ]);
-            match spawn_logged(c, &out.join("cyclictest.txt")) {
-                Ok(ch) => Ok(ch),
-                Err(e) => Err(e),
-            }
-        }
+    let cyclictest = match &plan.tools {
+        Ok(()) => spawn_cyclictest(plan),
         Err(e) => Err(e.clone()),
     };
+    let baselines = ["baseline_inproc", "baseline_uds"]
+        .into_iter()
+        .map(|name| (name, spawn_baseline(plan, name)))
+        .collect();
+    let ros1 = spawn_ros1(plan)?;
+    Ok(Running {
+        stress,
+        tandem,
+        started,
+        cyclictest,
+        baselines,
+        ros1,
+        probe,
+        notes,
+    })
+}
 
-    let mut baselines: Vec<(&str, Result<Child, String>)> = Vec::new();
-    for name in ["baseline_inproc", "baseline_uds"] {
-        let bin = bins.join(name);
-        let child = if bin.exists() {
-            let mut c = Command::new(&bin);
-            c.args(["--duration", &format!("{secs}")])
-                .arg("--out")
-                .arg(out.join(format!("{name}.hgrm")));
-            spawn_logged(c, &out.join(format!("{name}.log")))
-        } else {
-            Err(format!(
-                "{} not found (build it: cargo build --workspace --bins)",
-                bin.display()
-            ))
-        };
-        baselines.push((name, child));
+impl Probe {
+    /// The e-stop is sent, and its answer read, from ports opened before
+    /// the services start: a participant joining mid-run makes every service
+    /// update its connections (allocations the hot-loop verdict would count).
+    fn open(prefix: &str) -> Result<Probe, String> {
+        let ipc_cfg = tandem_ipc::config_with_prefix(prefix).map_err(|e| e.to_string())?;
+        let ipc = Ipc::with_config("audit", &ipc_cfg).map_err(|e| format!("tandem audit: {e}"))?;
+        let status_sub = ipc
+            .subscriber::<Status>(&topic::STATUS)
+            .map_err(|e| format!("tandem audit: {e}"))?;
+        let command_pub = ipc
+            .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+            .map_err(|e| format!("tandem audit: {e}"))?;
+        Ok(Probe {
+            status_sub,
+            command_pub,
+            _ipc: ipc,
+        })
     }
 
-    let ros1_out = out.join("ros1_latency_us.txt");
-    let mut ros1: Result<Child, String> = match ros1_missing() {
-        Some(why) => Err(why),
-        None => {
-            use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Reference};
-            let script = out.join("ros1_relay.py");
-            write(&script, ROS1_RELAY)?;
-            let sizes = format!(
-                "{},{},{},{}",
-                size_of::<JointState>(),
-                size_of::<Reference>(),
-                size_of::<InteractionTorque>(),
-                size_of::<DriveCommand>()
-            );
-            let mut c = Command::new(SYSTEM_PYTHON);
-            c.arg(&script)
-                .args(["--duration", &format!("{secs}"), "--sizes", &sizes])
-                .arg("--out")
-                .arg(&ros1_out);
-            spawn_logged(c, &out.join("ros1.log"))
-        }
-    };
+    /// Publishes the e-stop; its send time when it went out.
+    fn send_estop(&self) -> Option<u64> {
+        let now = monotonic_ns();
+        let mut c = tandem_supervisor::ops::command(CommandKind::EStop, now);
+        c.header = Header::new(0, now);
+        self.command_pub.publish(c).is_ok().then_some(now)
+    }
 
-    // The progress bar, the e-stop 1 s before the end and its answer.
-    let tty = std::io::stdout().is_terminal();
-    let mut estop = EstopProbe::default();
-    let estop_at = secs - 1.0;
-    let tandem_exit = loop {
-        if let Some(st) = tandem.try_wait().map_err(|e| e.to_string())? {
-            if !st.success() && started.elapsed().as_secs_f64() < estop_at {
-                // The pipeline did not run (preflight refused, a service
-                // failed to start): nothing to measure; say what run said.
-                for c in [&mut cyclictest, &mut ros1]
-                    .into_iter()
-                    .filter_map(|c| c.as_mut().ok())
-                    .chain(baselines.iter_mut().filter_map(|(_, c)| c.as_mut().ok()))
-                    .chain(stress.as_mut())
-                {
-                    let _ = c.kill();
-                    let _ = c.wait();
-                }
-                tandem_ipc::remove_shm_files(&prefix);
-                if tty {
-                    println!();
-                }
-                return Err(run_failure(&out.join("run.log"), source, st));
-            }
-            break st;
-        }
-        let t = started.elapsed().as_secs_f64();
-        progress(tty, t, secs);
-        if estop.sent_ns.is_none() && t >= estop_at {
-            let now = monotonic_ns();
-            let mut c = tandem_supervisor::ops::command(CommandKind::EStop, now);
-            c.header = Header::new(0, now);
-            if command_pub.publish(c).is_ok() {
-                estop.sent_ns = Some(now);
-            }
-        }
-        // Drained every pass (the subscriber's buffer is bounded); only the
-        // e-stop's answer is kept.
-        while let Some(st) = status_sub.next() {
+    /// Drains the statuses (the subscriber's buffer is bounded); only the
+    /// e-stop's answer is kept.
+    fn drain(&self, estop: &mut EstopProbe) {
+        while let Some(st) = self.status_sub.next() {
             estop.observe(&st);
         }
-        if t > secs + 60.0 {
-            let _ = tandem.kill();
-            return Err("tandem run did not stop within 60 s of the end; see run.log".into());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    if tty {
-        println!();
     }
-    // can-io's answer may have come in the last pass.
-    while let Some(st) = status_sub.next() {
-        estop.observe(&st);
+}
+
+/// cyclictest at can-io's priority and period, for the run's duration.
+fn spawn_cyclictest(plan: &AuditPlan) -> Result<Child, String> {
+    let mut c = Command::new("cyclictest");
+    c.args([
+        "-m",
+        "-p",
+        &CYCLICTEST_PRIORITY.to_string(),
+        "-i",
+        &TICK_US.to_string(),
+        "-D",
+        &format!("{}", plan.duration_s.ceil() as u64),
+        "-h",
+        "20000",
+        "-q",
+    ]);
+    spawn_logged(c, &plan.out.join("cyclictest.txt"))
+}
+
+/// Baselines (a) and (b), built with the workspace's binaries.
+fn spawn_baseline(plan: &AuditPlan, name: &str) -> Result<Child, String> {
+    let bin = plan.bins.join(name);
+    if !bin.exists() {
+        return Err(format!(
+            "{} not found (build it: cargo build --workspace --bins)",
+            bin.display()
+        ));
     }
-    drop((status_sub, command_pub, ipc));
+    let mut c = Command::new(&bin);
+    c.args(["--duration", &format!("{}", plan.duration_s)])
+        .arg("--out")
+        .arg(plan.out.join(format!("{name}.hgrm")));
+    spawn_logged(c, &plan.out.join(format!("{name}.log")))
+}
+
+/// Baseline (c), the ROS 1 relay; Err(why) inside when it cannot run here,
+/// Err outside when its script cannot be written.
+fn spawn_ros1(plan: &AuditPlan) -> Result<Result<Child, String>, String> {
+    use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Reference};
+    if let Some(why) = ros1_missing() {
+        return Ok(Err(why));
+    }
+    let script = plan.out.join("ros1_relay.py");
+    write(&script, ROS1_RELAY)?;
+    let sizes = format!(
+        "{},{},{},{}",
+        size_of::<JointState>(),
+        size_of::<Reference>(),
+        size_of::<InteractionTorque>(),
+        size_of::<DriveCommand>()
+    );
+    let mut c = Command::new(SYSTEM_PYTHON);
+    c.arg(&script)
+        .args([
+            "--duration",
+            &format!("{}", plan.duration_s),
+            "--sizes",
+            &sizes,
+        ])
+        .arg("--out")
+        .arg(ros1_output(plan));
+    Ok(spawn_logged(c, &plan.out.join("ros1.log")))
+}
+
+fn ros1_output(plan: &AuditPlan) -> PathBuf {
+    plan.out.join("ros1_latency_us.txt")
+}
+
+/// One service's stage as it left it at exit: its histogram and counters.
+struct StageRead {
+    service: String,
+    hist: Result<LatencyHistogram, String>,
+    /// The parsed `<service>_stage.json`, None when missing or unreadable.
+    counters: Option<StageCounters>,
+}
+
+/// What the run left behind, read back.
+struct Collected {
+    tick: Result<LatencyHistogram, String>,
+    chain: Result<LatencyHistogram, String>,
+    cyclic: Result<LatencyHistogram, String>,
+    /// The baselines in the report's order (inproc, uds, ros1).
+    baselines: Vec<Series>,
+    /// The ROS 1 baseline's line for the report's targets.
+    ros: String,
+    stages: Vec<StageRead>,
+    /// can-io's own counters (`can_io.json`), as it wrote them.
+    can_io: Value,
+    estop_ms: Option<f64>,
+    notes: Vec<String>,
+}
+
+/// Watches the run (progress, the e-stop 1 s before the end), waits for
+/// every child and reads back what each wrote.
+fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
+    let out = &plan.out;
+    let (tandem_exit, estop) = watch(plan, &mut r)?;
+    let Running {
+        stress,
+        cyclictest,
+        baselines,
+        ros1,
+        probe,
+        mut notes,
+        ..
+    } = r;
+    drop(probe);
     let estop_ms = estop.latency_ms();
     if estop_ms.is_none() {
         notes.push(match estop.sent_ns {
@@ -678,6 +784,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
             None => "e-stop latency not measured: the run ended before the e-stop was sent".into(),
         });
     }
+    let mut cyclictest = cyclictest;
     if let Ok(c) = &mut cyclictest {
         let _ = c.wait();
     }
@@ -696,23 +803,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
             hist,
         });
     }
-    let ros1_hist = match ros1 {
-        Ok(mut c) => match c.wait() {
-            Ok(s) if s.success() => std::fs::read_to_string(&ros1_out)
-                .map_err(|e| format!("{}: {e}", ros1_out.display()))
-                .and_then(|t| parse_latency_lines(&t))
-                .and_then(|h| {
-                    if h.histogram().is_empty() {
-                        Err("the relay delivered no command; see ros1.log".into())
-                    } else {
-                        Ok(h)
-                    }
-                }),
-            Ok(s) => Err(format!("the relay failed ({s}); see ros1.log")),
-            Err(e) => Err(e.to_string()),
-        },
-        Err(e) => Err(e),
-    };
+    let ros1_hist = wait_ros1(plan, ros1);
     if let Ok(h) = &ros1_hist {
         write(&out.join("baseline_ros1.hgrm"), &h.hgrm())?;
     }
@@ -728,14 +819,14 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
         let _ = s.kill();
         let _ = s.wait();
     }
-    tandem_ipc::remove_shm_files(&prefix);
+    tandem_ipc::remove_shm_files(&plan.prefix);
     if !tandem_exit.success() {
         notes.push(format!("tandem run exited with {tandem_exit}; see run.log"));
     }
 
     let tick = read_hgrm(&out.join("tick_lateness.hgrm"));
     let chain = read_hgrm(&out.join("chain_latency.hgrm"));
-    let counts: Value = std::fs::read_to_string(out.join("can_io.json"))
+    let can_io: Value = std::fs::read_to_string(out.join("can_io.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(Value::Null);
@@ -748,135 +839,308 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result
     if let Ok(h) = &cyclic {
         write(&out.join("cyclictest.hgrm"), &h.hgrm())?;
     }
+    // Every service's own stage histogram and loop counters, written by
+    // its shell at exit (`<service>_stage.hgrm`, `<service>_stage.json`).
+    let stages = stage_files(out)
+        .into_iter()
+        .map(|service| {
+            let hist = read_hgrm(&out.join(format!("{service}_stage.hgrm")));
+            let text = std::fs::read_to_string(out.join(format!("{service}_stage.json")))
+                .unwrap_or_default();
+            StageRead {
+                counters: StageCounters::from_json(&text),
+                service,
+                hist,
+            }
+        })
+        .collect();
+    Ok(Collected {
+        tick,
+        chain,
+        cyclic,
+        baselines: base_series,
+        ros,
+        stages,
+        can_io,
+        estop_ms,
+        notes,
+    })
+}
 
-    let zero = Percentiles::default();
-    fn p(h: &Result<LatencyHistogram, String>) -> Result<Percentiles, &String> {
-        h.as_ref().map(|h| h.percentiles())
+/// The progress bar, the e-stop 1 s before the end and its answer, until
+/// `tandem run` exits; Err (with run's own line) when the pipeline did not
+/// run at all.
+fn watch(
+    plan: &AuditPlan,
+    r: &mut Running,
+) -> Result<(std::process::ExitStatus, EstopProbe), String> {
+    let secs = plan.duration_s;
+    let tty = std::io::stdout().is_terminal();
+    let mut estop = EstopProbe::default();
+    let estop_at = secs - 1.0;
+    let tandem_exit = loop {
+        if let Some(st) = r.tandem.try_wait().map_err(|e| e.to_string())? {
+            if !st.success() && r.started.elapsed().as_secs_f64() < estop_at {
+                // The pipeline did not run (preflight refused, a service
+                // failed to start): nothing to measure; say what run said.
+                for c in [&mut r.cyclictest, &mut r.ros1]
+                    .into_iter()
+                    .filter_map(|c| c.as_mut().ok())
+                    .chain(r.baselines.iter_mut().filter_map(|(_, c)| c.as_mut().ok()))
+                    .chain(r.stress.as_mut())
+                {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+                tandem_ipc::remove_shm_files(&plan.prefix);
+                if tty {
+                    println!();
+                }
+                return Err(run_failure(
+                    &plan.out.join("run.log"),
+                    plan.source_arg(),
+                    st,
+                ));
+            }
+            break st;
+        }
+        let t = r.started.elapsed().as_secs_f64();
+        progress(tty, t, secs);
+        if estop.sent_ns.is_none() && t >= estop_at {
+            estop.sent_ns = r.probe.send_estop();
+        }
+        r.probe.drain(&mut estop);
+        if t > secs + 60.0 {
+            let _ = r.tandem.kill();
+            return Err("tandem run did not stop within 60 s of the end; see run.log".into());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    if tty {
+        println!();
     }
-    let tick_p = p(&tick).unwrap_or(zero);
-    let chain_p = p(&chain).unwrap_or(zero);
-    let getu = |k: &str| counts.get(k).and_then(Value::as_u64).unwrap_or(0);
+    // can-io's answer may have come in the last pass.
+    r.probe.drain(&mut estop);
+    Ok((tandem_exit, estop))
+}
+
+/// The ROS 1 relay's latencies once it exited.
+fn wait_ros1(plan: &AuditPlan, ros1: Result<Child, String>) -> Result<LatencyHistogram, String> {
+    let ros1_out = ros1_output(plan);
+    match ros1 {
+        Ok(mut c) => match c.wait() {
+            Ok(s) if s.success() => std::fs::read_to_string(&ros1_out)
+                .map_err(|e| format!("{}: {e}", ros1_out.display()))
+                .and_then(|t| parse_latency_lines(&t))
+                .and_then(|h| {
+                    if h.histogram().is_empty() {
+                        Err("the relay delivered no command; see ros1.log".into())
+                    } else {
+                        Ok(h)
+                    }
+                }),
+            Ok(s) => Err(format!("the relay failed ({s}); see ros1.log")),
+            Err(e) => Err(e.to_string()),
+        },
+        Err(e) => Err(e),
+    }
+}
+
+/// A histogram's figures as the summary holds them, µs; `not_run` says why
+/// a histogram is missing (its figures are then zero).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Dist {
+    pub count: u64,
+    pub max: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_run: Option<String>,
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub p9999: f64,
+}
+
+impl Dist {
+    pub fn of(p: &Percentiles) -> Dist {
+        Dist {
+            count: p.count,
+            max: p.max_us,
+            not_run: None,
+            p50: p.p50_us,
+            p99: p.p99_us,
+            p999: p.p999_us,
+            p9999: p.p9999_us,
+        }
+    }
+
+    /// The histogram's figures, or zeros and why it is missing.
+    fn or_not_run(h: &Result<LatencyHistogram, String>, why: impl FnOnce(&str) -> String) -> Dist {
+        match h {
+            Ok(h) => Dist::of(&h.percentiles()),
+            Err(e) => Dist {
+                not_run: Some(why(e)),
+                ..Dist::of(&Percentiles::default())
+            },
+        }
+    }
+}
+
+/// A baseline's figures, or only why it did not run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum BaselineDist {
+    Ran(Dist),
+    NotRun { not_run: String },
+}
+
+/// The verdict as `summary.json` holds it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VerdictSummary {
+    pub cadence_held: bool,
+    pub deadline_held: bool,
+    pub hot_loops_clean: bool,
+    /// PASS/FAIL lines and the reasons, as printed.
+    pub lines: Vec<String>,
+}
+
+/// `summary.json`: one audit's figures and verdict (fields in the order of
+/// the file's keys).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AuditSummary {
+    pub baselines: BTreeMap<String, BaselineDist>,
+    /// can-io's own counters (`can_io.json`), passed through as written.
+    pub can_io: Value,
+    pub chain_latency_us: Dist,
+    pub cyclictest_us: Dist,
+    pub deadline_misses: u64,
+    pub duration_s: f64,
+    pub estop_latency_ms: Option<f64>,
+    /// Every service's `<service>_stage.json`; null when unreadable.
+    pub hot_loops: BTreeMap<String, Option<StageCounters>>,
+    pub load: String,
+    pub missed_ticks: u64,
+    pub notes: Vec<String>,
+    /// The pipeline's source in words.
+    pub pipeline: String,
+    pub stage_latency_us: BTreeMap<String, Dist>,
+    pub tick_lateness_us: Dist,
+    pub verdict: VerdictSummary,
+}
+
+/// The figures and the verdicts of what the run left behind.
+fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
+    let zero = Percentiles::default();
+    let p = |h: &Result<LatencyHistogram, String>| h.as_ref().map(|h| h.percentiles()).ok();
+    let getu = |k: &str| c.can_io.get(k).and_then(Value::as_u64).unwrap_or(0);
     let figures = Figures {
-        tick: tick_p,
-        chain: chain_p,
+        tick: p(&c.tick).unwrap_or(zero),
+        chain: p(&c.chain).unwrap_or(zero),
         deadline_misses: getu("deadline_misses"),
         missed_ticks: getu("missed_ticks"),
     };
-    let cyc_p = p(&cyclic).ok();
-    let late = cyclic.as_ref().ok().map(skipped_ticks);
-    let v = verdict(&config.audit, &figures, cyc_p.as_ref(), late);
-    let source_name = if a.real {
-        "the lab's buses, motors disabled"
-    } else {
-        "the simulated exoskeleton"
-    };
-
-    // Every service's own stage histogram and loop counters, written by
-    // its shell at exit (`<service>_stage.hgrm`, `<service>_stage.json`).
-    let mut stages = serde_json::Map::new();
-    let mut loops = Vec::new();
-    let mut hot_json = serde_json::Map::new();
-    for name in stage_files(&out) {
-        let d = match read_hgrm(&out.join(format!("{name}_stage.hgrm"))) {
-            Ok(h) => dist_json(&h.percentiles()),
-            Err(e) => {
-                let mut d = dist_json(&zero);
-                d["not_run"] = json!(e);
-                d
-            }
-        };
-        stages.insert(name.clone(), d);
-        let text =
-            std::fs::read_to_string(out.join(format!("{name}_stage.json"))).unwrap_or_default();
-        let l = hot_loop(&name, &text);
-        hot_json.insert(
-            name.clone(),
-            serde_json::from_str(&text).unwrap_or(Value::Null),
-        );
-        loops.push(l);
-    }
-    // The simulator stands in for the exoskeleton: not a loop of the
-    // deployed chain, so reported but not judged.
-    loops.retain(|l| l.service != "sim");
+    let late = c.cyclic.as_ref().ok().map(skipped_ticks);
+    let mut v = verdict(&config.audit, &figures, p(&c.cyclic).as_ref(), late);
+    let loops: Vec<HotLoop> = c
+        .stages
+        .iter()
+        // The simulator stands in for the exoskeleton: not a loop of the
+        // deployed chain, so reported but not judged.
+        .filter(|s| s.service != "sim")
+        .map(|s| hot_loop_of(&s.service, s.counters.as_ref()))
+        .collect();
     let hot = hot_loop_verdict(&loops);
-    let mut v = v;
     match &hot {
         Some((_, lines)) => v.lines.extend(lines.iter().cloned()),
         None => v.lines.push(
             "FAIL: zero allocations and zero major page faults in the hot loops: no service wrote its counters (see run.log)".into(),
         ),
     }
-    let hot_ok = hot.as_ref().is_some_and(|(ok, _)| *ok);
-    let mut base_json = serde_json::Map::new();
-    for s in &base_series {
-        base_json.insert(
-            s.name.clone(),
-            match &s.hist {
-                Ok(h) => dist_json(&h.percentiles()),
-                Err(e) => json!({ "not_run": e }),
-            },
-        );
-    }
-    let not_run = |h: &Result<LatencyHistogram, String>, what: &str| match h {
-        Ok(h) => dist_json(&h.percentiles()),
-        Err(e) => {
-            let mut d = dist_json(&zero);
-            d["not_run"] = json!(format!("{what} not run: {e}"));
-            d
-        }
+    let not_run = |h: &Result<LatencyHistogram, String>, what: &str| {
+        Dist::or_not_run(h, |e| format!("{what} not run: {e}"))
     };
-    let summary = json!({
-        "duration_s": secs,
-        "load": format!("{:?}", a.load).to_lowercase(),
-        "pipeline": source_name,
-        "tick_lateness_us": not_run(&tick, "tandem tick lateness"),
-        "chain_latency_us": not_run(&chain, "tandem chain latency"),
-        "stage_latency_us": Value::Object(stages.clone()),
-        "hot_loops": Value::Object(hot_json),
-        "cyclictest_us": not_run(&cyclic, "cyclictest"),
-        "baselines": Value::Object(base_json),
-        "deadline_misses": figures.deadline_misses,
-        "missed_ticks": figures.missed_ticks,
-        "estop_latency_ms": estop_ms,
-        "can_io": counts,
-        "verdict": {
-            "deadline_held": v.deadline_held,
-            "cadence_held": v.cadence_held,
-            "hot_loops_clean": hot_ok,
-            "lines": v.lines,
+    AuditSummary {
+        baselines: c
+            .baselines
+            .iter()
+            .map(|s| {
+                let d = match &s.hist {
+                    Ok(h) => BaselineDist::Ran(Dist::of(&h.percentiles())),
+                    Err(e) => BaselineDist::NotRun { not_run: e.clone() },
+                };
+                (s.name.clone(), d)
+            })
+            .collect(),
+        can_io: c.can_io.clone(),
+        chain_latency_us: not_run(&c.chain, "tandem chain latency"),
+        cyclictest_us: not_run(&c.cyclic, "cyclictest"),
+        deadline_misses: figures.deadline_misses,
+        duration_s: plan.duration_s,
+        estop_latency_ms: c.estop_ms,
+        hot_loops: c
+            .stages
+            .iter()
+            .map(|s| (s.service.clone(), s.counters.clone()))
+            .collect(),
+        load: format!("{:?}", plan.load).to_lowercase(),
+        missed_ticks: figures.missed_ticks,
+        notes: c.notes.clone(),
+        pipeline: plan.source_name().into(),
+        stage_latency_us: c
+            .stages
+            .iter()
+            .map(|s| (s.service.clone(), Dist::or_not_run(&s.hist, str::to_string)))
+            .collect(),
+        tick_lateness_us: not_run(&c.tick, "tandem tick lateness"),
+        verdict: VerdictSummary {
+            cadence_held: v.cadence_held,
+            deadline_held: v.deadline_held,
+            hot_loops_clean: hot.as_ref().is_some_and(|(ok, _)| *ok),
+            lines: v.lines,
         },
-        "notes": notes,
-    });
+    }
+}
+
+/// Writes `summary.json`, `report.md` and `percentiles.png`; prints the
+/// verdict.
+fn render(plan: &AuditPlan, summary: &AuditSummary, c: Collected) -> Result<(), String> {
+    let out = &plan.out;
     write(
         &out.join("summary.json"),
-        &serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?,
+        &serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?,
     )?;
-
     let mut all: Vec<Series> = vec![
         Series {
             name: "tandem tick lateness".into(),
-            hist: tick,
+            hist: c.tick,
         },
         Series {
             name: "tandem chain latency".into(),
-            hist: chain,
+            hist: c.chain,
         },
         Series {
             name: "cyclictest".into(),
-            hist: cyclic,
+            hist: c.cyclic,
         },
     ];
-    all.extend(base_series);
-    let report = report_md(&summary, &all, &v, &ros);
-    write(&out.join("report.md"), &report)?;
+    all.extend(c.baselines);
+    write(&out.join("report.md"), &report_md(summary, &all, &c.ros))?;
     if let Err(e) = plot(&out.join("percentiles.png"), &all) {
         eprintln!("tandem audit: plot not drawn: {e}");
     }
-    for l in &v.lines {
+    for l in &summary.verdict.lines {
         println!("{l}");
     }
     println!("tandem audit: wrote {}", out.display());
     Ok(())
+}
+
+/// `tandem audit`: plan → spawn → collect → summary → render.
+pub fn run(config_path: Option<&Path>, config: &Config, a: &AuditArgs) -> Result<(), String> {
+    let plan = AuditPlan::new(config_path, a)?;
+    let running = spawn(&plan)?;
+    let collected = collect(&plan, running)?;
+    let summary = summarize(&plan, config, &collected);
+    render(&plan, &summary, collected)
 }
 
 /// Services that wrote `<service>_stage.hgrm` into `dir`, sorted.
@@ -938,27 +1202,30 @@ fn ratio(a: f64, b: f64) -> String {
     }
 }
 
-fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String {
+/// `report.md`: the verdict and the figures of `summary`, the histograms'
+/// table, ratios and targets from `all` (the series as plotted).
+fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
     let mut s = String::from("# tandem latency audit\n\n");
     s.push_str(&format!(
         "Pipeline on {}, duration {} s, load `{}`. Percentiles in µs.\n\n## Verdict\n\n",
-        summary["pipeline"].as_str().unwrap_or("?"),
-        summary["duration_s"],
-        summary["load"].as_str().unwrap_or("none")
+        summary.pipeline,
+        // As a JSON number (30.0, not 30): the report has always shown it so.
+        Value::from(summary.duration_s),
+        summary.load
     ));
-    for l in &v.lines {
+    for l in &summary.verdict.lines {
         s.push_str(&format!("- {l}\n"));
     }
     s.push_str(&format!(
         "\nDeadline misses (command taken > 10 ms after its cycle's scheduled start): {}; missed ticks: {}; e-stop latency: {}; can-io loop page faults (major/minor): {}/{}.\n",
-        summary["deadline_misses"],
-        summary["missed_ticks"],
-        summary["estop_latency_ms"]
-            .as_f64()
+        summary.deadline_misses,
+        summary.missed_ticks,
+        summary
+            .estop_latency_ms
             .map(|m| format!("{m:.2} ms"))
             .unwrap_or_else(|| "not measured".into()),
-        summary["can_io"]["major_page_faults"],
-        summary["can_io"]["minor_page_faults"],
+        summary.can_io["major_page_faults"],
+        summary.can_io["minor_page_faults"],
     ));
     s.push_str("\n## Histograms\n\n| series | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
     for x in all {
@@ -975,45 +1242,25 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
     }
     s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` run from the cycle's state published to where can-io takes the command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
     s.push_str("\n## Stages (each service's own histogram: its publish − the cycle's scheduled start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
-    let f = |x: &Value| {
-        x.as_f64()
-            .map(|v| format!("{v:.1}"))
-            .unwrap_or_else(|| "–".into())
-    };
-    if let Some(m) = summary["stage_latency_us"].as_object() {
-        for (k, d) in m {
-            s.push_str(&format!(
-                "| {k} | {} | {} | {} | {} | {} | {} |\n",
-                f(&d["p50"]),
-                f(&d["p99"]),
-                f(&d["p999"]),
-                f(&d["p9999"]),
-                f(&d["max"]),
-                d["count"]
-            ));
-        }
+    for (k, d) in &summary.stage_latency_us {
+        s.push_str(&format!(
+            "| {k} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} |\n",
+            d.p50, d.p99, d.p999, d.p9999, d.max, d.count
+        ));
     }
     s.push_str("\n## Hot loops: system allocations and page faults\n\nCounted from the loop's first pass (`loop`) and from 1 s later (`warm`, what the verdict uses: the pool allocator's free list fills in the first cycles). Allocations: calls that reached the system allocator, on the loop's thread (process-wide in brackets); page faults: the whole process (getrusage).\n\n| service | loop allocations | loop major / minor faults | warm allocations | warm major / minor faults | warm span (s) |\n|---|---|---|---|---|---|\n");
-    if let Some(m) = summary["hot_loops"].as_object() {
-        for (k, d) in m {
-            let cell = |c: &Value| {
-                if c.is_object() {
-                    (
-                        format!("{} ({})", c["thread_allocations"], c["process_allocations"]),
-                        format!("{} / {}", c["major_page_faults"], c["minor_page_faults"]),
-                        c["span_ms"]
-                            .as_f64()
-                            .map(|ms| format!("{:.1}", ms / 1000.0))
-                            .unwrap_or_default(),
-                    )
-                } else {
-                    ("–".into(), "–".into(), "–".into())
-                }
-            };
-            let (la, lf, _) = cell(&d["loop"]);
-            let (wa, wf, ws) = cell(&d["warm"]);
-            s.push_str(&format!("| {k} | {la} | {lf} | {wa} | {wf} | {ws} |\n"));
-        }
+    for (k, d) in &summary.hot_loops {
+        let cell = |c: Option<LoopCounts>| match c {
+            Some(c) => (
+                format!("{} ({})", c.thread_allocations, c.process_allocations),
+                format!("{} / {}", c.major_page_faults, c.minor_page_faults),
+                format!("{:.1}", c.span_ms as f64 / 1000.0),
+            ),
+            None => ("–".into(), "–".into(), "–".into()),
+        };
+        let (la, lf, _) = cell(d.as_ref().and_then(|d| d.loop_counts));
+        let (wa, wf, ws) = cell(d.as_ref().and_then(|d| d.warm));
+        s.push_str(&format!("| {k} | {la} | {lf} | {wa} | {wf} | {ws} |\n"));
     }
     let get = |name: &str| {
         all.iter()
@@ -1061,7 +1308,7 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
         // can-io takes a command at the tick after it arrived, so the
         // chain above is at least one tick by construction; the wecc stage
         // (command published − cycle start) is the chain without it.
-        if let Some(w) = summary["stage_latency_us"]["wecc"]["p99"].as_f64() {
+        if let Some(w) = summary.stage_latency_us.get("wecc").map(|d| d.p99) {
             s.push_str(&format!(
                 "- chain without can-io's tick (wecc stage) p99 {w:.1} µs vs 3 × cyclictest p99 + 20 = {lim:.1} µs: {}\n",
                 if w <= lim {
@@ -1098,12 +1345,10 @@ fn report_md(summary: &Value, all: &[Series], v: &Verdict, ros: &str) -> String 
         ));
     }
     s.push_str(&format!("- {ros}\n"));
-    if let Some(n) = summary["notes"].as_array()
-        && !n.is_empty()
-    {
+    if !summary.notes.is_empty() {
         s.push_str("\n## Notes\n\n");
-        for x in n {
-            s.push_str(&format!("- {}\n", x.as_str().unwrap_or("")));
+        for x in &summary.notes {
+            s.push_str(&format!("- {x}\n"));
         }
     }
     s.push_str("\nPlot: `percentiles.png` (x: 1/(1 − percentile), log; y: µs, log).\n");
