@@ -1,10 +1,11 @@
 //! `tandem experiment all`: the paper's five protocols in lockstep, each
 //! recorded and analysed in its own directory, and one report that puts our
 //! numbers beside the paper's (Results section; the numbers are the paper's,
-//! nothing here is tuned to them).
+//! kept in `lab/data/paper.toml`; nothing here is tuned to them).
 use std::fmt::Write as _;
 use std::path::Path;
 
+use serde::Deserialize;
 use tandem_analysis::Metrics;
 use tandem_config::Config;
 use tandem_lockstep::{Experiment, Scenario};
@@ -14,24 +15,84 @@ use crate::figures::{Panel, Series, draw};
 
 const SPEEDS: [f64; 3] = [0.5, 1.1, 1.5];
 
-/// The paper's transparency, mean ± SD of |interaction torque|, Nm/kg, per
-/// speed, hip / knee / ankle (Results, "Transparency").
-const PAPER_TRANSPARENCY: [[(f64, f64); 3]; 3] = [
-    [(0.03, 0.020), (0.05, 0.022), (0.03, 0.019)],
-    [(0.04, 0.025), (0.06, 0.035), (0.05, 0.026)],
-    [(0.04, 0.028), (0.07, 0.040), (0.07, 0.047)],
-];
-/// Z_designed's effective hip stiffness, Nm/rad, and its torque-rate
-/// reduction against Z_constant, %, per speed.
-const PAPER_DESIGNED_K: [f64; 3] = [69.0, 60.0, 57.0];
-const PAPER_RATE_REDUCTION_PCT: [f64; 3] = [12.0, 14.0, 17.0];
-/// The paper's correlation table: mean ± SD per-step correlation, rows hip /
-/// knee / ankle, columns Z_zero / Z_soft / Z_stiff, at 1.1 km/h.
-const PAPER_R: [[(f64, f64); 3]; 3] = [
-    [(-0.00, 0.556), (0.41, 0.243), (0.61, 0.158)],
-    [(-0.01, 0.362), (0.25, 0.234), (0.28, 0.224)],
-    [(0.00, 0.3), (0.35, 0.221), (0.24, 0.298)],
-];
+/// The paper's numbers (`lab/data/paper.toml`), built into the binary.
+const PAPER_TOML: &str = include_str!("../data/paper.toml");
+
+/// Every number of the paper the report compares against; what each is
+/// and where in the paper it is from is said in `lab/data/paper.toml`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperNumbers {
+    pub transparency: PaperTransparency,
+    pub playback: PaperPlayback,
+    pub correlation: PaperCorrelation,
+    pub obstacles: PaperObstacles,
+}
+
+/// Per speed (rows), hip / knee / ankle (columns), Nm/kg.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperTransparency {
+    pub mean_nm_per_kg: [[f64; 3]; 3],
+    pub sd_nm_per_kg: [[f64; 3]; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperPlayback {
+    pub constant_stiffness_nm_per_rad: f64,
+    /// Per speed.
+    pub designed_stiffness_nm_per_rad: [f64; 3],
+    /// Per speed, %.
+    pub rate_reduction_pct: [f64; 3],
+}
+
+/// Rows hip / knee / ankle, columns Z_zero / Z_soft / Z_stiff.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperCorrelation {
+    pub mean: [[f64; 3]; 3],
+    pub sd: [[f64; 3]; 3],
+}
+
+/// The right foot's rise on the two obstacle steps, m.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PaperObstacles {
+    pub teacher_clearance_increase_m: [f64; 2],
+    pub student_clearance_increase_m: [f64; 2],
+}
+
+impl PaperNumbers {
+    /// The embedded file, parsed. It is part of the source: a parse error
+    /// is a build mistake, caught by the unit test.
+    pub fn embedded() -> Result<PaperNumbers, String> {
+        toml::from_str(PAPER_TOML).map_err(|e| {
+            format!("lab/data/paper.toml: {e}; fix the file (its keys are PaperNumbers' fields)")
+        })
+    }
+}
+
+/// "≈0" for a correlation that rounds to zero, as the paper writes it.
+fn approx(x: f64) -> String {
+    if x.abs() < 0.005 {
+        "≈0".into()
+    } else {
+        format!("{x:.2}")
+    }
+}
+
+/// Values joined by " / " in their plain form (69 / 60 / 57).
+fn plain(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
+/// How far Z_constant's effective stiffness may lie from the paper's,
+/// Nm/rad (2 % of its 100 Nm/rad).
+const CONSTANT_K_TOLERANCE_NM_PER_RAD: f64 = 2.0;
 const COUPLING: [&str; 3] = ["Z_zero", "Z_soft", "Z_stiff"];
 
 struct Run {
@@ -91,7 +152,7 @@ fn re_z_frequency(p: tandem_control::impedance::ImpedanceParams, k: f64) -> f64 
 }
 
 /// The correlation table as CSV: joint, profile, ours mean and SD, the paper's.
-fn correlation_csv(list: &[Run], res: &[Metrics]) -> String {
+fn correlation_csv(paper: &PaperCorrelation, list: &[Run], res: &[Metrics]) -> String {
     let mut s = String::from("joint,profile,r_mean,r_sd,steps,paper_r_mean,paper_r_sd\n");
     for (k, name) in tandem_analysis::JOINT_NAMES.iter().enumerate() {
         for (pi, p) in COUPLING.iter().enumerate() {
@@ -100,7 +161,7 @@ fn correlation_csv(list: &[Run], res: &[Metrics]) -> String {
             let _ = writeln!(
                 s,
                 "{name},{p},{},{},{},{},{}",
-                c[k].mean, c[k].sd, c[k].n, PAPER_R[k][pi].0, PAPER_R[k][pi].1
+                c[k].mean, c[k].sd, c[k].n, paper.mean[k][pi], paper.sd[k][pi]
             );
         }
     }
@@ -117,6 +178,7 @@ pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Resul
             "--duration {duration_s} s: give 0 < duration <= 3600"
         ));
     }
+    let paper = PaperNumbers::embedded()?;
     let list = runs();
     for r in &list {
         config.profile(r.profile)?;
@@ -143,9 +205,9 @@ pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Resul
     if tty {
         eprintln!("\r[{0}/{0}] done{1:<40}", list.len(), "");
     }
-    let md = report(config, &list, &results, duration_s, seed);
+    let md = report(config, &paper, &list, &results, duration_s, seed);
     figures(config, &list, &results, out)?;
-    let table = correlation_csv(&list, &results);
+    let table = correlation_csv(&paper.correlation, &list, &results);
     let tpath = out.join("table_correlation.csv");
     std::fs::write(&tpath, table).map_err(|e| format!("cannot write {}: {e}", tpath.display()))?;
     let path = out.join("report.md");
@@ -180,55 +242,167 @@ fn f(x: f64, d: usize) -> String {
     }
 }
 
-fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed: u64) -> String {
-    let mass = config.patient.body_mass_kg;
+/// What every section of the report reads: the runs, their metrics and
+/// the paper's numbers.
+struct Inputs<'a> {
+    config: &'a Config,
+    list: &'a [Run],
+    res: &'a [Metrics],
+    paper: &'a PaperNumbers,
+    duration_s: f64,
+    seed: u64,
+}
+
+impl Inputs<'_> {
+    fn find(&self, e: Experiment, speed: f64, profile: &str) -> &Metrics {
+        find(self.list, self.res, e, speed, profile)
+    }
+}
+
+/// One section of the report: its markdown and its lines for "Where we
+/// agree and where we do not".
+struct Section {
+    markdown: String,
+    verdicts: Vec<String>,
+}
+
+/// The report: every section in the paper's order, then the verdicts.
+fn report(
+    config: &Config,
+    paper: &PaperNumbers,
+    list: &[Run],
+    res: &[Metrics],
+    duration_s: f64,
+    seed: u64,
+) -> String {
+    let inp = Inputs {
+        config,
+        list,
+        res,
+        paper,
+        duration_s,
+        seed,
+    };
+    let sections = [
+        transparency_section(&inp, &measure_transparency(&inp)),
+        playback_section(&inp, &measure_playback(&inp)),
+        coupling_section(&inp, &measure_coupling(&inp)),
+        asymmetry_section(&measure_asymmetry(&inp)),
+        obstacles_section(&inp, &measure_obstacles(&inp)),
+    ];
+    let mut s = intro(&inp);
+    for sec in &sections {
+        s.push_str(&sec.markdown);
+    }
+    let _ = writeln!(s, "\n## Where we agree and where we do not\n");
+    for v in sections.iter().flat_map(|sec| &sec.verdicts) {
+        let _ = writeln!(s, "- {v}");
+    }
+    s.push_str(&closing());
+    s
+}
+
+fn intro(inp: &Inputs) -> String {
     let mut s = String::new();
-    let mut verdicts: Vec<String> = Vec::new();
     let _ = writeln!(
         s,
-        "# The paper's experiments in lockstep simulation\n\n{} runs of {duration_s} s simulated each, seed {seed}, student body mass {mass} kg. \
+        "# The paper's experiments in lockstep simulation\n\n{} runs of {} s simulated each, seed {}, student body mass {} kg. \
          Every run is recorded (`<run>/<experiment>.mcap`) and analysed by `tandem analyze` (`<run>/metrics.json`, `<run>/report.md`). \
          The paper's numbers are from one pair of unimpaired people on a real Exo-H3; ours from the simulated student and teacher. \
          Compare trends and magnitudes; nothing was tuned to the paper.\n",
-        list.len()
+        inp.list.len(),
+        inp.duration_s,
+        inp.seed,
+        inp.config.patient.body_mass_kg
     );
+    s
+}
 
+fn closing() -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\nFigures: `fig3_bode`, `fig4_transparency`, `fig5_impedance`, `fig6_asymmetry`, `fig7_obstacles` (.png and .svg); right leg unless named."
+    );
+    let _ = writeln!(
+        s,
+        "\nWhy the simulation may differ from the paper: the student is a model (joint springs pulling toward its own gait pattern, \
+         a phase that is pulled toward the exoskeleton's, a slow adaptation), not a person who can choose to relax or follow; \
+         its cuffs, strain gauges and friction are models with parameters from the literature and the device's data, not identified on the paper's device; \
+         the teacher's IMU angles carry the suit's simulated noise and mounting offsets. \
+         Obstacle steps are flagged by the teacher's stride, so a student step counts as an obstacle step when it overlaps one. \
+         The paper reports one session of one pair; these are single seeded runs."
+    );
+    s
+}
+
+/// Our transparency per speed: mean and SD per joint kind, Nm/kg.
+struct Transparency {
+    mean: [[f64; 3]; 3],
+    sd: [[f64; 3]; 3],
+}
+
+fn measure_transparency(inp: &Inputs) -> Transparency {
+    let mut t = Transparency {
+        mean: [[f64::NAN; 3]; 3],
+        sd: [[f64::NAN; 3]; 3],
+    };
+    for (si, sp) in SPEEDS.iter().enumerate() {
+        let m = inp.find(Experiment::Transparency, *sp, "Z_zero");
+        for k in 0..3 {
+            let (ours, sd) = m
+                .transparency
+                .map_or((f64::NAN, f64::NAN), |t| (t[k].mean, t[k].sd));
+            t.mean[si][k] = ours;
+            t.sd[si][k] = sd;
+        }
+    }
+    t
+}
+
+fn transparency_section(inp: &Inputs, t: &Transparency) -> Section {
+    let paper = &inp.paper.transparency;
+    let mut s = String::new();
+    let mut verdicts = Vec::new();
     let _ = writeln!(
         s,
         "## Transparency (τ_des = 0)\n\nMean absolute interaction torque per step (joint torque − gravity torque, as the strain gauges see it), Nm/kg, mean ± SD.\n\n\
          | speed | hip (ours) | hip (paper) | knee (ours) | knee (paper) | ankle (ours) | ankle (paper) |\n|---|---|---|---|---|---|---|"
     );
-    let mut tr_means = Vec::new();
     for (si, sp) in SPEEDS.iter().enumerate() {
-        let m = find(list, res, Experiment::Transparency, *sp, "Z_zero");
         let mut row = format!("| {sp} km/h |");
-        let mut means = [f64::NAN; 3];
         for k in 0..3 {
-            let (ours, sd) = m
-                .transparency
-                .map_or((f64::NAN, f64::NAN), |t| (t[k].mean, t[k].sd));
-            means[k] = ours;
-            let (pm, psd) = PAPER_TRANSPARENCY[si][k];
-            let _ = write!(row, " {} ± {} | {pm:.2} ± {psd:.3} |", f(ours, 3), f(sd, 3));
+            let (pm, psd) = (paper.mean_nm_per_kg[si][k], paper.sd_nm_per_kg[si][k]);
+            let _ = write!(
+                row,
+                " {} ± {} | {pm:.2} ± {psd:.3} |",
+                f(t.mean[si][k], 3),
+                f(t.sd[si][k], 3)
+            );
         }
-        tr_means.push(means);
         let _ = writeln!(s, "{row}");
     }
-    let all: Vec<f64> = tr_means.iter().flatten().copied().collect();
+    let all: Vec<f64> = t.mean.iter().flatten().copied().collect();
     let inside = all.iter().filter(|x| (0.015..=0.10).contains(*x)).count();
+    let (pmin, pmax) = paper
+        .mean_nm_per_kg
+        .iter()
+        .flatten()
+        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     verdicts.push(format!(
-        "Transparency: {inside} of {} joint/speed means lie within 0.015–0.10 Nm/kg (paper 0.03–0.07); \
+        "Transparency: {inside} of {} joint/speed means lie within 0.015–0.10 Nm/kg (paper {pmin:.2}–{pmax:.2}); \
          the paper's rise with speed is {} in ours (knee {} → {} Nm/kg).",
         all.len(),
-        if tr_means[2][1] > tr_means[0][1] { "reproduced" } else { "not reproduced" },
-        f(tr_means[0][1], 3),
-        f(tr_means[2][1], 3)
+        if t.mean[2][1] > t.mean[0][1] { "reproduced" } else { "not reproduced" },
+        f(t.mean[0][1], 3),
+        f(t.mean[2][1], 3)
     ));
 
-    let ratios: Vec<f64> = tr_means
+    let ratios: Vec<f64> = t
+        .mean
         .iter()
         .enumerate()
-        .flat_map(|(si, m)| (0..3).map(move |k| PAPER_TRANSPARENCY[si][k].0 / m[k]))
+        .flat_map(|(si, m)| (0..3).map(move |k| paper.mean_nm_per_kg[si][k] / m[k]))
         .filter(|r| r.is_finite())
         .collect();
     let (rmin, rmax) = ratios
@@ -244,139 +418,245 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
             f(rmax, 1)
         ));
     }
+    Section {
+        markdown: s,
+        verdicts,
+    }
+}
+
+/// Z_constant against Z_designed at one speed, hip.
+struct PlaybackRow {
+    /// Effective stiffness, Nm/rad.
+    k_constant: f64,
+    k_designed: f64,
+    /// Maximum torque rate of the mean cycle, Nm/(kg·s).
+    rate_constant: f64,
+    rate_designed: f64,
+    /// 100 × (1 − designed / constant rate), %.
+    rate_reduction_pct: f64,
+    /// Peak torque of the mean cycle, Nm/kg.
+    peak_constant: f64,
+    peak_designed: f64,
+    /// The student's mean stride under Z_designed, s.
+    stride_designed_s: f64,
+}
+
+fn measure_playback(inp: &Inputs) -> Vec<PlaybackRow> {
+    SPEEDS
+        .iter()
+        .map(|sp| {
+            let c = inp.find(Experiment::Playback, *sp, "Z_constant");
+            let d = inp.find(Experiment::Playback, *sp, "Z_designed");
+            let rc = c.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
+            let rd = d.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
+            PlaybackRow {
+                k_constant: c.effective_stiffness_nm_per_rad.map_or(f64::NAN, |k| k[0]),
+                k_designed: d.effective_stiffness_nm_per_rad.map_or(f64::NAN, |k| k[0]),
+                rate_constant: rc,
+                rate_designed: rd,
+                rate_reduction_pct: 100.0 * (1.0 - rd / rc),
+                peak_constant: c.peak_torque_nm_per_kg.map_or(f64::NAN, |k| k[0]),
+                peak_designed: d.peak_torque_nm_per_kg.map_or(f64::NAN, |k| k[0]),
+                stride_designed_s: d.student_stride_s.map_or(f64::NAN, |x| x.mean),
+            }
+        })
+        .collect()
+}
+
+fn playback_section(inp: &Inputs, kd: &[PlaybackRow]) -> Section {
+    let paper = &inp.paper.playback;
+    let k_const = paper.constant_stiffness_nm_per_rad;
+    let designed = &paper.designed_stiffness_nm_per_rad;
+    let reduction = &paper.rate_reduction_pct;
+    let mut s = String::new();
+    let mut verdicts = Vec::new();
     let _ = writeln!(
         s,
         "\n## Playback with a virtual teacher\n\nEffective stiffness = least-squares slope of τ_des against θ_e over all samples of complete steps; torque rate and peak torque of the mean gait cycle (hip).\n\n\
-         | speed | k hip Z_constant (paper 100) | k hip Z_designed (ours) | (paper) | max rate Z_const / Z_des, Nm/(kg·s) | rate reduction (ours) | (paper) | peak τ Z_const / Z_des, Nm/kg |\n|---|---|---|---|---|---|---|---|"
+         | speed | k hip Z_constant (paper {k_const}) | k hip Z_designed (ours) | (paper) | max rate Z_const / Z_des, Nm/(kg·s) | rate reduction (ours) | (paper) | peak τ Z_const / Z_des, Nm/kg |\n|---|---|---|---|---|---|---|---|"
     );
-    let mut kd = Vec::new();
-    for (si, sp) in SPEEDS.iter().enumerate() {
-        let c = find(list, res, Experiment::Playback, *sp, "Z_constant");
-        let d = find(list, res, Experiment::Playback, *sp, "Z_designed");
-        let kc = c.effective_stiffness_nm_per_rad.map_or(f64::NAN, |k| k[0]);
-        let kdes = d.effective_stiffness_nm_per_rad.map_or(f64::NAN, |k| k[0]);
-        let rc = c.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
-        let rd = d.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
-        let pc = c.peak_torque_nm_per_kg.map_or(f64::NAN, |k| k[0]);
-        let pd = d.peak_torque_nm_per_kg.map_or(f64::NAN, |k| k[0]);
-        let red = 100.0 * (1.0 - rd / rc);
-        kd.push((kc, kdes, red, pc, pd));
+    for (si, (sp, x)) in SPEEDS.iter().zip(kd).enumerate() {
         let _ = writeln!(
             s,
             "| {sp} km/h | {} | {} | {} | {} / {} | {} % | {} % | {} / {} |",
-            f(kc, 1),
-            f(kdes, 1),
-            PAPER_DESIGNED_K[si],
-            f(rc, 3),
-            f(rd, 3),
-            f(red, 0),
-            PAPER_RATE_REDUCTION_PCT[si],
-            f(pc, 3),
-            f(pd, 3)
+            f(x.k_constant, 1),
+            f(x.k_designed, 1),
+            designed[si],
+            f(x.rate_constant, 3),
+            f(x.rate_designed, 3),
+            f(x.rate_reduction_pct, 0),
+            reduction[si],
+            f(x.peak_constant, 3),
+            f(x.peak_designed, 3)
         );
     }
-    let kc_ok = kd.iter().all(|x| (x.0 - 100.0).abs() <= 2.0);
+    let kc_ok = kd
+        .iter()
+        .all(|x| (x.k_constant - k_const).abs() <= CONSTANT_K_TOLERANCE_NM_PER_RAD);
     verdicts.push(format!(
-        "Z_constant's effective hip stiffness is {} Nm/rad: {} the expected 100 ± 2 %.",
-        kd.iter().map(|x| f(x.0, 1)).collect::<Vec<_>>().join(" / "),
+        "Z_constant's effective hip stiffness is {} Nm/rad: {} the expected {k_const} ± 2 %.",
+        kd.iter()
+            .map(|x| f(x.k_constant, 1))
+            .collect::<Vec<_>>()
+            .join(" / "),
         if kc_ok { "within" } else { "outside" }
     ));
-    let between = kd.iter().all(|x| x.1 > 50.0 && x.1 < 100.0);
-    let falling = kd.windows(2).all(|w| w[1].1 < w[0].1);
+    let between = kd
+        .iter()
+        .all(|x| x.k_designed > 50.0 && x.k_designed < 100.0);
+    let falling = kd.windows(2).all(|w| w[1].k_designed < w[0].k_designed);
     verdicts.push(format!(
-        "Z_designed's effective hip stiffness is {} Nm/rad (paper 69 / 60 / 57): {} 50 and 100, {} with speed.",
-        kd.iter().map(|x| f(x.1, 1)).collect::<Vec<_>>().join(" / "),
+        "Z_designed's effective hip stiffness is {} Nm/rad (paper {}): {} 50 and 100, {} with speed.",
+        kd.iter()
+            .map(|x| f(x.k_designed, 1))
+            .collect::<Vec<_>>()
+            .join(" / "),
+        plain(designed),
         if between { "between" } else { "not everywhere between" },
         if falling { "falling" } else { "not falling monotonically" }
     ));
-    // Why Z_designed's slope differs from the paper's: the least-squares
-    // slope of τ against θ_e is Re Z weighted by θ_e's power spectrum, so
-    // each slope names the frequency where Re Z_designed equals it.
-    if let Ok(z) = config.profile("Z_designed") {
-        let zp = tandem_control::impedance::ImpedanceParams {
-            k_low_nm_per_rad: z.k_low,
-            k_high_nm_per_rad: z.k_high,
-            f_cut_hz: z.f_cut_hz,
-        };
-        let mut parts = Vec::new();
-        for (si, sp) in SPEEDS.iter().enumerate() {
-            let d = find(list, res, Experiment::Playback, *sp, "Z_designed");
-            let stride = d.student_stride_s.map_or(f64::NAN, |x| x.mean);
-            if (kd[si].1 - PAPER_DESIGNED_K[si]).abs() > 0.1 * PAPER_DESIGNED_K[si] {
-                parts.push(format!(
-                    "at {sp} km/h ours {} Nm/rad is Re Z_designed at {} Hz, the paper's {} at {} Hz; the stride is {} Hz (|Z| there {} Nm/rad)",
-                    f(kd[si].1, 1),
-                    f(re_z_frequency(zp, kd[si].1), 2),
-                    PAPER_DESIGNED_K[si],
-                    f(re_z_frequency(zp, PAPER_DESIGNED_K[si]), 2),
-                    f(1.0 / stride, 2),
-                    f(
-                        tandem_control::impedance::discrete_response(
-                            zp,
-                            1.0 / stride,
-                            tandem_control::DT_CONTROL_S
-                        )
-                        .0,
-                        1
-                    )
-                ));
-            }
-        }
-        if !parts.is_empty() {
-            verdicts.push(format!(
-                "Disagreement: Z_designed's effective stiffness is higher than the paper's. The slope of τ_des against θ_e weighs Re Z_designed \
-                 (from {} Nm/rad at low frequency to {} above f_cut = {} Hz) by θ_e's power spectrum: {}. \
-                 So the simulated θ_e holds its power near the stride frequency and its first harmonics, while the paper's slope needs θ_e power \
-                 around or above f_cut: the real teacher–student differences held faster components than the simulated teacher's smooth gait against the simulated student's.",
-                z.k_low,
-                z.k_high,
-                z.f_cut_hz,
-                parts.join("; ")
-            ));
-        }
+    if let Some(v) = designed_stiffness_disagreement(inp, kd) {
+        verdicts.push(v);
     }
-    let lower = kd.iter().all(|x| x.2 > 0.0);
+    let lower = kd.iter().all(|x| x.rate_reduction_pct > 0.0);
     verdicts.push(format!(
-        "Z_designed's maximum hip torque rate is {} than Z_constant's at every speed ({} %; paper 12 / 14 / 17 %), \
+        "Z_designed's maximum hip torque rate is {} than Z_constant's at every speed ({} %; paper {} %), \
          at a peak torque ratio Z_designed/Z_constant of {} (the paper reports equal peaks).",
         if lower { "lower" } else { "not always lower" },
-        kd.iter().map(|x| f(x.2, 0)).collect::<Vec<_>>().join(" / "),
-        kd.iter().map(|x| f(x.4 / x.3, 2)).collect::<Vec<_>>().join(" / ")
+        kd.iter()
+            .map(|x| f(x.rate_reduction_pct, 0))
+            .collect::<Vec<_>>()
+            .join(" / "),
+        plain(reduction),
+        kd.iter()
+            .map(|x| f(x.peak_designed / x.peak_constant, 2))
+            .collect::<Vec<_>>()
+            .join(" / ")
     ));
     // The paper compares at equal peak torque: the rate per unit of peak torque.
     let per_peak: Vec<f64> = kd
         .iter()
-        .enumerate()
-        .map(|(si, x)| {
-            let c = find(list, res, Experiment::Playback, SPEEDS[si], "Z_constant");
-            let d = find(list, res, Experiment::Playback, SPEEDS[si], "Z_designed");
-            let rc = c.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
-            let rd = d.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |k| k[0]);
-            100.0 * (1.0 - (rd / x.4) / (rc / x.3))
+        .map(|x| {
+            100.0
+                * (1.0 - (x.rate_designed / x.peak_designed) / (x.rate_constant / x.peak_constant))
         })
         .collect();
-    if kd.iter().any(|x| (x.4 / x.3 - 1.0).abs() > 0.05) {
+    if kd
+        .iter()
+        .any(|x| (x.peak_designed / x.peak_constant - 1.0).abs() > 0.05)
+    {
         verdicts.push(format!(
             "Disagreement: the peaks are not equal here (the paper compares at equal peak torque), so part of our rate reduction is the lower peak; \
-             per unit of peak torque Z_designed's maximum rate is {} % lower (paper 12 / 14 / 17 %).",
-            per_peak.iter().map(|x| f(*x, 0)).collect::<Vec<_>>().join(" / ")
+             per unit of peak torque Z_designed's maximum rate is {} % lower (paper {} %).",
+            per_peak.iter().map(|x| f(*x, 0)).collect::<Vec<_>>().join(" / "),
+            plain(reduction)
         ));
     }
+    Section {
+        markdown: s,
+        verdicts,
+    }
+}
 
+/// Why Z_designed's slope differs from the paper's: the least-squares
+/// slope of τ against θ_e is Re Z weighted by θ_e's power spectrum, so
+/// each slope names the frequency where Re Z_designed equals it. None when
+/// every speed is within 10 % of the paper's (or the profile is missing).
+fn designed_stiffness_disagreement(inp: &Inputs, kd: &[PlaybackRow]) -> Option<String> {
+    let designed = &inp.paper.playback.designed_stiffness_nm_per_rad;
+    let z = inp.config.profile("Z_designed").ok()?;
+    let zp = tandem_control::impedance::ImpedanceParams {
+        k_low_nm_per_rad: z.k_low,
+        k_high_nm_per_rad: z.k_high,
+        f_cut_hz: z.f_cut_hz,
+    };
+    let mut parts = Vec::new();
+    for (si, sp) in SPEEDS.iter().enumerate() {
+        let stride = kd[si].stride_designed_s;
+        let ours = kd[si].k_designed;
+        if (ours - designed[si]).abs() > 0.1 * designed[si] {
+            parts.push(format!(
+                "at {sp} km/h ours {} Nm/rad is Re Z_designed at {} Hz, the paper's {} at {} Hz; the stride is {} Hz (|Z| there {} Nm/rad)",
+                f(ours, 1),
+                f(re_z_frequency(zp, ours), 2),
+                designed[si],
+                f(re_z_frequency(zp, designed[si]), 2),
+                f(1.0 / stride, 2),
+                f(
+                    tandem_control::impedance::discrete_response(
+                        zp,
+                        1.0 / stride,
+                        tandem_control::DT_CONTROL_S
+                    )
+                    .0,
+                    1
+                )
+            ));
+        }
+    }
+    if parts.is_empty() {
+        return None;
+    }
+    Some(format!(
+        "Disagreement: Z_designed's effective stiffness is higher than the paper's. The slope of τ_des against θ_e weighs Re Z_designed \
+         (from {} Nm/rad at low frequency to {} above f_cut = {} Hz) by θ_e's power spectrum: {}. \
+         So the simulated θ_e holds its power near the stride frequency and its first harmonics, while the paper's slope needs θ_e power \
+         around or above f_cut: the real teacher–student differences held faster components than the simulated teacher's smooth gait against the simulated student's.",
+        z.k_low,
+        z.k_high,
+        z.f_cut_hz,
+        parts.join("; ")
+    ))
+}
+
+/// The coupling runs at 1.1 km/h, one per profile of [`COUPLING`].
+struct Coupling<'a> {
+    metrics: Vec<&'a Metrics>,
+    /// Mean per-step hip correlation per profile.
+    hip_r: Vec<f64>,
+}
+
+fn measure_coupling<'a>(inp: &Inputs<'a>) -> Coupling<'a> {
+    let metrics: Vec<&Metrics> = COUPLING
+        .iter()
+        .map(|p| find(inp.list, inp.res, Experiment::Coupling, 1.1, p))
+        .collect();
+    let hip_r = metrics
+        .iter()
+        .map(|m| m.correlation.map_or(f64::NAN, |c| c[0].mean))
+        .collect();
+    Coupling { metrics, hip_r }
+}
+
+/// Student and teacher mean stride, s.
+fn stride(m: &Metrics) -> (f64, f64) {
+    (
+        m.student_stride_s.map_or(f64::NAN, |x| x.mean),
+        m.teacher_stride_s.map_or(f64::NAN, |x| x.mean),
+    )
+}
+
+/// Fraction of hip samples the wecc guard held τ_des back.
+fn guard(m: &Metrics) -> f64 {
+    m.guard_limited_fraction.map_or(f64::NAN, |g| g[0])
+}
+
+fn coupling_section(inp: &Inputs, c: &Coupling) -> Section {
+    let paper = &inp.paper.correlation;
+    let cm = &c.metrics;
+    let hip_r = &c.hip_r;
+    let mut s = String::new();
+    let mut verdicts = Vec::new();
     let _ = writeln!(
         s,
         "\n## Teacher–student coupling at 1.1 km/h (the paper's correlation table)\n\nMean ± SD over steps of the per-step Pearson correlation of the teacher's (IMU) and the student's (exoskeleton) joint angle; also in `table_correlation.csv`.\n\n\
          | ρ | Z_zero (ours) | No Int. (paper) | Z_soft (ours) | Soft Int. (paper) | Z_stiff (ours) | Stiff Int. (paper) |\n|---|---|---|---|---|---|---|"
     );
-    let cm: Vec<&Metrics> = COUPLING
-        .iter()
-        .map(|p| find(list, res, Experiment::Coupling, 1.1, p))
-        .collect();
     for (k, name) in tandem_analysis::JOINT_NAMES.iter().enumerate() {
         let mut row = format!("| {name} |");
         for (pi, m) in cm.iter().enumerate() {
             let c = m.correlation.unwrap_or_default();
-            let (pm, psd) = PAPER_R[k][pi];
+            let (pm, psd) = (paper.mean[k][pi], paper.sd[k][pi]);
             let _ = write!(
                 row,
                 " {} ± {} | {pm:.2} ± {psd:.3} |",
@@ -386,27 +666,17 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
         }
         let _ = writeln!(s, "{row}");
     }
-    let stride = |m: &Metrics| {
-        (
-            m.student_stride_s.map_or(f64::NAN, |x| x.mean),
-            m.teacher_stride_s.map_or(f64::NAN, |x| x.mean),
-        )
-    };
-    let guard = |m: &Metrics| m.guard_limited_fraction.map_or(f64::NAN, |g| g[0]);
     let mut row_s = "| stride student / teacher, s |".to_string();
     let mut row_g = "| hip samples the wecc guard held τ_des back |".to_string();
-    for m in &cm {
+    for m in cm {
         let (a, b) = stride(m);
         let _ = write!(row_s, " {} / {} | |", f(a, 2), f(b, 2));
         let _ = write!(row_g, " {} % | |", f(100.0 * guard(m), 1));
     }
     let _ = writeln!(s, "{row_s}\n{row_g}");
-    let hip_r: Vec<f64> = cm
-        .iter()
-        .map(|m| m.correlation.map_or(f64::NAN, |c| c[0].mean))
-        .collect();
+    let paper_hip: Vec<String> = paper.mean[0].iter().map(|x| approx(*x)).collect();
     verdicts.push(format!(
-        "Hip correlation {} from Z_zero to Z_soft to Z_stiff ({}; paper ≈0 / 0.41 / 0.61).",
+        "Hip correlation {} from Z_zero to Z_soft to Z_stiff ({}; paper {}).",
         if hip_r.windows(2).all(|w| w[1] > w[0]) {
             "rises"
         } else {
@@ -416,86 +686,114 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
             .iter()
             .map(|x| f(*x, 2))
             .collect::<Vec<_>>()
-            .join(" / ")
+            .join(" / "),
+        paper_hip.join(" / ")
     ));
     // Z_zero: the two gaits are not coupled, so the per-step correlation
     // follows their relative phase, which drifts by one stride per beat.
     let (ts, tt) = stride(cm[0]);
     let beat_s = 1.0 / (1.0 / ts - 1.0 / tt).abs();
-    let observed_s = duration_s - SKIP_S;
+    let observed_s = inp.duration_s - SKIP_S;
     if hip_r[0].abs() > 0.2 {
         verdicts.push(format!(
-            "Disagreement: Z_zero's hip correlation is {} where the paper finds ≈0. Why, from the numbers: uncoupled, the student strides in {} s and the teacher in {} s, \
+            "Disagreement: Z_zero's hip correlation is {} where the paper finds {}. Why, from the numbers: uncoupled, the student strides in {} s and the teacher in {} s, \
              so their relative phase drifts through one full stride every {} s; the {} s analysed cover {} of that drift, \
-             so the per-step correlations do not average out as over the paper's many beats (its SD 0.556 shows the same spread).",
+             so the per-step correlations do not average out as over the paper's many beats (its SD {} shows the same spread).",
             f(hip_r[0], 2),
+            paper_hip[0],
             f(ts, 2),
             f(tt, 2),
             f(beat_s, 0),
             f(observed_s, 0),
-            if observed_s < beat_s { "less than one beat".to_string() } else { format!("{} beats", f(observed_s / beat_s, 1)) }
+            if observed_s < beat_s { "less than one beat".to_string() } else { format!("{} beats", f(observed_s / beat_s, 1)) },
+            paper.sd[0][0]
         ));
     }
     if hip_r[2] <= hip_r[1] {
-        let (gs, gt) = (guard(cm[1]), guard(cm[2]));
-        let ((ss, st), (ks, kt)) = (stride(cm[1]), stride(cm[2]));
-        let mut why = Vec::new();
-        // Within 2 % of the teacher's stride: the gaits are entrained.
-        let locked = |a: f64, b: f64| (a - b).abs() <= 0.02 * b;
-        let sd = |m: &Metrics| m.correlation.map_or(f64::NAN, |c| c[0].sd);
-        if locked(ss, st) && locked(ks, kt) {
-            why.push(format!(
-                "both profiles lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
-                 so synchronization, the paper's explanation of the rise, is already complete with Z_soft and cannot add more; \
-                 the difference lies within the steps, where Z_stiff's per-step correlation is also more variable (SD {} against {})",
-                f(ss, 2),
-                f(st, 2),
-                f(ks, 2),
-                f(kt, 2),
-                f(sd(cm[2]), 2),
-                f(sd(cm[1]), 2)
-            ));
-        } else {
-            why.push(format!(
-                "the strides are not both entrained (student / teacher stride: soft {} / {} s, stiff {} / {} s)",
-                f(ss, 2),
-                f(st, 2),
-                f(ks, 2),
-                f(kt, 2)
-            ));
-        }
+        verdicts.push(stiff_not_above_soft(inp, c));
+    }
+    Section {
+        markdown: s,
+        verdicts,
+    }
+}
+
+/// What the numbers say when Z_stiff's hip correlation is not above Z_soft's.
+fn stiff_not_above_soft(inp: &Inputs, c: &Coupling) -> String {
+    let (cm, hip_r) = (&c.metrics, &c.hip_r);
+    let (gs, gt) = (guard(cm[1]), guard(cm[2]));
+    let ((ss, st), (ks, kt)) = (stride(cm[1]), stride(cm[2]));
+    let mut why = Vec::new();
+    // Within 2 % of the teacher's stride: the gaits are entrained.
+    let locked = |a: f64, b: f64| (a - b).abs() <= 0.02 * b;
+    let sd = |m: &Metrics| m.correlation.map_or(f64::NAN, |c| c[0].sd);
+    if locked(ss, st) && locked(ks, kt) {
         why.push(format!(
-            "the wecc guard (|dτ/dt| ≤ {} Nm/s, |τ| ≤ {} Nm at the hip) held Z_stiff's hip torque back in {} % of samples against {} % for Z_soft, {}",
-            config.safety.max_torque_rate_nm_per_s,
-            config.safety.max_interaction_torque_nm.hip,
-            f(100.0 * gt, 1),
-            f(100.0 * gs, 1),
-            if gt > gs + 0.02 {
-                "so part of the extra stiffness was never rendered"
-            } else {
-                "too rarely to explain it"
-            }
+            "both profiles lock the student's stride to the teacher's (soft {} / {} s, stiff {} / {} s), \
+             so synchronization, the paper's explanation of the rise, is already complete with Z_soft and cannot add more; \
+             the difference lies within the steps, where Z_stiff's per-step correlation is also more variable (SD {} against {})",
+            f(ss, 2),
+            f(st, 2),
+            f(ks, 2),
+            f(kt, 2),
+            f(sd(cm[2]), 2),
+            f(sd(cm[1]), 2)
         ));
-        why.push(
-            "what within the step differs (e.g. the simulated student's joint springs resisting a stronger pull, \
-             the teacher's IMU noise rendered twice as stiffly) is not measured here"
-                .to_string(),
-        );
-        verdicts.push(format!(
-            "Disagreement: Z_stiff's hip correlation ({}) is not above Z_soft's ({}), the paper's order is soft < stiff. What the numbers show: {}.",
-            f(hip_r[2], 2),
-            f(hip_r[1], 2),
-            why.join("; ")
+    } else {
+        why.push(format!(
+            "the strides are not both entrained (student / teacher stride: soft {} / {} s, stiff {} / {} s)",
+            f(ss, 2),
+            f(st, 2),
+            f(ks, 2),
+            f(kt, 2)
         ));
     }
+    why.push(format!(
+        "the wecc guard (|dτ/dt| ≤ {} Nm/s, |τ| ≤ {} Nm at the hip) held Z_stiff's hip torque back in {} % of samples against {} % for Z_soft, {}",
+        inp.config.safety.max_torque_rate_nm_per_s,
+        inp.config.safety.max_interaction_torque_nm.hip,
+        f(100.0 * gt, 1),
+        f(100.0 * gs, 1),
+        if gt > gs + 0.02 {
+            "so part of the extra stiffness was never rendered"
+        } else {
+            "too rarely to explain it"
+        }
+    ));
+    why.push(
+        "what within the step differs (e.g. the simulated student's joint springs resisting a stronger pull, \
+         the teacher's IMU noise rendered twice as stiffly) is not measured here"
+            .to_string(),
+    );
+    format!(
+        "Disagreement: Z_stiff's hip correlation ({}) is not above Z_soft's ({}), the paper's order is soft < stiff. What the numbers show: {}.",
+        f(hip_r[2], 2),
+        f(hip_r[1], 2),
+        why.join("; ")
+    )
+}
 
-    let m = find(list, res, Experiment::Asymmetric, 0.7, "Z_stiff");
+/// Left − right peak flexion of the mean cycle, deg, hip / knee / ankle.
+struct Asymmetry {
+    teacher_deg: [f64; 3],
+    student_deg: [f64; 3],
+}
+
+fn measure_asymmetry(inp: &Inputs) -> Asymmetry {
+    let m = inp.find(Experiment::Asymmetric, 0.7, "Z_stiff");
+    Asymmetry {
+        teacher_deg: m.asymmetry_teacher_deg.unwrap_or([f64::NAN; 3]),
+        student_deg: m.asymmetry_student_deg.unwrap_or([f64::NAN; 3]),
+    }
+}
+
+fn asymmetry_section(a: &Asymmetry) -> Section {
+    let (ta, sa) = (a.teacher_deg, a.student_deg);
+    let mut s = String::new();
     let _ = writeln!(
         s,
         "\n## Asymmetric gait (Z_stiff, 0.7 km/h)\n\nLeft − right peak flexion of the mean cycle, deg.\n\n| who | hip | knee | ankle |\n|---|---|---|---|"
     );
-    let ta = m.asymmetry_teacher_deg.unwrap_or([f64::NAN; 3]);
-    let sa = m.asymmetry_student_deg.unwrap_or([f64::NAN; 3]);
     let _ = writeln!(
         s,
         "| teacher | {} | {} | {} |",
@@ -513,35 +811,57 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
     let same = (0..3)
         .filter(|&k| ta[k].signum() == sa[k].signum() && ta[k].abs() > 1.0)
         .count();
-    verdicts.push(format!(
-        "Asymmetry: the student's left − right difference has the teacher's sign at {same} of 3 joints where the teacher's exceeds 1 deg \
-         (hip teacher {} / student {} deg).",
-        f(ta[0], 1),
-        f(sa[0], 1)
-    ));
+    Section {
+        markdown: s,
+        verdicts: vec![format!(
+            "Asymmetry: the student's left − right difference has the teacher's sign at {same} of 3 joints where the teacher's exceeds 1 deg \
+             (hip teacher {} / student {} deg).",
+            f(ta[0], 1),
+            f(sa[0], 1)
+        )],
+    }
+}
 
-    let m = find(list, res, Experiment::Obstacles, 0.7, "Z_stiff");
-    let _ = writeln!(
-        s,
-        "\n## Obstacles (Z_stiff, 0.7 km/h)\n\nPer-step maximum foot height, m: steps during which the teacher stepped over an obstacle against the others.\n\n\
-         Heights from the forward kinematics of the recorded joint angles (the teacher's from the IMU angles); the last column is the same \
-         measured on the simulator's own foot height, as a check on the kinematics.\n\n\
-         | who | leg | obstacle steps | other steps | increase | (paper: increase, right leg, two obstacles) | increase, simulator's foot height |\n|---|---|---|---|---|---|---|"
-    );
-    let mut incr = [[f64::NAN; 2]; 2];
-    let mut incr_sim = [[f64::NAN; 2]; 2];
-    for (wi, (who, c, c_sim, paper)) in [
+/// One leg's per-step maximum foot height, m, on obstacle and other steps.
+struct ClearanceRow {
+    who: &'static str,
+    /// Index into `tandem_analysis::LEG_NAMES`.
+    leg: usize,
+    obstacle_m: f64,
+    obstacle_n: usize,
+    normal_m: f64,
+    normal_n: usize,
+    /// Obstacle − normal, from the joint angles' forward kinematics.
+    increase_m: f64,
+    /// The same from the simulator's own foot height.
+    increase_sim_m: f64,
+}
+
+/// The obstacle run's clearance rows (teacher, then student, each leg in
+/// the table's order) and the increases indexed [who][leg] (NaN when missing).
+struct Obstacles {
+    rows: Vec<ClearanceRow>,
+    increase: [[f64; 2]; 2],
+    increase_sim: [[f64; 2]; 2],
+}
+
+fn measure_obstacles(inp: &Inputs) -> Obstacles {
+    let m = inp.find(Experiment::Obstacles, 0.7, "Z_stiff");
+    let mut o = Obstacles {
+        rows: Vec::new(),
+        increase: [[f64::NAN; 2]; 2],
+        increase_sim: [[f64::NAN; 2]; 2],
+    };
+    for (wi, (who, c, c_sim)) in [
         (
             "teacher",
             &m.clearance_teacher,
             &m.clearance_teacher_recorded,
-            "21 / 20 cm",
         ),
         (
             "student",
             &m.clearance_student,
             &m.clearance_student_recorded,
-            "17 / 20 cm",
         ),
     ]
     .into_iter()
@@ -550,29 +870,62 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
         if let Some(c) = c {
             for leg in [1, 0] {
                 let inc = c[leg].obstacle.mean - c[leg].normal.mean;
-                incr[wi][leg] = inc;
+                o.increase[wi][leg] = inc;
                 let inc_sim = c_sim
                     .as_ref()
                     .map_or(f64::NAN, |c| c[leg].obstacle.mean - c[leg].normal.mean);
-                incr_sim[wi][leg] = inc_sim;
-                let _ = writeln!(
-                    s,
-                    "| {who} | {} | {} (n={}) | {} (n={}) | {} | {} | {} |",
-                    tandem_analysis::LEG_NAMES[leg],
-                    f(c[leg].obstacle.mean, 3),
-                    c[leg].obstacle.n,
-                    f(c[leg].normal.mean, 3),
-                    c[leg].normal.n,
-                    f(inc, 3),
-                    if leg == 0 { paper } else { "" },
-                    f(inc_sim, 3)
-                );
+                o.increase_sim[wi][leg] = inc_sim;
+                o.rows.push(ClearanceRow {
+                    who,
+                    leg,
+                    obstacle_m: c[leg].obstacle.mean,
+                    obstacle_n: c[leg].obstacle.n,
+                    normal_m: c[leg].normal.mean,
+                    normal_n: c[leg].normal.n,
+                    increase_m: inc,
+                    increase_sim_m: inc_sim,
+                });
             }
         }
     }
+    o
+}
+
+fn obstacles_section(inp: &Inputs, o: &Obstacles) -> Section {
+    let paper = &inp.paper.obstacles;
+    let cm = |x: [f64; 2]| format!("{:.0} / {:.0} cm", 100.0 * x[0], 100.0 * x[1]);
+    let mut s = String::new();
+    let mut verdicts = Vec::new();
+    let _ = writeln!(
+        s,
+        "\n## Obstacles (Z_stiff, 0.7 km/h)\n\nPer-step maximum foot height, m: steps during which the teacher stepped over an obstacle against the others.\n\n\
+         Heights from the forward kinematics of the recorded joint angles (the teacher's from the IMU angles); the last column is the same \
+         measured on the simulator's own foot height, as a check on the kinematics.\n\n\
+         | who | leg | obstacle steps | other steps | increase | (paper: increase, right leg, two obstacles) | increase, simulator's foot height |\n|---|---|---|---|---|---|---|"
+    );
+    for r in &o.rows {
+        let paper_cell = match (r.leg, r.who) {
+            (0, "teacher") => cm(paper.teacher_clearance_increase_m),
+            (0, _) => cm(paper.student_clearance_increase_m),
+            _ => String::new(),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} (n={}) | {} (n={}) | {} | {} | {} |",
+            r.who,
+            tandem_analysis::LEG_NAMES[r.leg],
+            f(r.obstacle_m, 3),
+            r.obstacle_n,
+            f(r.normal_m, 3),
+            r.normal_n,
+            f(r.increase_m, 3),
+            paper_cell,
+            f(r.increase_sim_m, 3)
+        );
+    }
     let gaps: Vec<f64> = (0..2)
         .flat_map(|w| (0..2).map(move |l| (w, l)))
-        .map(|(w, l)| (incr[w][l] - incr_sim[w][l]).abs())
+        .map(|(w, l)| (o.increase[w][l] - o.increase_sim[w][l]).abs())
         .filter(|g| g.is_finite())
         .collect();
     if !gaps.is_empty() {
@@ -584,32 +937,25 @@ fn report(config: &Config, list: &[Run], res: &[Metrics], duration_s: f64, seed:
             f(worst, 3)
         ));
     }
+    let (pt, ps) = (
+        paper.teacher_clearance_increase_m,
+        paper.student_clearance_increase_m,
+    );
     verdicts.push(format!(
         "Obstacles: on the obstacle steps the teacher's right foot rises {} m more and the student's {} m more \
-         ({}; paper teacher +0.21 / +0.20 m, student +0.17 / +0.20 m).",
-        f(incr[0][0], 3),
-        f(incr[1][0], 3),
-        if incr[0][0] > 0.0 && incr[1][0] > 0.0 { "same direction" } else { "not the same direction" }
+         ({}; paper teacher +{:.2} / +{:.2} m, student +{:.2} / +{:.2} m).",
+        f(o.increase[0][0], 3),
+        f(o.increase[1][0], 3),
+        if o.increase[0][0] > 0.0 && o.increase[1][0] > 0.0 { "same direction" } else { "not the same direction" },
+        pt[0],
+        pt[1],
+        ps[0],
+        ps[1]
     ));
-
-    let _ = writeln!(s, "\n## Where we agree and where we do not\n");
-    for v in &verdicts {
-        let _ = writeln!(s, "- {v}");
+    Section {
+        markdown: s,
+        verdicts,
     }
-    let _ = writeln!(
-        s,
-        "\nFigures: `fig3_bode`, `fig4_transparency`, `fig5_impedance`, `fig6_asymmetry`, `fig7_obstacles` (.png and .svg); right leg unless named."
-    );
-    let _ = writeln!(
-        s,
-        "\nWhy the simulation may differ from the paper: the student is a model (joint springs pulling toward its own gait pattern, \
-         a phase that is pulled toward the exoskeleton's, a slow adaptation), not a person who can choose to relax or follow; \
-         its cuffs, strain gauges and friction are models with parameters from the literature and the device's data, not identified on the paper's device; \
-         the teacher's IMU angles carry the suit's simulated noise and mounting offsets. \
-         Obstacle steps are flagged by the teacher's stride, so a student step counts as an obstacle step when it overlaps one. \
-         The paper reports one session of one pair; these are single seeded runs."
-    );
-    s
 }
 
 fn gait_x() -> Vec<f64> {
@@ -785,6 +1131,36 @@ fn figures(config: &Config, list: &[Run], res: &[Metrics], out: &Path) -> Result
 mod tests {
     use super::*;
     use tandem_control::impedance::{ImpedanceParams, discrete_response};
+
+    #[test]
+    fn the_papers_numbers_parse_from_the_embedded_file_and_reach_the_report() {
+        let paper = PaperNumbers::embedded().unwrap();
+        assert_eq!(
+            paper.playback.designed_stiffness_nm_per_rad,
+            [69.0, 60.0, 57.0]
+        );
+        assert_eq!(paper.transparency.mean_nm_per_kg[1][1], 0.06);
+        assert_eq!(paper.correlation.sd[0][0], 0.556);
+        assert_eq!(paper.obstacles.student_clearance_increase_m, [0.17, 0.20]);
+        let config = Config::embedded();
+        let list = runs();
+        let res = vec![Metrics::default(); list.len()];
+        let md = report(&config, &paper, &list, &res, 60.0, 1);
+        assert!(md.contains("(paper 69 / 60 / 57)"), "{md}");
+        assert!(md.contains("| 0.04 ± 0.025 |"), "{md}");
+        assert!(md.contains("paper ≈0 / 0.41 / 0.61"), "{md}");
+        assert!(
+            md.contains("paper teacher +0.21 / +0.20 m, student +0.17 / +0.20 m"),
+            "{md}"
+        );
+        // The report reads the struct, not a copy of its numbers.
+        let mut changed = paper.clone();
+        changed.playback.designed_stiffness_nm_per_rad[1] = 61.5;
+        let md = report(&config, &changed, &list, &res, 60.0, 1);
+        assert!(md.contains("(paper 69 / 61.5 / 57)"), "{md}");
+        let csv = correlation_csv(&paper.correlation, &list, &res);
+        assert!(csv.lines().nth(1).unwrap().ends_with(",-0,0.556"), "{csv}");
+    }
 
     #[test]
     fn re_z_frequency_inverts_the_real_part_of_the_profile() {
