@@ -20,7 +20,7 @@ use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, ReferenceSource, ServiceId, decode_name};
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_contract::topic;
-use tandem_ipc::Ipc;
+use tandem_ipc::{Ipc, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 
 use crate::ops::{absorb, command, fault_names, ipc_prefix};
@@ -355,33 +355,92 @@ fn stop_one(sup: &mut Supervisor, i: usize) -> bool {
     }
 }
 
-/// `tandem run`.
-pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
-    let bus = resolve_bus(a.sim, a.bus)?;
-    if let Some(d) = a.duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        return Err(format!("--duration {d}: give a positive number of seconds"));
+/// What one `tandem run` starts, fixed from the arguments before anything
+/// is touched. CPUs and priorities are not here: each service applies its
+/// own `[realtime.services.<name>]` from the config it is given.
+pub struct RunPlan {
+    pub bus: BusKind,
+    /// Seconds until the run stops by itself (None: until a signal).
+    pub duration_s: Option<f64>,
+    /// The services to start, in [`START_ORDER`].
+    pub services: Vec<ServiceId>,
+    /// Environment handed to `tandem-sim` only (`--speed`, `--teacher`).
+    pub sim_env: Vec<(&'static str, String)>,
+    pub config_path: Option<PathBuf>,
+    pub motors_disabled: bool,
+    /// `--record FILE`.
+    pub record: Option<PathBuf>,
+    /// Whether the simulator stands in for the device (`--sim`).
+    pub sim: bool,
+}
+
+impl RunPlan {
+    /// Checks the arguments; nothing is started or locked yet.
+    pub fn new(config_path: Option<&Path>, a: &RunArgs) -> Result<RunPlan, String> {
+        let bus = resolve_bus(a.sim, a.bus)?;
+        if let Some(d) = a.duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(format!("--duration {d}: give a positive number of seconds"));
+        }
+        if let Some(v) = a.speed
+            && !(v.is_finite() && v > 0.0 && v <= 6.0)
+        {
+            return Err(format!(
+                "--speed {v}: give a walking speed in km/h, 0 < speed <= 6"
+            ));
+        }
+        let mut sim_env = Vec::new();
+        if let Some(v) = a.speed {
+            sim_env.push((SIM_SPEED_ENV, v.to_string()));
+        }
+        if let Some(t) = a.teacher {
+            let name = t
+                .to_possible_value()
+                .map(|v| v.get_name().to_string())
+                .unwrap_or_default();
+            sim_env.push((SIM_TEACHER_ENV, name));
+        }
+        Ok(RunPlan {
+            bus,
+            duration_s: a.duration,
+            services: START_ORDER
+                .into_iter()
+                .filter(|&id| id != ServiceId::Sim || a.sim)
+                .collect(),
+            sim_env,
+            config_path: config_path.map(Path::to_path_buf),
+            motors_disabled: a.motors_disabled,
+            record: a.record.clone(),
+            sim: a.sim,
+        })
     }
-    if let Some(v) = a.speed
-        && !(v.is_finite() && v > 0.0 && v <= 6.0)
-    {
-        return Err(format!(
-            "--speed {v}: give a walking speed in km/h, 0 < speed <= 6"
-        ));
-    }
-    // Before anything starts: a missing or down interface is refused here,
-    // with the command that brings it up, not by a can-io stuck safe.
-    if bus == BusKind::Socketcan {
+}
+
+/// What the preflight found ready: the lock of the prefix, every binary.
+struct Ready {
+    prefix: String,
+    lock: RunLock,
+    services: Vec<Service>,
+    /// The recorder's binary when `--record` was given.
+    recorder_bin: Option<PathBuf>,
+}
+
+/// Before anything starts: the buses are up, no other run holds the
+/// prefix, stale nodes are gone and every binary is there.
+fn preflight(config: &Config, plan: &RunPlan) -> Result<Ready, String> {
+    // A missing or down interface is refused here, with the command that
+    // brings it up, not by a can-io stuck safe.
+    if plan.bus == BusKind::Socketcan {
         preflight_buses(config, Path::new("/sys/class/net"))?;
     }
-    if !a.sim && config.imu.source == "sim" {
+    if !plan.sim && config.imu.source == "sim" {
         eprintln!(
             "tandem run: warning: imu.source = \"sim\" reads tandem/imu_raw, which without --sim only a suit driver publishes; until one does, the teacher is stale and the exoskeleton stays transparent (set [imu] source = \"replay\" to play a recording)"
         );
     }
     let prefix = ipc_prefix();
-    let _lock = RunLock::acquire(&prefix)?;
+    let lock = RunLock::acquire(&prefix)?;
     tandem_service::install_signal_handlers();
     let cleaned = tandem_ipc::cleanup_dead_nodes().map_err(|e| e.to_string())?;
     println!("tandem run: removed {cleaned} stale iceoryx2 node(s) of prefix {prefix}");
@@ -389,10 +448,7 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
     let dir = bin_dir()?;
     let mut services = Vec::new();
     let mut missing = Vec::new();
-    for id in START_ORDER {
-        if id == ServiceId::Sim && !a.sim {
-            continue;
-        }
+    for &id in &plan.services {
         let bin = dir.join(format!("tandem-{}", id.name()));
         if !bin.exists() {
             missing.push(bin.display().to_string());
@@ -411,61 +467,113 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
             missing.join(", ")
         ));
     }
-    let recorder_bin = match &a.record {
+    let recorder_bin = match &plan.record {
         Some(f) => Some(crate::recorder::RecorderChild::check(&dir, f)?),
         None => None,
     };
-    let mut sim_env = Vec::new();
-    if let Some(v) = a.speed {
-        sim_env.push((SIM_SPEED_ENV, v.to_string()));
-    }
-    if let Some(t) = a.teacher {
-        let name = t
-            .to_possible_value()
-            .map(|v| v.get_name().to_string())
-            .unwrap_or_default();
-        sim_env.push((SIM_TEACHER_ENV, name));
-    }
-    let mut sup = Supervisor {
+    Ok(Ready {
+        prefix,
+        lock,
         services,
-        config_path: config_path.map(Path::to_path_buf),
-        sim_env,
-        bus,
-        motors_disabled: a.motors_disabled,
+        recorder_bin,
+    })
+}
+
+/// The supervisor's own ports: every status, the operator commands (to
+/// follow the profile) and its own safe-stops.
+struct Ports {
+    status_sub: Sub<Status>,
+    cmd_sub: Sub<OperatorCommand>,
+    cmd_pub: Pub<OperatorCommand>,
+    /// The node the ports live on; dropped after them.
+    _ipc: Ipc,
+}
+
+impl Ports {
+    fn open() -> Result<Ports, String> {
+        let ipc = Ipc::new(&format!("tandem-supervisor-{}", std::process::id()))
+            .map_err(|e| e.to_string())?;
+        let status_sub = ipc
+            .subscriber::<Status>(&topic::STATUS)
+            .map_err(|e| e.to_string())?;
+        let cmd_sub = ipc
+            .subscriber::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+            .map_err(|e| e.to_string())?;
+        let cmd_pub = ipc
+            .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+            .map_err(|e| e.to_string())?;
+        while cmd_sub.next().is_some() {}
+        Ok(Ports {
+            status_sub,
+            cmd_sub,
+            cmd_pub,
+            _ipc: ipc,
+        })
+    }
+}
+
+/// A run whose services have been started.
+struct Running {
+    sup: Supervisor,
+    ports: Ports,
+    /// The latest status of each service, by service code.
+    statuses: BTreeMap<u8, Status>,
+    /// The impedance profile for the status line, followed from the commands.
+    profile: String,
+    deadline: Option<Instant>,
+    recorder: Option<crate::recorder::RecorderChild>,
+    prefix: String,
+    /// Held until the run has tidied up.
+    _lock: RunLock,
+}
+
+/// Opens the ports, starts the recorder, then each service in order, each
+/// given a moment to publish its first status before the next.
+fn spawn(config: &Config, plan: &RunPlan, ready: Ready) -> Result<Running, String> {
+    let sup = Supervisor {
+        services: ready.services,
+        config_path: plan.config_path.clone(),
+        sim_env: plan.sim_env.clone(),
+        bus: plan.bus,
+        motors_disabled: plan.motors_disabled,
         tty: std::io::stdout().is_terminal(),
         line_shown: false,
     };
-
-    let ipc = Ipc::new(&format!("tandem-supervisor-{}", std::process::id()))
-        .map_err(|e| e.to_string())?;
-    let status_sub = ipc
-        .subscriber::<Status>(&topic::STATUS)
-        .map_err(|e| e.to_string())?;
-    let cmd_sub = ipc
-        .subscriber::<OperatorCommand>(&topic::OPERATOR_COMMAND)
-        .map_err(|e| e.to_string())?;
-    let cmd_pub = ipc
-        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
-        .map_err(|e| e.to_string())?;
-    while cmd_sub.next().is_some() {}
-
-    let mut statuses: BTreeMap<u8, Status> = BTreeMap::new();
-    let mut profile = config.impedance.profile.clone();
+    let ports = Ports::open()?;
     let started = Instant::now();
-    let deadline = a.duration.map(|d| started + Duration::from_secs_f64(d));
-
+    let mut r = Running {
+        sup,
+        ports,
+        statuses: BTreeMap::new(),
+        profile: config.impedance.profile.clone(),
+        deadline: plan
+            .duration_s
+            .map(|d| started + Duration::from_secs_f64(d)),
+        recorder: None,
+        prefix: ready.prefix,
+        _lock: ready.lock,
+    };
     // The recorder first, so the recording holds the start of every service.
-    let mut recorder = None;
-    if let (Some(bin), Some(f)) = (&recorder_bin, &a.record) {
-        let (r, msg) = crate::recorder::RecorderChild::start(bin, config_path, f)?;
-        sup.say(&msg);
-        recorder = Some(r);
+    if let (Some(bin), Some(f)) = (&ready.recorder_bin, &plan.record) {
+        let (rec, msg) =
+            crate::recorder::RecorderChild::start(bin, plan.config_path.as_deref(), f)?;
+        r.sup.say(&msg);
+        r.recorder = Some(rec);
     }
-    // Start, in order; each gets a moment to come up before the next.
-    for i in 0..sup.services.len() {
+    for i in 0..r.sup.services.len() {
         if tandem_service::stop_requested() {
             break;
         }
+        r.start_one(i)?;
+    }
+    Ok(r)
+}
+
+impl Running {
+    /// Starts service `i` and waits for its first status; Err (after
+    /// stopping the others) when it cannot be started at all.
+    fn start_one(&mut self, i: usize) -> Result<(), String> {
+        let sup = &mut self.sup;
         let id = sup.services[i].id;
         match sup.spawn(&sup.services[i]) {
             Ok(c) => {
@@ -477,172 +585,206 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
                     "cannot start {}: {e}",
                     sup.services[i].bin.display()
                 ));
-                stop_all(&mut sup);
+                stop_all(sup);
                 return Err(format!("{} did not start", id.name()));
             }
         }
         let until = Instant::now() + FIRST_STATUS_TIMEOUT;
         let mut up = false;
         while !up && Instant::now() < until && !tandem_service::stop_requested() {
-            status_sub.wait(Duration::from_millis(20));
-            while let Some(s) = status_sub.next() {
+            self.ports.status_sub.wait(Duration::from_millis(20));
+            while let Some(s) = self.ports.status_sub.next() {
                 up |= s.service == id.code();
-                absorb(&mut statuses, s, monotonic_ns());
+                absorb(&mut self.statuses, s, monotonic_ns());
             }
-            if let Some(c) = sup.services[i].child.as_mut()
+            if let Some(c) = self.sup.services[i].child.as_mut()
                 && let Ok(Some(_)) = c.try_wait()
             {
                 break;
             }
         }
         if !up {
-            sup.say(&format!(
+            self.sup.say(&format!(
                 "{} published no status within {} s",
                 id.name(),
                 FIRST_STATUS_TIMEOUT.as_secs()
             ));
         }
+        Ok(())
     }
 
-    let mut last_line = Instant::now() - Duration::from_secs(2);
-    let line_period = if sup.tty {
-        Duration::from_millis(250)
-    } else {
-        Duration::from_secs(1)
-    };
-    loop {
-        if tandem_service::stop_requested() {
-            sup.say("stopping (signal)");
-            break;
+    /// The watch loop: statuses, the recorder, the profile, dead children
+    /// and the status line, until a signal, the deadline or every service
+    /// has exited.
+    fn watch(&mut self, config: &Config) {
+        let mut last_line = Instant::now() - Duration::from_secs(2);
+        let line_period = if self.sup.tty {
+            Duration::from_millis(250)
+        } else {
+            Duration::from_secs(1)
+        };
+        loop {
+            if tandem_service::stop_requested() {
+                self.sup.say("stopping (signal)");
+                break;
+            }
+            if self.deadline.is_some_and(|d| Instant::now() >= d) {
+                self.sup.say("stopping (--duration reached)");
+                break;
+            }
+            self.take_messages();
+            for i in 0..self.sup.services.len() {
+                self.supervise(config, i);
+            }
+            if self.sup.services.iter().all(|s| s.child.is_none())
+                && self.sup.services.iter().all(|s| s.restart_at.is_none())
+            {
+                self.sup.say("every service has exited");
+                break;
+            }
+            if last_line.elapsed() >= line_period {
+                last_line = Instant::now();
+                self.show_line();
+            }
         }
-        if deadline.is_some_and(|d| Instant::now() >= d) {
-            sup.say("stopping (--duration reached)");
-            break;
+    }
+
+    /// Statuses, the recorder's death, the profile from the operator
+    /// commands; drops the statuses of services that stopped publishing.
+    fn take_messages(&mut self) {
+        let ports = &self.ports;
+        ports.status_sub.wait(Duration::from_millis(50));
+        while let Some(s) = ports.status_sub.next() {
+            absorb(&mut self.statuses, s, monotonic_ns());
         }
-        status_sub.wait(Duration::from_millis(50));
-        while let Some(s) = status_sub.next() {
-            absorb(&mut statuses, s, monotonic_ns());
+        if let Some(msg) = self.recorder.as_mut().and_then(|r| r.poll()) {
+            self.sup.say(&msg);
         }
-        if let Some(msg) = recorder.as_mut().and_then(|r| r.poll()) {
-            sup.say(&msg);
-        }
-        while let Some(c) = cmd_sub.next() {
+        while let Some(c) = ports.cmd_sub.next() {
             match CommandKind::from_u8(c.kind) {
                 Some(CommandKind::SetProfile) => {
-                    profile = decode_name(&c.name).unwrap_or("?").to_string()
+                    self.profile = decode_name(&c.name).unwrap_or("?").to_string()
                 }
-                Some(CommandKind::SetImpedance) => profile = "custom".into(),
+                Some(CommandKind::SetImpedance) => self.profile = "custom".into(),
                 _ => {}
             }
         }
-        // Drop leftovers of services that stopped publishing.
         let now = monotonic_ns();
-        statuses.retain(|_, s| {
+        self.statuses.retain(|_, s| {
             now.saturating_sub(s.header.cycle_start_ns) <= crate::ops::STATUS_FRESH_NS
         });
+    }
 
-        for i in 0..sup.services.len() {
-            let id = sup.services[i].id;
-            if let Some(t) = sup.services[i].restart_at
-                && Instant::now() >= t
-            {
-                sup.services[i].restart_at = None;
-                sup.services[i].restarts += 1;
-                match sup.spawn(&sup.services[i]) {
-                    Ok(c) => {
-                        let msg = format!(
-                            "restarted {} (pid {}, restart {} of {})",
-                            id.name(),
-                            c.id(),
-                            sup.services[i].restarts,
-                            config.supervisor.max_restarts
-                        );
-                        sup.services[i].child = Some(c);
-                        sup.say(&msg);
-                    }
-                    Err(e) => sup.say(&format!("cannot restart {}: {e}", id.name())),
-                }
-                continue;
-            }
-            let Some(child) = sup.services[i].child.as_mut() else {
-                continue;
-            };
-            let Ok(Some(st)) = child.try_wait() else {
-                continue;
-            };
-            let pid = child.id();
-            sup.services[i].child = None;
-            // Motors first: can-io latches the safe state before anything is printed.
-            let safe = if id == ServiceId::CanIo {
-                "nothing can command the motors now; the Exo-H3's own command timeout stops them"
-                    .to_string()
-            } else {
-                let c = command(CommandKind::SafeStop, monotonic_ns());
-                match cmd_pub.publish(c) {
-                    Ok(()) => {
-                        "sent safe-stop: can-io holds the motors until `tandem resume`".into()
-                    }
-                    Err(e) => format!("could not send safe-stop: {e}"),
-                }
-            };
-            sup.say(&format!(
-                "{} (pid {pid}) died: {}; {safe}",
-                id.name(),
-                describe_exit(&st)
-            ));
-            match restart_decision(
-                &config.supervisor.restart,
-                st.success(),
-                sup.services[i].restarts,
-                config.supervisor.max_restarts,
-            ) {
-                Decision::Restart => {
-                    // Back off a little more each time so a crash loop cannot spin.
-                    let backoff =
-                        Duration::from_millis(100 * (1 + sup.services[i].restarts as u64));
-                    sup.services[i].restart_at = Some(Instant::now() + backoff);
-                }
-                Decision::StayDown(why) => {
-                    sup.say(&format!("{} stays down: {why}", id.name()));
-                }
-            }
-        }
-        if sup.services.iter().all(|s| s.child.is_none())
-            && sup.services.iter().all(|s| s.restart_at.is_none())
+    /// Service `i`: its due restart, or what to do now that it died.
+    fn supervise(&mut self, config: &Config, i: usize) {
+        let sup = &mut self.sup;
+        let id = sup.services[i].id;
+        if let Some(t) = sup.services[i].restart_at
+            && Instant::now() >= t
         {
-            sup.say("every service has exited");
-            break;
+            sup.services[i].restart_at = None;
+            sup.services[i].restarts += 1;
+            match sup.spawn(&sup.services[i]) {
+                Ok(c) => {
+                    let msg = format!(
+                        "restarted {} (pid {}, restart {} of {})",
+                        id.name(),
+                        c.id(),
+                        sup.services[i].restarts,
+                        config.supervisor.max_restarts
+                    );
+                    sup.services[i].child = Some(c);
+                    sup.say(&msg);
+                }
+                Err(e) => sup.say(&format!("cannot restart {}: {e}", id.name())),
+            }
+            return;
         }
-        if last_line.elapsed() >= line_period {
-            last_line = Instant::now();
-            let line = status_line(&statuses, &profile);
-            if sup.tty {
-                print!("\r\x1b[K{line}");
-                let _ = std::io::stdout().flush();
-                sup.line_shown = true;
-            } else {
-                println!("{line}");
+        let Some(child) = sup.services[i].child.as_mut() else {
+            return;
+        };
+        let Ok(Some(st)) = child.try_wait() else {
+            return;
+        };
+        let pid = child.id();
+        sup.services[i].child = None;
+        // Motors first: can-io latches the safe state before anything is printed.
+        let safe = if id == ServiceId::CanIo {
+            "nothing can command the motors now; the Exo-H3's own command timeout stops them"
+                .to_string()
+        } else {
+            let c = command(CommandKind::SafeStop, monotonic_ns());
+            match self.ports.cmd_pub.publish(c) {
+                Ok(()) => "sent safe-stop: can-io holds the motors until `tandem resume`".into(),
+                Err(e) => format!("could not send safe-stop: {e}"),
+            }
+        };
+        sup.say(&format!(
+            "{} (pid {pid}) died: {}; {safe}",
+            id.name(),
+            describe_exit(&st)
+        ));
+        match restart_decision(
+            &config.supervisor.restart,
+            st.success(),
+            sup.services[i].restarts,
+            config.supervisor.max_restarts,
+        ) {
+            Decision::Restart => {
+                // Back off a little more each time so a crash loop cannot spin.
+                let backoff = Duration::from_millis(100 * (1 + sup.services[i].restarts as u64));
+                sup.services[i].restart_at = Some(Instant::now() + backoff);
+            }
+            Decision::StayDown(why) => {
+                sup.say(&format!("{} stays down: {why}", id.name()));
             }
         }
     }
-    let clean = stop_all(&mut sup);
-    // Last, so the recording holds the safe stop of every service.
-    if let Some(r) = recorder {
-        let msg = r.stop();
-        sup.say(&msg);
+
+    /// The live status line: redrawn in place on a TTY, one line each
+    /// period otherwise.
+    fn show_line(&mut self) {
+        let line = status_line(&self.statuses, &self.profile);
+        if self.sup.tty {
+            print!("\r\x1b[K{line}");
+            let _ = std::io::stdout().flush();
+            self.sup.line_shown = true;
+        } else {
+            println!("{line}");
+        }
     }
-    drop((status_sub, cmd_sub, cmd_pub, ipc));
-    // The last process of the prefix tidies /dev/shm.
-    let _ = tandem_ipc::cleanup_dead_nodes();
-    if tandem_ipc::live_nodes().is_ok_and(|n| n.is_empty()) {
-        tandem_ipc::remove_shm_files(&prefix);
+
+    /// Stops the services in the safe order, then the recorder, and tidies
+    /// the prefix's shared memory when no process of it is left.
+    fn stop(mut self) -> Result<(), String> {
+        let clean = stop_all(&mut self.sup);
+        // Last, so the recording holds the safe stop of every service.
+        if let Some(r) = self.recorder.take() {
+            let msg = r.stop();
+            self.sup.say(&msg);
+        }
+        drop(self.ports);
+        // The last process of the prefix tidies /dev/shm.
+        let _ = tandem_ipc::cleanup_dead_nodes();
+        if tandem_ipc::live_nodes().is_ok_and(|n| n.is_empty()) {
+            tandem_ipc::remove_shm_files(&self.prefix);
+        }
+        if clean {
+            self.sup.say("all services stopped cleanly");
+            Ok(())
+        } else {
+            Err("not every service stopped cleanly (see the lines above)".into())
+        }
     }
-    if clean {
-        sup.say("all services stopped cleanly");
-        Ok(())
-    } else {
-        Err("not every service stopped cleanly (see the lines above)".into())
-    }
+}
+
+/// `tandem run`: plan → preflight → spawn → watch → stop in the safe order.
+pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
+    let plan = RunPlan::new(config_path, a)?;
+    let ready = preflight(config, &plan)?;
+    let mut running = spawn(config, &plan, ready)?;
+    running.watch(config);
+    running.stop()
 }
 
 /// Stops every running service in [`STOP_ORDER`]; true when all exited 0.
