@@ -42,7 +42,7 @@ class Header(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.Header.v1"
+        return "tandem.Header.v2"
 
 
 class Reference(ctypes.Structure):
@@ -62,7 +62,7 @@ class Reference(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.Reference.v1"
+        return "tandem.Reference.v2"
 
 
 class InteractionTorque(ctypes.Structure):
@@ -75,7 +75,7 @@ class InteractionTorque(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.InteractionTorque.v1"
+        return "tandem.InteractionTorque.v2"
 
 
 def sample_layouts():

@@ -16,6 +16,7 @@ use tandem_canio::{CanIo, Phase};
 use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, ServiceState, fault};
 use tandem_contract::sample::{DriveCommand, JointState, OperatorCommand, Stage, Status};
+use tandem_contract::timing::DEADLINE_NS;
 use tandem_contract::topic;
 use tandem_h3::{BusState, CanBus};
 use tandem_ipc::bus::ShmBus;
@@ -104,8 +105,9 @@ impl Ports {
 /// Counters of the loop around the step (the step's own are in `CanIo::counters`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LoopCounters {
-    /// Ticks skipped because a wake-up came a whole tick late or more.
-    pub missed_ticks: u64,
+    /// Cycles whose command was taken more than
+    /// [`tandem_contract::timing::DEADLINE_NS`] after the cycle's scheduled start.
+    pub deadline_misses: u64,
     /// Commands of an earlier run (cycle start before this loop's start) or
     /// stamped in the future; dropped before the step sees them.
     pub foreign_commands: u64,
@@ -205,11 +207,14 @@ impl CanIoLoop {
                 },
             );
             self.since_cycle_start.record_ns(now - start);
+            if now - start > DEADLINE_NS {
+                self.counters.deadline_misses += 1;
+            }
             self.canio.on_command(&cmd);
         }
         self.ports.drive.clear_wakeups();
+        // Missed ticks are the step's to count (it sees the scheduled time).
         self.tick_lateness.record_ns(wake.lateness_ns());
-        self.counters.missed_ticks += wake.missed;
 
         let out = self.canio.tick(wake.scheduled_ns);
         self.send(out.frames());
@@ -258,7 +263,9 @@ impl CanIoLoop {
         s.faults = self.canio.faults() | if bus.is_ok() { 0 } else { fault::BUS_ERROR };
         s.last_safe_reason = self.canio.last_safe_reason();
         s.cycles = c.cycles;
-        s.deadline_misses = self.counters.missed_ticks;
+        s.ticks = c.ticks;
+        s.missed_ticks = c.missed_ticks;
+        s.deadline_misses = self.counters.deadline_misses;
         s.rejected_inputs = c.rejected_commands
             + c.rejected_values
             + self.counters.foreign_commands

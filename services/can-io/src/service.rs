@@ -2,7 +2,6 @@
 //! step; at exit the safe frames, the summaries and the audit's files.
 use tandem_canio::CanIo;
 use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::timing::DEADLINE_NS;
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
@@ -103,14 +102,6 @@ impl Service for CanIoService {
     }
 }
 
-/// Cycles whose command was taken more than one control period after the
-/// cycle's scheduled start: the 100 Hz deadline (docs/architecture.md, "Timing").
-fn deadline_misses(since_cycle_start: &LatencyHistogram) -> u64 {
-    since_cycle_start
-        .histogram()
-        .count_between(DEADLINE_NS + 1, u64::MAX)
-}
-
 
 /// The counters the audit reads next to the percentile files (one JSON
 /// object; page faults of the loop alone, from getrusage).
@@ -125,8 +116,8 @@ fn counts_json(
         lp.tick_lateness.histogram().len(),
         lp.canio.counters.cycles,
         chain.histogram().len(),
-        lp.counters.missed_ticks,
-        deadline_misses(&lp.since_cycle_start),
+        lp.canio.counters.missed_ticks,
+        lp.counters.deadline_misses,
         lp.counters.foreign_commands,
         maj1.saturating_sub(maj0),
         min1.saturating_sub(min0),

@@ -178,6 +178,7 @@ impl Pd {
     pub fn fill_status(&self, s: &mut Status) {
         s.cycles = self.cycles;
         s.rejected_inputs = self.rejected;
+        s.detail.controller = encode_name(PD_CONTROLLER).unwrap_or([0; 16]);
     }
 }
 

@@ -14,11 +14,13 @@
 //! `fault::BAD_INPUT` until the next accepted command.
 use tandem_config::Config;
 use tandem_contract::Joint;
-use tandem_contract::codes::{CommandKind, ServiceId, decode_name, fault};
+use tandem_contract::codes::{CommandKind, ServiceId, decode_name, encode_name, fault};
 use tandem_contract::sample::ALL_JOINTS;
-use tandem_contract::sample::{InteractionTorque, OperatorCommand, Reference, Status};
+use tandem_contract::sample::{
+    ImpedanceWire, InteractionTorque, OperatorCommand, Reference, Status,
+};
 use tandem_control::impedance::{ImpedanceParams, JointSelection};
-use tandem_control::stages::ImpedanceStage;
+use tandem_control::stages::{IMPEDANCE_CONTROLLER, ImpedanceStage};
 use tandem_service::Shell;
 pub use tandem_service::controller::Ports;
 use tandem_service::controller::{self, TorqueLaw};
@@ -30,13 +32,17 @@ pub struct ImpedanceService {
     refused_commands: u64,
     command_fault: bool,
     cycles: u64,
+    /// The profile last applied to every joint (empty after a per-joint change).
+    profile: [u8; 16],
 }
 
 impl ImpedanceService {
     /// The stage at the configured start profile (`impedance.profile`).
     pub fn new(config: Config) -> Result<ImpedanceService, String> {
         let stage = config.impedance_stage(&config.impedance.profile)?;
+        let profile = encode_name(&config.impedance.profile).unwrap_or([0; 16]);
         Ok(ImpedanceService {
+            profile,
             stage,
             config,
             refused_commands: 0,
@@ -72,7 +78,10 @@ impl ImpedanceService {
         let p = self.config.impedance_params(name).map_err(|_| ())?;
         self.stage
             .set_params(JointSelection::All, p)
-            .map_err(|_| ())
+            .map_err(|_| ())?;
+        // A name longer than the status field shows as no profile.
+        self.profile = encode_name(name).unwrap_or([0; 16]);
+        Ok(())
     }
 
     fn set_impedance(&mut self, c: &OperatorCommand) -> Result<(), ()> {
@@ -94,6 +103,7 @@ impl ImpedanceService {
                 .validate_for_period(tandem_control::DT_CONTROL_S)
                 .map_err(|_| ())?;
         }
+        self.profile = [0; 16];
         for j in Joint::ALL.into_iter().filter(|&j| selected(j)) {
             self.stage
                 .set_params(JointSelection::One(j), params(j))
@@ -119,6 +129,20 @@ impl ImpedanceService {
     pub fn fill_status(&self, s: &mut Status) {
         s.cycles = self.cycles;
         s.rejected_inputs = self.stage.rejected_inputs() + self.refused_commands;
+        s.detail.controller = encode_name(IMPEDANCE_CONTROLLER).unwrap_or([0; 16]);
+        s.detail.profile = self.profile;
+        for (w, p) in s
+            .detail
+            .impedance
+            .iter_mut()
+            .zip(self.stage.impedance().target_params())
+        {
+            *w = ImpedanceWire {
+                k_low_nm_per_rad: p.k_low_nm_per_rad,
+                k_high_nm_per_rad: p.k_high_nm_per_rad,
+                f_cut_hz: p.f_cut_hz,
+            };
+        }
         s.faults = if self.command_fault {
             fault::BAD_INPUT
         } else {

@@ -259,7 +259,7 @@ impl Ingest {
     }
 
     pub fn fill_status(&self, s: &mut Status) {
-        s.cycles = self.cycles;
+        s.samples = self.cycles;
         s.rejected_inputs = self.imu.converter().rejected_segments();
         s.faults = match self.imu.state() {
             CalibrationState::Refused(_) => fault::DEVICE_FAULT,

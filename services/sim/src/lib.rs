@@ -18,9 +18,9 @@
 //! - `faults`: `COMMAND_TIMEOUT` while that watchdog holds (the exo state
 //!   byte of frame 59 then reads 19, all joints blocked, as on the device);
 //!   `BUS_ERROR` while its bus is not error-active (SocketCAN).
-//! - `mode`: bit `i` set = joint `i` is driven open loop by duty now (the
-//!   plant sees the host's duty); 0 = every joint held or free.
-//! - `cycles`: ticks; `deadline_misses`: missed ticks; `rejected_inputs`:
+//! - `detail.duty_joints`: bit `i` set = joint `i` is driven open loop by
+//!   duty now (the plant sees the host's duty); 0 = every joint held or free.
+//! - `ticks`, `missed_ticks`; `rejected_inputs`:
 //!   malformed frames the MC refused plus calls it dropped for a bad time.
 //! - `latency_us`: tick lateness (wake − scheduled), the sim's only stage.
 use tandem_config::Config;
@@ -282,9 +282,9 @@ impl Simulator {
         if self.bus.health().state != BusState::Ok {
             s.faults |= fault::BUS_ERROR;
         }
-        s.mode = self.duty_mask;
-        s.cycles = self.counters.ticks;
-        s.deadline_misses = self.counters.missed_ticks;
+        s.detail.duty_joints = self.duty_mask;
+        s.ticks = self.counters.ticks;
+        s.missed_ticks = self.counters.missed_ticks;
         s.rejected_inputs =
             c.wrong_dlc + c.unknown_id + c.unsupported + c.out_of_range + c.bad_time;
     }

@@ -36,6 +36,10 @@ pub struct Trajectory {
     command_fault: bool,
     cycles: u64,
     teacher_stale: bool,
+    /// Cycles rendered with the teacher stale.
+    stale_cycles: u64,
+    /// The source the last cycle rendered ([`ReferenceSource`] code).
+    active: u8,
 }
 
 /// The ports the loop body uses, opened once at start.
@@ -64,6 +68,8 @@ impl Trajectory {
             command_fault: false,
             cycles: 0,
             teacher_stale: false,
+            stale_cycles: 0,
+            active: ReferenceSource::Transparent.code(),
         }
     }
 
@@ -106,6 +112,10 @@ impl Trajectory {
         }
         self.cycles += 1;
         self.teacher_stale = r.teacher_stale != 0;
+        // Degraded: the live teacher was asked for and is not there.
+        self.stale_cycles +=
+            u64::from(self.teacher_stale && r.source == ReferenceSource::Imu.code());
+        self.active = r.active;
         r
     }
 
@@ -134,7 +144,9 @@ impl Trajectory {
     pub fn fill_status(&self, s: &mut Status) {
         s.cycles = self.cycles;
         s.rejected_inputs = self.stage.rejected_inputs() + self.refused_commands;
-        s.mode = self.stage.selector().requested().code();
+        s.degraded_cycles = self.stale_cycles;
+        s.detail.source_requested = self.stage.selector().requested().code();
+        s.detail.source_active = self.active;
         let stale = self.teacher_stale;
         s.faults = (if self.command_fault {
             fault::BAD_INPUT

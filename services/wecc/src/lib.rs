@@ -16,7 +16,8 @@
 //! next `JointState` arrives first) is rendered with the previous cycle's
 //! torque if that one arrived, else by `step_without_controller` — the
 //! guard ramps the interaction torque to zero at the rate limit — and the
-//! service reports `degraded` (counted in `Status.deadline_misses`).
+//! service reports `degraded` (counted in `Status.controller_misses`; the
+//! cycles without any torque also in `Status.degraded_cycles`).
 use std::time::Duration;
 
 use tandem_contract::codes::{CommandKind, decode_name, encode_name, fault};
@@ -78,7 +79,10 @@ pub struct WeccService {
     torque: Option<InteractionTorque>,
     last: Option<Rendered>,
     cycles: u64,
+    /// Cycles rendered without this cycle's torque of the selected controller.
     misses: u64,
+    /// Of those, cycles rendered without any controller torque.
+    degraded: u64,
     refused_commands: u64,
     command_fault: bool,
 }
@@ -94,6 +98,7 @@ impl WeccService {
             last: None,
             cycles: 0,
             misses: 0,
+            degraded: 0,
             refused_commands: 0,
             command_fault: false,
         }
@@ -206,6 +211,7 @@ impl WeccService {
         torque: Option<&InteractionTorque>,
     ) -> Option<DriveCommand> {
         self.cycles += 1;
+        self.degraded += u64::from(how == Rendered::Degraded);
         self.last = Some(how);
         Some(match torque {
             Some(t) => self.stage.step(state, t),
@@ -244,7 +250,9 @@ impl WeccService {
 
     pub fn fill_status(&self, s: &mut Status) {
         s.cycles = self.cycles;
-        s.deadline_misses = self.misses;
+        s.controller_misses = self.misses;
+        s.degraded_cycles = self.degraded;
+        s.detail.controller = self.selected;
         s.rejected_inputs = self.stage.rejected_inputs() + self.refused_commands;
         let degraded = self.last == Some(Rendered::Degraded);
         s.faults = (if self.command_fault {

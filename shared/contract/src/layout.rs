@@ -13,7 +13,7 @@ use crate::sample::*;
 use core::mem::{align_of, size_of};
 
 /// Bump on any change of a sample's fields, order, type or meaning.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Key of the service attribute that carries [`layout_tag`].
 pub const LAYOUT_ATTRIBUTE: &str = "tandem.layout";
@@ -44,6 +44,7 @@ pub const LAYOUT_FINGERPRINT: u64 = {
         (size_of::<DriveCommand>(), align_of::<DriveCommand>()),
         (size_of::<OperatorCommand>(), align_of::<OperatorCommand>()),
         (size_of::<Status>(), align_of::<Status>()),
+        (size_of::<StatusDetail>(), align_of::<StatusDetail>()),
         (size_of::<WireCanFrame>(), align_of::<WireCanFrame>()),
         (size_of::<CanBatch>(), align_of::<CanBatch>()),
         (size_of::<ImuSample>(), align_of::<ImuSample>()),
@@ -58,7 +59,7 @@ pub const LAYOUT_FINGERPRINT: u64 = {
     h
 };
 
-/// The value of the [`LAYOUT_ATTRIBUTE`] this build requires, e.g. `v1-3f2a…`.
+/// The value of the [`LAYOUT_ATTRIBUTE`] this build requires, e.g. `v2-3f2a…`.
 pub fn layout_tag() -> String {
     format!("v{LAYOUT_VERSION}-{LAYOUT_FINGERPRINT:016x}")
 }
@@ -104,6 +105,7 @@ mod tests {
                 DriveCommand::type_name(),
                 OperatorCommand::type_name(),
                 Status::type_name(),
+                StatusDetail::type_name(),
                 ImpedanceWire::type_name(),
                 WireCanFrame::type_name(),
                 CanBatch::type_name(),
@@ -114,6 +116,38 @@ mod tests {
             assert!(n.starts_with("tandem."), "{n}");
             assert!(n.ends_with(&suffix), "{n} must end in {suffix}");
         }
+    }
+
+    /// The table of [`samples`] is what plug-ins in other languages mirror:
+    /// its fields must tile every sample exactly (no gap, no overlap, no
+    /// field left out), in declaration order.
+    #[test]
+    fn the_layout_table_tiles_every_sample_without_gaps() {
+        let all = samples();
+        assert_eq!(all.len(), 13, "every sample type is in the table");
+        for s in &all {
+            let mut end = 0;
+            for f in &s.fields {
+                assert_eq!(
+                    f.offset, end,
+                    "{}.{} starts where the field before ends",
+                    s.name, f.name
+                );
+                end = f.offset + f.size;
+            }
+            assert_eq!(end, s.size, "{}: the fields cover the whole sample", s.name);
+            assert!(
+                s.type_name.starts_with(&format!("tandem.{}.", s.name)),
+                "{}",
+                s.type_name
+            );
+            assert_eq!(s.size % s.align, 0);
+        }
+        let status = all.iter().find(|s| s.name == "Status").unwrap();
+        let detail = status.fields.last().unwrap();
+        assert_eq!((detail.name, detail.ty), ("detail", "StatusDetail"));
+        let imu = all.iter().find(|s| s.name == "ImuSample").unwrap();
+        assert_eq!(imu.fields[5].ty, "[[f64; 4]; 6]");
     }
 
     #[test]
@@ -136,4 +170,195 @@ mod tests {
         assert!(s.contains("same `tandem`"));
         assert!(!s.contains('\n'));
     }
+}
+
+/// One field of a sample as it lies in memory (little-endian, `#[repr(C)]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FieldLayout {
+    pub name: &'static str,
+    /// Bytes from the start of the sample.
+    pub offset: usize,
+    pub size: usize,
+    /// The field's type: a primitive (`u8`, `u64`, `f64`, …), an array of
+    /// them (`[f64; 6]`) or another sample type of this table.
+    pub ty: &'static str,
+}
+
+/// One sample type: its iceoryx2 type name, size, alignment and fields.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SampleLayout {
+    /// The Rust name, e.g. `JointState`.
+    pub name: &'static str,
+    /// The name iceoryx2 compares, e.g. `tandem.JointState.v2`.
+    pub type_name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<FieldLayout>,
+}
+
+macro_rules! sample_layout {
+    ($t:ident { $($f:ident: $ty:tt),* $(,)? }) => {{
+        use iceoryx2::prelude::ZeroCopySend;
+        SampleLayout {
+            name: stringify!($t),
+            // SAFETY: type_name is a plain accessor; unsafe only by trait contract.
+            type_name: unsafe { <$t as ZeroCopySend>::type_name() },
+            size: size_of::<$t>(),
+            align: align_of::<$t>(),
+            fields: vec![$(FieldLayout {
+                name: stringify!($f),
+                offset: core::mem::offset_of!($t, $f),
+                size: size_of::<sample_layout!(@ty $ty)>(),
+                ty: sample_layout!(@name $ty),
+            }),*],
+        }
+    }};
+    (@ty [$e:ty; $n:expr]) => { [$e; $n] };
+    (@ty $e:ty) => { $e };
+    (@name [[$e:ty; $m:expr]; $n:expr]) => { concat!("[[", stringify!($e), "; ", stringify!($m), "]; ", stringify!($n), "]") };
+    (@name [$e:ty; $n:expr]) => { concat!("[", stringify!($e), "; ", stringify!($n), "]") };
+    (@name $e:ty) => { stringify!($e) };
+}
+
+/// Every sample type of the contract, field by field: what `tandem layout`
+/// prints, so a plug-in written in C or Python can check its mirror of the
+/// layout without reading Rust.
+///
+/// ```
+/// let samples = tandem_contract::layout::samples();
+/// let js = samples.iter().find(|s| s.name == "JointState").unwrap();
+/// assert_eq!(js.fields[0].name, "header");
+/// assert_eq!(js.fields[1].offset, js.fields[0].size); // theta_rad follows the header
+/// ```
+pub fn samples() -> Vec<SampleLayout> {
+    vec![
+        sample_layout!(Header {
+            layout_version: u32,
+            reserved: u32,
+            cycle: u64,
+            cycle_start_ns: u64,
+            stamps_ns: [u64; 6],
+        }),
+        sample_layout!(JointState {
+            header: Header,
+            theta_rad: [f64; 6],
+            omega_rad_s: [f64; 6],
+            tau_joint_nm: [f64; 6],
+            tau_motor_nm: [f64; 6],
+            heel_pressure: [f64; 2],
+            toe_pressure: [f64; 2],
+            battery_v: f64,
+            telemetry_ns: u64,
+            valid: u8,
+            exo_state: u8,
+            control_type: u8,
+            safe_state: u8,
+            reserved: [u8; 4],
+        }),
+        sample_layout!(TeacherAngles {
+            header: Header,
+            theta_rad: [f64; 6],
+            sample_ns: u64,
+            seq: u64,
+            valid: u8,
+            imu_present: u8,
+            reserved: [u8; 6],
+        }),
+        sample_layout!(Reference {
+            header: Header,
+            theta_des_rad: [f64; 6],
+            theta_act_rad: [f64; 6],
+            gain: f64,
+            blend: f64,
+            teacher_age_s: f64,
+            source: u8,
+            active: u8,
+            clamped: u8,
+            teacher_stale: u8,
+            reserved: [u8; 4],
+        }),
+        sample_layout!(InteractionTorque {
+            header: Header,
+            tau_des_nm: [f64; 6],
+            theta_e_rad: [f64; 6],
+            controller: [u8; 16],
+        }),
+        sample_layout!(DriveCommand {
+            header: Header,
+            duty_pct: [f64; 6],
+            tau_interaction_nm: [f64; 6],
+            tau_gravity_nm: [f64; 6],
+            tau_total_nm: [f64; 6],
+            control_type: u8,
+            stance: u8,
+            limited: u8,
+            reserved: [u8; 5],
+        }),
+        sample_layout!(ImpedanceWire {
+            k_low_nm_per_rad: f64,
+            k_high_nm_per_rad: f64,
+            f_cut_hz: f64,
+        }),
+        sample_layout!(OperatorCommand {
+            header: Header,
+            seq: u64,
+            kind: u8,
+            mode: u8,
+            joints: u8,
+            reserved: [u8; 5],
+            impedance: [ImpedanceWire; 6],
+            name: [u8; 32],
+        }),
+        sample_layout!(StatusDetail {
+            source_requested: u8,
+            source_active: u8,
+            duty_joints: u8,
+            reserved: [u8; 5],
+            controller: [u8; 16],
+            profile: [u8; 16],
+            impedance: [ImpedanceWire; 6],
+        }),
+        sample_layout!(Status {
+            header: Header,
+            service: u8,
+            state: u8,
+            reserved: [u8; 6],
+            faults: u32,
+            last_safe_reason: u32,
+            cycles: u64,
+            ticks: u64,
+            samples: u64,
+            missed_ticks: u64,
+            deadline_misses: u64,
+            controller_misses: u64,
+            degraded_cycles: u64,
+            rejected_inputs: u64,
+            last_command_seq: u64,
+            latency_us: [f64; 4],
+            detail: StatusDetail,
+        }),
+        sample_layout!(WireCanFrame {
+            id: u16,
+            dlc: u8,
+            reserved: u8,
+            data: [u8; 8],
+        }),
+        sample_layout!(CanBatch {
+            header: Header,
+            stamp_ns: u64,
+            n: u32,
+            bus: u32,
+            frames: [WireCanFrame; 16],
+        }),
+        sample_layout!(ImuSample {
+            header: Header,
+            stamp_ns: u64,
+            seq: u64,
+            present: u8,
+            reserved: [u8; 7],
+            quat: [[f64; 4]; 6],
+            gyro_rad_s: [[f64; 3]; 6],
+            accel_m_s2: [[f64; 3]; 6],
+        }),
+    ]
 }

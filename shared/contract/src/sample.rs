@@ -70,7 +70,7 @@ impl Stage {
 /// publishes. A slot is 0 when the sample has not passed that stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Header.v1")]
+#[type_name("tandem.Header.v2")]
 pub struct Header {
     /// [`crate::layout::LAYOUT_VERSION`] of the build that wrote the sample.
     pub layout_version: u32,
@@ -134,7 +134,7 @@ pub const ALL_JOINTS: JointMask = (1 << N_JOINTS) - 1;
 /// angles 0.1°, velocities 0.1°/s, torques 0.1 Nm.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.JointState.v1")]
+#[type_name("tandem.JointState.v2")]
 pub struct JointState {
     pub header: Header,
     /// Joint angle θ_act, rad; flexion / dorsiflexion positive.
@@ -170,7 +170,7 @@ pub struct JointState {
 /// The teacher's joint angles from the IMU suit (imu-ingest → trajectory).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.TeacherAngles.v1")]
+#[type_name("tandem.TeacherAngles.v2")]
 pub struct TeacherAngles {
     pub header: Header,
     /// Teacher joint angles after standing calibration, rad; same
@@ -190,7 +190,7 @@ pub struct TeacherAngles {
 /// The desired joint angles of the cycle (trajectory → controller).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Reference.v1")]
+#[type_name("tandem.Reference.v2")]
 pub struct Reference {
     pub header: Header,
     /// θ_des after the ROM clamp, rad.
@@ -223,7 +223,7 @@ pub struct Reference {
 /// whatever it sends (rate ≤ 200 Nm/s by default, |τ| ≤ configured maximum).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.InteractionTorque.v1")]
+#[type_name("tandem.InteractionTorque.v2")]
 pub struct InteractionTorque {
     pub header: Header,
     /// τ_des, Nm; positive toward flexion / dorsiflexion.
@@ -237,7 +237,7 @@ pub struct InteractionTorque {
 /// The drive command of the cycle (wecc → can-io).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.DriveCommand.v1")]
+#[type_name("tandem.DriveCommand.v2")]
 pub struct DriveCommand {
     pub header: Header,
     /// PWM duty per joint, percent of full scale (±100), friction
@@ -279,7 +279,7 @@ impl DriveCommand {
 /// Impedance parameters of one joint as they travel in an operator command.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImpedanceWire.v1")]
+#[type_name("tandem.ImpedanceWire.v2")]
 pub struct ImpedanceWire {
     /// Stiffness at low frequency, Nm/rad.
     pub k_low_nm_per_rad: f64,
@@ -293,7 +293,7 @@ pub struct ImpedanceWire {
 /// a service acts on each `seq` once and reports it in its [`Status`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.OperatorCommand.v1")]
+#[type_name("tandem.OperatorCommand.v2")]
 pub struct OperatorCommand {
     pub header: Header,
     /// Strictly increasing per sender.
@@ -333,52 +333,128 @@ impl OperatorCommand {
 }
 
 /// A service's health and counters (every service → supervisor, status).
+///
+/// Every field has one meaning in every service; a counter a service has
+/// no use for stays 0. What only one kind of service reports is in
+/// [`StatusDetail`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Status.v1")]
+#[type_name("tandem.Status.v2")]
 pub struct Status {
     pub header: Header,
     /// Which service ([`crate::codes::ServiceId`]).
     pub service: u8,
     /// Lifecycle state ([`crate::codes::ServiceState`]).
     pub state: u8,
-    /// Current reference source or mode, service-specific code.
-    pub mode: u8,
-    pub reserved: [u8; 5],
+    pub reserved: [u8; 6],
     /// Active faults, bit set of [`crate::codes::Fault`].
     pub faults: u32,
     /// Fault that caused the last safe state ([`crate::codes::Fault`] bit), 0 if none.
     pub last_safe_reason: u32,
-    /// Cycles (or ticks) processed.
+    /// 100 Hz control cycles handled: started (can-io) or answered
+    /// (trajectory, controllers, wecc).
     pub cycles: u64,
-    /// 100 Hz deadline misses (or 1 kHz missed ticks for can-io).
+    /// 1 kHz ticks run (can-io, sim).
+    pub ticks: u64,
+    /// Input samples taken at their own rate (imu-ingest: suit samples).
+    pub samples: u64,
+    /// 1 kHz ticks skipped because a wake-up came a whole tick late or
+    /// more (can-io, sim); never replayed.
+    pub missed_ticks: u64,
+    /// Cycles whose command can-io took more than
+    /// [`crate::timing::DEADLINE_NS`] after the cycle's scheduled start.
     pub deadline_misses: u64,
-    /// Inputs rejected (non-finite, malformed, out of range).
+    /// Cycles wecc rendered without the selected controller's torque of
+    /// that cycle (held from the cycle before, or ramping to zero).
+    pub controller_misses: u64,
+    /// Cycles rendered degraded: wecc without any controller torque
+    /// (ramping to zero), trajectory with the teacher stale.
+    pub degraded_cycles: u64,
+    /// Inputs rejected (non-finite, malformed, out of range, refused commands).
     pub rejected_inputs: u64,
     /// Last operator command `seq` acted on.
     pub last_command_seq: u64,
     /// Latency of this service's stage from the cycle start, µs: p50, p99, p99.9, max.
     pub latency_us: [f64; 4],
+    /// What this kind of service reports of its own.
+    pub detail: StatusDetail,
+}
+
+/// The part of a [`Status`] that only one kind of service fills; every
+/// other service leaves it zero.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.StatusDetail.v2")]
+pub struct StatusDetail {
+    /// trajectory: the reference source the operator selected
+    /// ([`crate::codes::ReferenceSource`]).
+    pub source_requested: u8,
+    /// trajectory: the source the cycle rendered (differs while a switch
+    /// fades, or when the teacher is stale).
+    pub source_active: u8,
+    /// sim: the joints the simulated device drives by PWM duty (open
+    /// loop), bit `i` = joint `i`.
+    pub duty_joints: JointMask,
+    pub reserved: [u8; 5],
+    /// wecc: the controller whose torque it renders; a controller: the
+    /// name it publishes under. NUL-padded ASCII.
+    pub controller: [u8; 16],
+    /// impedance: the profile last applied to every joint, empty after a
+    /// per-joint change. NUL-padded ASCII.
+    pub profile: [u8; 16],
+    /// impedance: the parameters each joint is at or ramping to.
+    pub impedance: [ImpedanceWire; N_JOINTS],
+}
+
+impl StatusDetail {
+    /// Nothing to report.
+    pub const fn empty() -> StatusDetail {
+        StatusDetail {
+            source_requested: 0,
+            source_active: 0,
+            duty_joints: 0,
+            reserved: [0; 5],
+            controller: [0; 16],
+            profile: [0; 16],
+            impedance: [ImpedanceWire {
+                k_low_nm_per_rad: 0.0,
+                k_high_nm_per_rad: 0.0,
+                f_cut_hz: 0.0,
+            }; N_JOINTS],
+        }
+    }
 }
 
 impl Status {
     /// The status of `service` in `state` (codes of
     /// [`crate::codes::ServiceId`] and [`crate::codes::ServiceState`]) with
     /// every counter zero.
+    ///
+    /// ```
+    /// use tandem_contract::codes::{ServiceId, ServiceState};
+    /// use tandem_contract::sample::Status;
+    /// let s = Status::empty(ServiceId::Wecc.code(), ServiceState::Starting.code());
+    /// assert_eq!((s.cycles, s.controller_misses, s.detail.controller), (0, 0, [0; 16]));
+    /// ```
     pub const fn empty(service: u8, state: u8) -> Status {
         Status {
             header: Header::new(0, 0),
             service,
             state,
-            mode: 0,
-            reserved: [0; 5],
+            reserved: [0; 6],
             faults: 0,
             last_safe_reason: 0,
             cycles: 0,
+            ticks: 0,
+            samples: 0,
+            missed_ticks: 0,
             deadline_misses: 0,
+            controller_misses: 0,
+            degraded_cycles: 0,
             rejected_inputs: 0,
             last_command_seq: 0,
             latency_us: [0.0; 4],
+            detail: StatusDetail::empty(),
         }
     }
 }
@@ -387,7 +463,7 @@ impl Status {
 /// the simulator; a recording of the wire). Device units: this is the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.WireCanFrame.v1")]
+#[type_name("tandem.WireCanFrame.v2")]
 pub struct WireCanFrame {
     /// Standard 11-bit ID.
     pub id: u16,
@@ -403,7 +479,7 @@ pub const CAN_BATCH_FRAMES: usize = 16;
 /// A batch of CAN frames (one tick's worth) on the simulated bus.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.CanBatch.v1")]
+#[type_name("tandem.CanBatch.v2")]
 pub struct CanBatch {
     pub header: Header,
     /// CLOCK_MONOTONIC time the batch was written, ns.
@@ -419,7 +495,7 @@ pub struct CanBatch {
 /// left), as the hub delivers it (imu source → imu-ingest).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImuSample.v1")]
+#[type_name("tandem.ImuSample.v2")]
 pub struct ImuSample {
     pub header: Header,
     /// CLOCK_MONOTONIC time the sample was taken, ns.
@@ -508,7 +584,11 @@ mod tests {
         assert_eq!(size_of::<DriveCommand>(), H + 4 * J + 3 + 5);
         assert_eq!(size_of::<ImpedanceWire>(), 24);
         assert_eq!(size_of::<OperatorCommand>(), H + 8 + 3 + 5 + 6 * 24 + 32);
-        assert_eq!(size_of::<Status>(), H + 3 + 5 + 4 + 4 + 4 * 8 + 4 * 8);
+        assert_eq!(size_of::<StatusDetail>(), 3 + 5 + 16 + 16 + 6 * 24);
+        assert_eq!(
+            size_of::<Status>(),
+            H + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 8 + size_of::<StatusDetail>()
+        );
         assert_eq!(size_of::<WireCanFrame>(), 2 + 1 + 1 + 8);
         assert_eq!(size_of::<CanBatch>(), H + 8 + 4 + 4 + CAN_BATCH_FRAMES * 12);
         assert_eq!(
