@@ -22,9 +22,9 @@ import signal
 import sys
 
 N_JOINTS = 6
-STAGE_COUNT = 6
+STAGE_COUNT = 5
 STAGE_CONTROLLER = 3
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 LAYOUT_ATTRIBUTE = "tandem.layout"
 NAME = b"py-pd"
 
@@ -92,7 +92,8 @@ def sample_layouts():
         (ctypes.sizeof(InteractionTorque), ctypes.alignment(InteractionTorque)),
         (h + 4 * j + 3 + 5, 8),  # DriveCommand
         (h + 8 + 3 + 5 + 6 * 24 + 32, 8),  # OperatorCommand
-        (h + 3 + 5 + 4 + 4 + 4 * 8 + 4 * 8, 8),  # Status
+        (h + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 8 + 184, 8),  # Status
+        (3 + 5 + 16 + 16 + 6 * 24, 8),  # StatusDetail
         (2 + 1 + 1 + 8, 2),  # WireCanFrame
         (h + 8 + 4 + 4 + 16 * 12, 8),  # CanBatch
         (h + 8 + 8 + 1 + 7 + 6 * (4 + 3 + 3) * 8, 8),  # ImuSample

@@ -237,7 +237,7 @@ pub fn samples() -> Vec<SampleLayout> {
             reserved: u32,
             cycle: u64,
             cycle_start_ns: u64,
-            stamps_ns: [u64; 6],
+            stamps_ns: [u64; 5],
         }),
         sample_layout!(JointState {
             header: Header,

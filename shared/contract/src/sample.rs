@@ -33,12 +33,10 @@ pub enum Stage {
     Controller = 3,
     /// wecc published `DriveCommand`.
     Wecc = 4,
-    /// can-io took the `DriveCommand` and wrote it to the bus.
-    CanIoApply = 5,
 }
 
 /// Number of stamp slots in a [`Header`].
-pub const STAGE_COUNT: usize = 6;
+pub const STAGE_COUNT: usize = 5;
 
 impl Stage {
     pub const ALL: [Stage; STAGE_COUNT] = [
@@ -47,7 +45,6 @@ impl Stage {
         Stage::Trajectory,
         Stage::Controller,
         Stage::Wecc,
-        Stage::CanIoApply,
     ];
 
     pub const fn name(self) -> &'static str {
@@ -57,7 +54,6 @@ impl Stage {
             Stage::Trajectory => "trajectory",
             Stage::Controller => "controller",
             Stage::Wecc => "wecc",
-            Stage::CanIoApply => "can_io_apply",
         }
     }
 }
