@@ -151,6 +151,30 @@ mod tests {
     }
 
     #[test]
+    fn the_description_names_the_tag_and_every_field_offset() {
+        let text = describe();
+        assert!(text.starts_with(&format!("tandem layout {}", layout_tag())));
+        assert!(text.contains("Reference (tandem.Reference.v"), "{text}");
+        // Reference.gain lies after the header and two joint arrays.
+        let gain = samples()
+            .into_iter()
+            .find(|s| s.name == "Reference")
+            .unwrap()
+            .fields
+            .into_iter()
+            .find(|f| f.name == "gain")
+            .unwrap();
+        assert_eq!(gain.offset, size_of::<Header>() + 2 * 48);
+        assert!(
+            text.contains(&format!(
+                "  {:>6}  {:>5}  {:<20} f64",
+                gain.offset, 8, "gain"
+            )),
+            "{text}"
+        );
+    }
+
+    #[test]
     fn tag_fits_an_iceoryx2_attribute_and_names_the_version() {
         let tag = layout_tag();
         assert!(tag.starts_with(&format!("v{LAYOUT_VERSION}-")));
@@ -361,4 +385,37 @@ pub fn samples() -> Vec<SampleLayout> {
             accel_m_s2: [[f64; 3]; 6],
         }),
     ]
+}
+
+/// The text `tandem layout` prints: the layout tag, then every sample
+/// type with its size and alignment and one line per field (offset, size,
+/// type), little-endian `#[repr(C)]`.
+pub fn describe() -> String {
+    use core::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "tandem layout {} (attribute `{LAYOUT_ATTRIBUTE}`; little-endian, #[repr(C)], no implicit padding)",
+        layout_tag()
+    );
+    for s in samples() {
+        let _ = writeln!(
+            out,
+            "\n{} ({}): size {}, align {}",
+            s.name, s.type_name, s.size, s.align
+        );
+        let _ = writeln!(
+            out,
+            "  {:>6}  {:>5}  {:<20} type",
+            "offset", "size", "field"
+        );
+        for f in &s.fields {
+            let _ = writeln!(
+                out,
+                "  {:>6}  {:>5}  {:<20} {}",
+                f.offset, f.size, f.name, f.ty
+            );
+        }
+    }
+    out
 }
