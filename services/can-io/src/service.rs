@@ -102,7 +102,6 @@ impl Service for CanIoService {
     }
 }
 
-
 /// The counters the audit reads next to the percentile files (one JSON
 /// object; page faults of the loop alone, from getrusage).
 fn counts_json(

@@ -243,7 +243,7 @@ fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
     // The device streams but drives no joint open loop.
     let s = wait_status(&status, ServiceId::Sim, LIMIT, |_| true).unwrap();
     assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
-    assert_eq!(s.mode, 0, "no joint is driven by duty: {s:?}");
+    assert_eq!(s.detail.duty_joints, 0, "no joint is driven by duty: {s:?}");
 
     let (code, err) = inst.terminate(canio);
     assert_eq!(code, Some(0), "{err}");
@@ -275,8 +275,10 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     })
     .expect("can-io becomes active on the chain's commands");
     assert_eq!(active.faults, 0);
-    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == ALL_OPEN_LOOP)
-        .expect("the plant is driven by duty on every joint");
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| {
+        s.detail.duty_joints == ALL_OPEN_LOOP
+    })
+    .expect("the plant is driven by duty on every joint");
     let c = wait_status(&status, ServiceId::CanIo, LIMIT, |s| s.latency_us[3] > 0.0)
         .expect("chain latency is measured from the commands' cycle start");
     assert!(c.latency_us[0] <= c.latency_us[3]);
@@ -289,8 +291,10 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     assert_eq!(s.state, ServiceState::Safe.code(), "{s:?}");
     assert_eq!(s.last_safe_reason, fault::ESTOP, "{s:?}");
     assert_ne!(s.faults & fault::ESTOP, 0);
-    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == 0)
-        .expect("the device holds every joint after the e-stop");
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| {
+        s.detail.duty_joints == 0
+    })
+    .expect("the device holds every joint after the e-stop");
 
     commands.publish(operator(CommandKind::Resume, 2)).unwrap();
     let s = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
@@ -305,8 +309,10 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     assert!(err.contains("chain latency: n "), "{err}");
     // can-io's last word to the device was "stopped": the device holds,
     // its open-loop watchdog never has to step in.
-    let held = wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == 0)
-        .expect("the device holds after can-io stopped");
+    let held = wait_status(&status, ServiceId::Sim, LIMIT, |s| {
+        s.detail.duty_joints == 0
+    })
+    .expect("the device holds after can-io stopped");
     assert_eq!(held.faults & fault::COMMAND_TIMEOUT, 0, "{held:?}");
     let mut later = 0;
     let _ = wait_status(&status, ServiceId::Sim, Duration::from_millis(500), |s| {
@@ -331,8 +337,10 @@ fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
         .unwrap();
     let mut wecc = FakeWecc::start();
     let (sim, canio) = start_pair(&mut inst, &status, &[]);
-    wait_status(&status, ServiceId::Sim, LIMIT, |s| s.mode == ALL_OPEN_LOOP)
-        .expect("the plant is driven open loop");
+    wait_status(&status, ServiceId::Sim, LIMIT, |s| {
+        s.detail.duty_joints == ALL_OPEN_LOOP
+    })
+    .expect("the plant is driven open loop");
 
     // kill -9: no safe last tick, the duty frames just stop.
     inst.children[canio].kill().unwrap();
@@ -342,7 +350,7 @@ fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
     })
     .expect("the MC's command watchdog trips");
     assert_eq!(s.state, ServiceState::Degraded.code(), "{s:?}");
-    assert_eq!(s.mode, 0, "every joint held: {s:?}");
+    assert_eq!(s.detail.duty_joints, 0, "every joint held: {s:?}");
 
     // And the device says so on the wire: exo state 19, all joints blocked.
     while telemetry.next().is_some() {}

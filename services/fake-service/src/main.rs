@@ -9,7 +9,7 @@
 //! it with exit 0. As the acting service of a command it shows the effect
 //! in its Status: can-io goes `safe` on `EStop`/`SafeStop` (faults `estop`
 //! / `service_died`) and `active` on `Resume`; trajectory reports the
-//! requested mode in `Status.mode`.
+//! requested mode in `Status.detail.source_requested`.
 //!
 //! Test controls (environment):
 //! - `TANDEM_FAKE_LOG=FILE`: appends `start NAME PID`, `stop NAME PID`
@@ -110,7 +110,7 @@ fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) {
             status.state = ServiceState::Active.code();
             status.faults = 0;
         }
-        (ServiceId::Trajectory, CommandKind::SetMode) => status.mode = c.mode,
+        (ServiceId::Trajectory, CommandKind::SetMode) => status.detail.source_requested = c.mode,
         _ => {}
     }
 }

@@ -80,8 +80,11 @@ fn the_suit_streams_on_the_200_hz_slots_and_the_sim_waits_for_a_host() {
         ServiceState::Starting.code(),
         "no host asked for telemetry: {st:?}"
     );
-    assert_eq!((st.mode, st.faults, st.rejected_inputs), (0, 0, 0));
-    assert!(st.cycles > 0);
+    assert_eq!(
+        (st.detail.duty_joints, st.faults, st.rejected_inputs),
+        (0, 0, 0)
+    );
+    assert!(st.ticks > 0);
 
     // SAFETY: plain kill(2) on our own child.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use clap::{Args, Subcommand};
 use tandem_config::Config;
 use tandem_contract::codes::{
-    CommandKind, ReferenceSource, ServiceId, ServiceState, encode_name, fault,
+    CommandKind, ReferenceSource, ServiceId, ServiceState, decode_name, encode_name, fault,
 };
 use tandem_contract::sample::{Header, ImpedanceWire, OperatorCommand, Status};
 use tandem_contract::{Joint, topic};
@@ -197,38 +197,38 @@ fn state_name(code: u8) -> String {
         .unwrap_or_else(|| format!("#{code}"))
 }
 
-/// The `tandem status` table, one row per service, in service order.
+/// A column of the `tandem status` table: its header and its cell of a status.
+type Column = (&'static str, fn(&Status) -> String);
+
+/// The columns of the `tandem status` table.
+const STATUS_COLUMNS: [Column; 16] = [
+    ("service", |s| service_name(s.service)),
+    ("state", |s| state_name(s.state)),
+    ("faults", |s| fault_names(s.faults)),
+    ("cycles", |s| s.cycles.to_string()),
+    ("ticks", |s| s.ticks.to_string()),
+    ("samples", |s| s.samples.to_string()),
+    ("missed ticks", |s| s.missed_ticks.to_string()),
+    ("deadline misses", |s| s.deadline_misses.to_string()),
+    ("controller misses", |s| s.controller_misses.to_string()),
+    ("degraded", |s| s.degraded_cycles.to_string()),
+    ("rejected", |s| s.rejected_inputs.to_string()),
+    ("p50 µs", |s| format!("{:.1}", s.latency_us[0])),
+    ("p99 µs", |s| format!("{:.1}", s.latency_us[1])),
+    ("p99.9 µs", |s| format!("{:.1}", s.latency_us[2])),
+    ("max µs", |s| format!("{:.1}", s.latency_us[3])),
+    ("last safe reason", |s| fault_names(s.last_safe_reason)),
+];
+
+/// The `tandem status` table, one row per service, in service order, then
+/// one line per service that reports a detail of its own (reference
+/// source, rendered controller, profile and per-joint impedance, duty).
 pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
-    let mut rows = vec![[
-        "service".to_string(),
-        "state".into(),
-        "faults".into(),
-        "cycles".into(),
-        "misses".into(),
-        "rejected".into(),
-        "p50 µs".into(),
-        "p99 µs".into(),
-        "p99.9 µs".into(),
-        "max µs".into(),
-        "last safe reason".into(),
-    ]];
+    let mut rows = vec![STATUS_COLUMNS.map(|(h, _)| h.to_string())];
     for s in statuses.values() {
-        let l = s.latency_us;
-        rows.push([
-            service_name(s.service),
-            state_name(s.state),
-            fault_names(s.faults),
-            s.cycles.to_string(),
-            s.deadline_misses.to_string(),
-            s.rejected_inputs.to_string(),
-            format!("{:.1}", l[0]),
-            format!("{:.1}", l[1]),
-            format!("{:.1}", l[2]),
-            format!("{:.1}", l[3]),
-            fault_names(s.last_safe_reason),
-        ]);
+        rows.push(STATUS_COLUMNS.map(|(_, v)| v(s)));
     }
-    let mut widths = [0usize; 11];
+    let mut widths = [0usize; STATUS_COLUMNS.len()];
     for r in &rows {
         for (w, c) in widths.iter_mut().zip(r) {
             *w = (*w).max(c.chars().count());
@@ -240,7 +240,7 @@ pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
         for (i, (c, w)) in r.iter().zip(widths).enumerate() {
             let pad = w - c.chars().count();
             // Text left, numbers right.
-            if i < 3 || i == 10 {
+            if i < 3 || i == STATUS_COLUMNS.len() - 1 {
                 line.push_str(c);
                 line.push_str(&" ".repeat(pad));
             } else {
@@ -252,7 +252,72 @@ pub fn status_table(statuses: &BTreeMap<u8, Status>) -> String {
         out.push_str(line.trim_end());
         out.push('\n');
     }
+    for s in statuses.values() {
+        if let Some(d) = status_detail(s) {
+            out.push_str(&format!("{}: {d}\n", service_name(s.service)));
+        }
+    }
     out
+}
+
+fn source_name(code: u8) -> String {
+    ReferenceSource::from_u8(code)
+        .map(|s| s.name().to_string())
+        .unwrap_or_else(|| format!("#{code}"))
+}
+
+fn joint_names(mask: u8) -> String {
+    let names: Vec<&str> = Joint::ALL
+        .into_iter()
+        .filter(|j| mask & (1 << j.index()) != 0)
+        .map(|j| j.name())
+        .collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(",")
+    }
+}
+
+/// What a service reports of its own ([`Status::detail`]), in one line;
+/// `None` for a service without a detail.
+pub fn status_detail(s: &Status) -> Option<String> {
+    let d = &s.detail;
+    let name = |b: &[u8; 16]| decode_name(b).filter(|n| !n.is_empty()).map(str::to_string);
+    match ServiceId::from_u8(s.service)? {
+        ServiceId::Trajectory => Some(format!(
+            "source {} (requested {})",
+            source_name(d.source_active),
+            source_name(d.source_requested)
+        )),
+        ServiceId::Wecc => Some(format!(
+            "renders controller {}",
+            name(&d.controller).unwrap_or_else(|| "-".into())
+        )),
+        ServiceId::Impedance => {
+            let joints: Vec<String> = Joint::ALL
+                .into_iter()
+                .map(|j| {
+                    let w = d.impedance[j.index()];
+                    format!(
+                        "{} {:.0}/{:.0} Nm/rad {:.2} Hz",
+                        j.name(),
+                        w.k_low_nm_per_rad,
+                        w.k_high_nm_per_rad,
+                        w.f_cut_hz
+                    )
+                })
+                .collect();
+            Some(format!(
+                "profile {}; k_low/k_high, f_cut: {}",
+                name(&d.profile).unwrap_or_else(|| "(per joint)".into()),
+                joints.join(", ")
+            ))
+        }
+        ServiceId::Controller => name(&d.controller).map(|n| format!("publishes as {n}")),
+        ServiceId::Sim => Some(format!("duty drives {}", joint_names(d.duty_joints))),
+        _ => None,
+    }
 }
 
 /// Keeps the newest fresh status per service.
@@ -402,7 +467,7 @@ pub fn send(
 /// The answer line of a `set` request.
 pub fn set_answer(req: &Request, a: &Answer) -> String {
     let was = match (req.target, &a.before) {
-        (ServiceId::Trajectory, Some(b)) => ReferenceSource::from_u8(b.mode)
+        (ServiceId::Trajectory, Some(b)) => ReferenceSource::from_u8(b.detail.source_requested)
             .map(|m| format!(" (was {})", m.name()))
             .unwrap_or_default(),
         _ => String::new(),
@@ -457,17 +522,13 @@ mod tests {
     fn status(id: ServiceId, t_ns: u64) -> Status {
         Status {
             header: Header::new(1, t_ns),
-            service: id.code(),
-            state: ServiceState::Active.code(),
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
             cycles: 42,
-            deadline_misses: 3,
+            ticks: 420,
+            missed_ticks: 3,
+            deadline_misses: 1,
             rejected_inputs: 7,
-            last_command_seq: 0,
             latency_us: [12.5, 80.0, 150.25, 900.0],
+            ..Status::empty(id.code(), ServiceState::Active.code())
         }
     }
 
@@ -492,7 +553,8 @@ mod tests {
         m.insert(ServiceId::Wecc.code(), status(ServiceId::Wecc, 100));
         let t = status_table(&m);
         let lines: Vec<&str> = t.lines().collect();
-        assert_eq!(lines.len(), 3, "{t}");
+        assert_eq!(lines.len(), 4, "two rows and wecc's detail: {t}");
+        assert_eq!(lines[3], "wecc: renders controller -");
         assert!(lines[0].starts_with("service"));
         let can: Vec<&str> = lines[1].split_whitespace().collect();
         assert_eq!(
@@ -502,7 +564,12 @@ mod tests {
                 "safe",
                 "command_timeout",
                 "42",
+                "420",
+                "0",
                 "3",
+                "1",
+                "0",
+                "0",
                 "7",
                 "12.5",
                 "80.0",
@@ -514,7 +581,45 @@ mod tests {
         assert!(lines[2].starts_with("wecc"));
         // Columns line up: every row is as wide as the header up to the last column.
         let col = lines[0].find("p99 µs").unwrap();
-        assert!(lines.iter().all(|l| l.len() >= col));
+        assert!(lines[..3].iter().all(|l| l.len() >= col));
+    }
+
+    #[test]
+    fn the_details_name_the_source_the_controller_the_profile_and_each_joints_impedance() {
+        let mut traj = status(ServiceId::Trajectory, 1);
+        traj.detail.source_requested = ReferenceSource::Imu.code();
+        traj.detail.source_active = ReferenceSource::Transparent.code();
+        assert_eq!(
+            status_detail(&traj).unwrap(),
+            "source transparent (requested imu)"
+        );
+        let mut wecc = status(ServiceId::Wecc, 1);
+        wecc.detail.controller = tandem_contract::codes::encode_name("pd").unwrap();
+        assert_eq!(status_detail(&wecc).unwrap(), "renders controller pd");
+        let mut imp = status(ServiceId::Impedance, 1);
+        imp.detail.profile = tandem_contract::codes::encode_name("Z_soft").unwrap();
+        imp.detail.impedance = [ImpedanceWire {
+            k_low_nm_per_rad: 100.0,
+            k_high_nm_per_rad: 50.0,
+            f_cut_hz: 1.0,
+        }; 6];
+        imp.detail.impedance[5].k_high_nm_per_rad = 20.0;
+        let d = status_detail(&imp).unwrap();
+        assert!(
+            d.starts_with("profile Z_soft; k_low/k_high, f_cut: RH 100/50 Nm/rad 1.00 Hz"),
+            "{d}"
+        );
+        assert!(d.ends_with("LA 100/20 Nm/rad 1.00 Hz"), "{d}");
+        imp.detail.profile = [0; 16];
+        assert!(
+            status_detail(&imp)
+                .unwrap()
+                .starts_with("profile (per joint);")
+        );
+        let mut sim = status(ServiceId::Sim, 1);
+        sim.detail.duty_joints = 0b100001;
+        assert_eq!(status_detail(&sim).unwrap(), "duty drives RH,LA");
+        assert_eq!(status_detail(&status(ServiceId::CanIo, 1)), None);
     }
 
     #[test]
@@ -612,7 +717,7 @@ mod tests {
         let c = Config::embedded();
         let req = build_set(&c, &SetCommand::Mode { mode: "imu".into() }).unwrap();
         let mut before = status(ServiceId::Trajectory, 1);
-        before.mode = ReferenceSource::Transparent.code();
+        before.detail.source_requested = ReferenceSource::Transparent.code();
         let a = Answer {
             before: Some(before),
             after: status(ServiceId::Trajectory, 2),

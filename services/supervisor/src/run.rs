@@ -192,13 +192,18 @@ fn signal_name(sig: i32) -> &'static str {
 pub fn status_line(statuses: &BTreeMap<u8, Status>, profile: &str) -> String {
     let get = |id: ServiceId| statuses.get(&id.code());
     let mode = get(ServiceId::Trajectory)
-        .and_then(|s| ReferenceSource::from_u8(s.mode))
+        .and_then(|s| ReferenceSource::from_u8(s.detail.source_requested))
         .map(|m| m.name())
         .unwrap_or("-");
+    // The impedance's own word on its profile once it reports one.
+    let reported = get(ServiceId::Impedance)
+        .and_then(|s| decode_name(&s.detail.profile))
+        .filter(|p| !p.is_empty());
+    let profile = reported.unwrap_or(profile);
     let can = match get(ServiceId::CanIo) {
         Some(c) => format!(
-            "can-io {} cycles, {} missed | chain p99 {:.0} µs",
-            c.cycles, c.deadline_misses, c.latency_us[1]
+            "can-io {} cycles, {} missed ticks, {} deadline misses | chain p99 {:.0} µs",
+            c.cycles, c.missed_ticks, c.deadline_misses, c.latency_us[1]
         ),
         None => "can-io - | chain p99 -".into(),
     };
@@ -915,17 +920,22 @@ mod tests {
         let st = |id: ServiceId| Status::empty(id.code(), ServiceState::Active.code());
         let mut can = st(ServiceId::CanIo);
         can.cycles = 5000;
-        can.deadline_misses = 2;
+        can.missed_ticks = 2;
+        can.deadline_misses = 1;
         can.latency_us = [100.0, 321.4, 500.0, 900.0];
         can.faults = fault::ESTOP;
         let mut traj = st(ServiceId::Trajectory);
-        traj.mode = ReferenceSource::Imu.code();
+        traj.detail.source_requested = ReferenceSource::Imu.code();
         traj.faults = fault::TEACHER_STALE;
         m.insert(can.service, can);
         m.insert(traj.service, traj);
         assert_eq!(
             status_line(&m, "Z_soft"),
-            "mode imu | profile Z_soft | can-io 5000 cycles, 2 missed | chain p99 321 µs | faults estop,teacher_stale"
+            "mode imu | profile Z_soft | can-io 5000 cycles, 2 missed ticks, 1 deadline misses | chain p99 321 µs | faults estop,teacher_stale"
         );
+        let mut imp = st(ServiceId::Impedance);
+        imp.detail.profile = tandem_contract::codes::encode_name("Z_stiff").unwrap();
+        m.insert(imp.service, imp);
+        assert!(status_line(&m, "Z_soft").contains("| profile Z_stiff |"));
     }
 }

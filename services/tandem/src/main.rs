@@ -59,6 +59,8 @@ enum Command {
     Audit(audit::AuditArgs),
     /// Checks this host for realtime use (kernel, limits, CPUs, CAN buses).
     Doctor,
+    /// The wire layout: the layout tag and every sample's size, alignment and field offsets (for plug-ins in C or Python).
+    Layout,
 }
 
 fn load_config(path: &Option<PathBuf>) -> Result<Config, String> {
@@ -90,6 +92,10 @@ fn main() -> ExitCode {
             load_config(&cli.config).and_then(|c| audit::run(cli.config.as_deref(), &c, a))
         }
         Command::Doctor => load_config(&cli.config).and_then(|c| doctor::run(&c)),
+        Command::Layout => {
+            print!("{}", tandem_contract::layout::describe());
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

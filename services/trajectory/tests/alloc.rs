@@ -90,7 +90,7 @@ fn playback_without_a_virtual_teacher_is_refused_and_counted() {
         tandem_contract::codes::fault::BAD_INPUT
     );
     assert_eq!(
-        s.mode,
+        s.detail.source_requested,
         ReferenceSource::Transparent.code(),
         "the request changed nothing"
     );

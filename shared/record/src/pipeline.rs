@@ -70,9 +70,13 @@ pub const PIPELINE_CHANNELS: &Channels = &[
     ),
     (
         "status",
-        fields!["service": Scalar, "state": Scalar, "mode": Scalar, "faults": Scalar,
-                "last_safe_reason": Scalar, "cycles": Scalar, "deadline_misses": Scalar,
-                "rejected_inputs": Scalar, "last_command_seq": Scalar, "latency_us": Array],
+        fields!["service": Scalar, "state": Scalar, "faults": Scalar,
+                "last_safe_reason": Scalar, "cycles": Scalar, "ticks": Scalar,
+                "samples": Scalar, "missed_ticks": Scalar, "deadline_misses": Scalar,
+                "controller_misses": Scalar, "degraded_cycles": Scalar,
+                "rejected_inputs": Scalar, "last_command_seq": Scalar, "latency_us": Array,
+                "source_requested": Scalar, "source_active": Scalar, "duty_joints": Scalar,
+                "controller": Text, "profile": Text, "impedance": Rows],
     ),
     (
         "imu_raw",
@@ -239,10 +243,21 @@ impl Sample {
             ),
             Sample::Status(s) => header(
                 &s.header,
-                json!({"service": s.service, "state": s.state, "mode": s.mode, "faults": s.faults,
+                json!({"service": s.service, "state": s.state, "faults": s.faults,
                        "last_safe_reason": s.last_safe_reason, "cycles": s.cycles,
-                       "deadline_misses": s.deadline_misses, "rejected_inputs": s.rejected_inputs,
-                       "last_command_seq": s.last_command_seq, "latency_us": s.latency_us}),
+                       "ticks": s.ticks, "samples": s.samples, "missed_ticks": s.missed_ticks,
+                       "deadline_misses": s.deadline_misses,
+                       "controller_misses": s.controller_misses,
+                       "degraded_cycles": s.degraded_cycles, "rejected_inputs": s.rejected_inputs,
+                       "last_command_seq": s.last_command_seq, "latency_us": s.latency_us,
+                       "source_requested": s.detail.source_requested,
+                       "source_active": s.detail.source_active,
+                       "duty_joints": s.detail.duty_joints,
+                       "controller": text(&s.detail.controller),
+                       "profile": text(&s.detail.profile),
+                       "impedance": s.detail.impedance.iter()
+                           .map(|w| [w.k_low_nm_per_rad, w.k_high_nm_per_rad, w.f_cut_hz])
+                           .collect::<Vec<_>>()}),
             ),
             Sample::Imu(s) => header(
                 &s.header,
