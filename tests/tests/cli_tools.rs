@@ -1,15 +1,5 @@
 //! The lab tools of the `tandem` binary, run as a user runs them.
-use std::io::Write;
-use std::process::{Command, Stdio};
-
-use tandem_e2e::{TempDir, bin_path};
-
-fn tandem(args: &[&str]) -> std::process::Output {
-    Command::new(bin_path("tandem"))
-        .args(args)
-        .output()
-        .expect("run tandem")
-}
+use tandem_e2e::Fixture;
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -17,16 +7,19 @@ fn stderr(o: &std::process::Output) -> String {
 
 #[test]
 fn bode_on_the_papers_profiles_writes_csv_and_png() {
-    let dir = TempDir::new("bode");
-    let csv = dir.0.join("bode.csv");
-    let png = dir.0.join("fig3.png");
-    let o = tandem(&[
+    let fx = Fixture::new("bode");
+    let csv = fx.dir().join("bode.csv");
+    let png = fx.dir().join("fig3.png");
+    let o = fx.run(
+        "tandem",
+        &[
         "bode",
         "--csv",
         csv.to_str().unwrap(),
         "--png",
         png.to_str().unwrap(),
-    ]);
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -63,6 +56,8 @@ fn bode_on_the_papers_profiles_writes_csv_and_png() {
 
 #[test]
 fn bode_with_explicit_parameters_and_bad_ones() {
+    let fx = Fixture::new("bode-args");
+    let tandem = |args: &[&str]| fx.run("tandem", args);
     let o = tandem(&["bode", "--k-low", "100", "--k-high", "50", "--f-cut", "1"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8(o.stdout).unwrap();
@@ -79,31 +74,19 @@ fn bode_with_explicit_parameters_and_bad_ones() {
     assert!(stderr(&o).contains("unknown impedance profile `Z_nope`"));
 }
 
-fn filter(args: &[&str], input: &str) -> std::process::Output {
-    let mut child = Command::new(bin_path("tandem"))
-        .arg("filter")
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    child.wait_with_output().unwrap()
+fn filter(fx: &Fixture, args: &[&str], input: &str) -> std::process::Output {
+    fx.output_with_input(fx.bin("tandem").arg("filter").args(args), input.as_bytes())
 }
 
 #[test]
 fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
+    let fx = Fixture::new("filter");
     let mut input = String::from("t,theta_e\n");
     for k in 0..50 {
         input.push_str(&format!("{},{}\n", k as f64 * 0.01, 0.1));
     }
     let o = filter(
+        &fx,
         &["--k-low", "100", "--k-high", "100", "--f-cut", "1"],
         &input,
     );
@@ -123,6 +106,7 @@ fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
     }
 
     let o = filter(
+        &fx,
         &["--k-low", "100", "--k-high", "50", "--f-cut", "1"],
         "t,theta_e\n0,0.1\n0.01,abc\n",
     );
@@ -133,6 +117,8 @@ fn filter_renders_constant_stiffness_exactly_and_names_bad_lines() {
 
 #[test]
 fn gravity_prints_one_json_line_and_refuses_bad_input() {
+    let fx = Fixture::new("gravity");
+    let tandem = |args: &[&str]| fx.run("tandem", args);
     let o = tandem(&["gravity", "--angles", "30,0,0,0,0,0", "--stance", "left"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8(o.stdout).unwrap();
@@ -155,15 +141,17 @@ fn gravity_prints_one_json_line_and_refuses_bad_input() {
 
 #[test]
 fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
-    let dir = TempDir::new("cfg");
-    let path = dir.0.join("bad.toml");
+    let fx = Fixture::new("cfg");
+    let path = fx.dir().join("bad.toml");
     let text = include_str!("../../deploy/config/tandem.toml").replacen(
         "max_duty_pct = 80.0",
         "max_duty_pct = 180.0",
         1,
     );
     std::fs::write(&path, text).unwrap();
-    let o = tandem(&[
+    let o = fx.run(
+        "tandem",
+        &[
         "--config",
         path.to_str().unwrap(),
         "gravity",
@@ -171,7 +159,8 @@ fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
         "0,0,0,0,0,0",
         "--stance",
         "double",
-    ]);
+        ],
+    );
     assert!(!o.status.success());
     let e = stderr(&o);
     assert!(e.contains("`safety.max_duty_pct` = 180"), "{e}");

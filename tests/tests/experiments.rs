@@ -1,16 +1,13 @@
 //! `tandem experiment` for each of the paper's protocols, run as a user
 //! runs it, judged from the files it writes.
 use std::path::Path;
-use std::process::Command;
+use std::time::Duration;
 
-use tandem_e2e::{TempDir, bin_path};
+use tandem_e2e::Fixture;
 
-fn tandem(args: &[&str]) -> std::process::Output {
-    Command::new(bin_path("tandem"))
-        .args(args)
-        .output()
-        .expect("run tandem")
-}
+/// The protocols run in simulated time, several tests at once on two
+/// cores: a deadline for a hung run, not a timing figure.
+const DEADLINE: Duration = Duration::from_secs(600);
 
 fn ok(o: &std::process::Output) {
     assert!(
@@ -37,8 +34,10 @@ fn shape(path: &Path) -> (String, usize) {
 
 #[test]
 fn all_five_protocols_run_and_write_every_signal_at_100_hz() {
-    let dir = TempDir::new("exp");
-    let out = dir.0.to_str().unwrap();
+    let fx = Fixture::with_deadline("exp", DEADLINE);
+    let tandem = |args: &[&str]| fx.run("tandem", args);
+    let dir = fx.dir();
+    let out = dir.to_str().unwrap();
     ok(&tandem(&[
         "experiment",
         "transparency",
@@ -51,7 +50,7 @@ fn all_five_protocols_run_and_write_every_signal_at_100_hz() {
         "--out",
         out,
     ]));
-    let (header, n) = shape(&dir.0.join("transparency.csv"));
+    let (header, n) = shape(&dir.join("transparency.csv"));
     assert_eq!(n, 2000);
     for col in [
         "t_s",
@@ -64,11 +63,11 @@ fn all_five_protocols_run_and_write_every_signal_at_100_hz() {
         assert!(header.split(',').any(|c| c == col), "{col} missing");
     }
 
-    let vt = dir.0.join("vt.csv");
+    let vt = dir.join("vt.csv");
     ok(&tandem(&[
         "virtual-teacher",
         "--from",
-        dir.0.join("transparency.csv").to_str().unwrap(),
+        dir.join("transparency.csv").to_str().unwrap(),
         "--out",
         vt.to_str().unwrap(),
         "--skip",
@@ -96,7 +95,7 @@ fn all_five_protocols_run_and_write_every_signal_at_100_hz() {
         "--out",
         out,
     ]));
-    assert_eq!(shape(&dir.0.join("playback.csv")).1, 600);
+    assert_eq!(shape(&dir.join("playback.csv")).1, 600);
 
     for (name, profile) in [
         ("coupling", "Z_soft"),
@@ -115,16 +114,20 @@ fn all_five_protocols_run_and_write_every_signal_at_100_hz() {
             "--out",
             out,
         ]));
-        assert_eq!(shape(&dir.0.join(format!("{name}.csv"))).1, 600, "{name}");
+        assert_eq!(shape(&dir.join(format!("{name}.csv"))).1, 600, "{name}");
     }
 }
 
 #[test]
 fn the_same_seed_writes_the_same_bytes() {
-    let a = TempDir::new("det-a");
-    let b = TempDir::new("det-b");
+    let fx = Fixture::with_deadline("det", DEADLINE);
+    let a = fx.dir().join("a");
+    let b = fx.dir().join("b");
     for d in [&a, &b] {
-        ok(&tandem(&[
+        std::fs::create_dir_all(d).unwrap();
+        ok(&fx.run(
+            "tandem",
+            &[
             "experiment",
             "obstacles",
             "--duration",
@@ -132,18 +135,20 @@ fn the_same_seed_writes_the_same_bytes() {
             "--seed",
             "11",
             "--out",
-            d.0.to_str().unwrap(),
-        ]));
+            d.to_str().unwrap(),
+        ],
+        ));
     }
-    let fa = std::fs::read(a.0.join("obstacles.csv")).unwrap();
-    let fb = std::fs::read(b.0.join("obstacles.csv")).unwrap();
+    let fa = std::fs::read(a.join("obstacles.csv")).unwrap();
+    let fb = std::fs::read(b.join("obstacles.csv")).unwrap();
     assert!(fa == fb, "two runs with seed 11 differ");
 }
 
 #[test]
 fn bad_requests_name_the_problem() {
-    let dir = TempDir::new("exp-bad");
-    let out = dir.0.to_str().unwrap();
+    let fx = Fixture::with_deadline("exp-bad", DEADLINE);
+    let tandem = |args: &[&str]| fx.run("tandem", args);
+    let out = fx.dir().to_str().unwrap();
     let o = tandem(&["experiment", "marathon", "--out", out]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("choose transparency, playback"));
@@ -163,15 +168,19 @@ fn bad_requests_name_the_problem() {
 
 #[test]
 fn experiment_all_writes_every_figure_the_correlation_table_and_the_verdicts() {
-    let dir = TempDir::new("exp-all");
-    ok(&tandem(&[
+    let fx = Fixture::with_deadline("exp-all", DEADLINE);
+    let dir = fx.dir();
+    ok(&fx.run(
+        "tandem",
+        &[
         "experiment",
         "all",
         "--duration",
         "20",
         "--out",
-        dir.0.to_str().unwrap(),
-    ]));
+        dir.to_str().unwrap(),
+    ],
+    ));
     for fig in [
         "fig3_bode",
         "fig4_transparency",
@@ -180,12 +189,12 @@ fn experiment_all_writes_every_figure_the_correlation_table_and_the_verdicts() {
         "fig7_obstacles",
     ] {
         for ext in ["png", "svg"] {
-            let p = dir.0.join(format!("{fig}.{ext}"));
+            let p = dir.join(format!("{fig}.{ext}"));
             let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
             assert!(len > 1000, "{} missing or empty", p.display());
         }
     }
-    let table = std::fs::read_to_string(dir.0.join("table_correlation.csv")).unwrap();
+    let table = std::fs::read_to_string(dir.join("table_correlation.csv")).unwrap();
     let rows: Vec<&str> = table.lines().collect();
     assert_eq!(rows.len(), 10, "header + 3 joints × 3 profiles:\n{table}");
     for joint in ["hip", "knee", "ankle"] {
@@ -194,7 +203,7 @@ fn experiment_all_writes_every_figure_the_correlation_table_and_the_verdicts() {
             assert!(rows.iter().any(|r| r.starts_with(&prefix)), "{prefix}");
         }
     }
-    let report = std::fs::read_to_string(dir.0.join("report.md")).unwrap();
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(report.contains("the paper's correlation table"), "{report}");
     assert!(report.contains("## Where we agree and where we do not"));
     assert!(report.contains("fig3_bode"));

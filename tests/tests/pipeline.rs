@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use tandem_contract::codes::{ReferenceSource, ServiceId, ServiceState, fault};
 use tandem_contract::sample::{DriveCommand, JointState, Reference};
 use tandem_contract::topic;
-use tandem_e2e::{Observer, Prefix, Running, bin_path, service_pid};
+use tandem_e2e::{Fixture, Observer, Proc, bin_path};
 
 const UP: Duration = Duration::from_secs(20);
 
@@ -24,30 +24,26 @@ fn is_state(s: &tandem_contract::sample::Status, state: ServiceState) -> bool {
 }
 
 /// Starts `tandem run --sim` and waits until can-io renders commands.
-fn start(tag: &str, extra: &[&str]) -> (Prefix, Running, Observer) {
-    let prefix = Prefix::new(tag);
+fn start(tag: &str, extra: &[&str]) -> (Fixture, Proc, Observer) {
+    let fx = Fixture::new(tag);
     let mut args = vec!["run", "--sim"];
     args.extend_from_slice(extra);
-    let run = Running::tandem(&prefix, &args);
-    let mut obs = Observer::new(&prefix);
+    let run = fx.start("tandem", &args);
+    let mut obs = fx.observer();
     let active = obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active));
     assert!(
         active.is_some(),
         "can-io never became active:\n{}",
         run.output()
     );
-    (prefix, run, obs)
+    (fx, run, obs)
 }
 
-fn tandem_cli(prefix: &Prefix, args: &[&str]) -> std::process::Output {
-    std::process::Command::new(bin_path("tandem"))
-        .args(args)
-        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
-        .output()
-        .unwrap()
+fn tandem_cli(fx: &Fixture, args: &[&str]) -> std::process::Output {
+    fx.run("tandem", args)
 }
 
-fn stop(mut run: Running) -> String {
+fn stop(run: Proc) -> String {
     run.signal(libc::SIGINT);
     let status = run.wait_for(Duration::from_secs(20));
     let out = run.output();
@@ -61,7 +57,7 @@ fn stop(mut run: Running) -> String {
 #[test]
 fn the_chain_runs_at_100_hz_and_every_cycle_is_commanded() {
     let _serial = serial();
-    let (_prefix, run, obs) = start("chain", &[]);
+    let (_fx, run, obs) = start("chain", &[]);
     let states = obs
         .ipc()
         .subscriber::<JointState>(&topic::JOINT_STATE)
@@ -111,8 +107,8 @@ fn the_chain_runs_at_100_hz_and_every_cycle_is_commanded() {
 #[test]
 fn a_second_run_refuses_to_start() {
     let _serial = serial();
-    let (prefix, run, _obs) = start("second", &[]);
-    let o = tandem_cli(&prefix, &["run", "--sim", "--duration", "1"]);
+    let (fx, run, _obs) = start("second", &[]);
+    let o = tandem_cli(&fx, &["run", "--sim", "--duration", "1"]);
     assert!(!o.status.success());
     let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -132,8 +128,8 @@ fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
         "tandem-imu-ingest",
         "tandem-sim",
     ] {
-        let (prefix, run, mut obs) = start(&format!("kill_{}", &name[7..]), &[]);
-        let pid = service_pid(name, &prefix).expect(name);
+        let (fx, run, mut obs) = start(&format!("kill_{}", &name[7..]), &[]);
+        let pid = fx.pid_of(name).expect(name);
         // SAFETY: killing a process this test started.
         unsafe { libc::kill(pid, libc::SIGKILL) };
         // Safe, and latched as a dead service (its own watchdogs may have
@@ -143,17 +139,17 @@ fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
         });
         assert!(safe.is_some(), "{name}: can-io not safe:\n{}", run.output());
         let until = Instant::now() + UP;
-        while service_pid(name, &prefix).is_none_or(|p| p == pid) && Instant::now() < until {
+        while fx.pid_of(name).is_none_or(|p| p == pid) && Instant::now() < until {
             std::thread::sleep(Duration::from_millis(50));
         }
         let out = run.output();
         assert!(out.contains(&name[7..]), "{name} not reported:\n{out}");
         assert!(
-            service_pid(name, &prefix).is_some_and(|p| p != pid),
+            fx.pid_of(name).is_some_and(|p| p != pid),
             "{name} not restarted:\n{out}"
         );
         // Latched: motors stay held until the operator resumes.
-        let r = tandem_cli(&prefix, &["resume"]);
+        let r = tandem_cli(&fx, &["resume"]);
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         assert!(
             obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active))
@@ -166,8 +162,8 @@ fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
 #[test]
 fn estop_reaches_can_io_and_resume_restores_the_chain() {
     let _serial = serial();
-    let (prefix, run, mut obs) = start("estop", &[]);
-    let o = tandem_cli(&prefix, &["estop"]);
+    let (fx, run, mut obs) = start("estop", &[]);
+    let o = tandem_cli(&fx, &["estop"]);
     let text = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(
         o.status.success(),
@@ -181,7 +177,7 @@ fn estop_reaches_can_io_and_resume_restores_the_chain() {
     let s = obs.status(ServiceId::CanIo).unwrap();
     assert_eq!(s.state, ServiceState::Safe.code());
     assert_eq!(s.last_safe_reason, fault::ESTOP);
-    assert!(tandem_cli(&prefix, &["resume"]).status.success());
+    assert!(tandem_cli(&fx, &["resume"]).status.success());
     assert!(
         obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active))
             .is_some()
@@ -192,8 +188,8 @@ fn estop_reaches_can_io_and_resume_restores_the_chain() {
 #[test]
 fn a_stalled_controller_degrades_wecc_and_it_recovers() {
     let _serial = serial();
-    let (prefix, run, mut obs) = start("stall", &[]);
-    let pid = service_pid("tandem-impedance", &prefix).unwrap();
+    let (fx, run, mut obs) = start("stall", &[]);
+    let pid = fx.pid_of("tandem-impedance").unwrap();
     // SAFETY: our own child's child.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     let degraded = obs.wait_status(ServiceId::Wecc, UP, |s| is_state(s, ServiceState::Degraded));
@@ -219,8 +215,8 @@ fn a_stalled_controller_degrades_wecc_and_it_recovers() {
 #[test]
 fn a_stale_teacher_fades_to_transparent_and_back() {
     let _serial = serial();
-    let (prefix, run, obs) = start("stale", &[]);
-    let o = tandem_cli(&prefix, &["set", "mode", "imu"]);
+    let (fx, run, obs) = start("stale", &[]);
+    let o = tandem_cli(&fx, &["set", "mode", "imu"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let refs = obs
         .ipc()
@@ -246,7 +242,7 @@ fn a_stale_teacher_fades_to_transparent_and_back() {
         "the live teacher was never rendered:\n{}",
         run.output()
     );
-    let pid = service_pid("tandem-imu-ingest", &prefix).unwrap();
+    let pid = fx.pid_of("tandem-imu-ingest").unwrap();
     // SAFETY: our own child's child.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     let faded = wait_ref(&|r| r.teacher_stale == 1 && r.gain == 0.0);
@@ -264,27 +260,24 @@ fn a_stale_teacher_fades_to_transparent_and_back() {
 #[test]
 fn without_realtime_privileges_it_still_runs_and_says_so() {
     let _serial = serial();
-    let prefix = Prefix::new("nort");
+    let fx = Fixture::new("nort");
     // Without the capabilities and limits for realtime: no CAP_SYS_NICE or
     // CAP_IPC_LOCK, RLIMIT_RTPRIO 0, a small RLIMIT_MEMLOCK.
-    let child = std::process::Command::new("setpriv")
-        .args([
-            "--bounding-set=-sys_nice,-ipc_lock",
-            "prlimit",
-            "--rtprio=0:0",
-            "--memlock=65536:65536",
-        ])
-        .arg(bin_path("tandem"))
-        .args(["run", "--sim", "--duration", "4"])
-        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut obs = Observer::new(&prefix);
+    let child = fx.spawn(
+        std::process::Command::new("setpriv")
+            .args([
+                "--bounding-set=-sys_nice,-ipc_lock",
+                "prlimit",
+                "--rtprio=0:0",
+                "--memlock=65536:65536",
+            ])
+            .arg(bin_path("tandem"))
+            .args(["run", "--sim", "--duration", "4"]),
+    );
+    let mut obs = fx.observer();
     let active = obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active));
     drop(obs);
-    let out = child.wait_with_output().unwrap();
+    let out = child.finish();
     let text =
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -298,20 +291,15 @@ fn without_realtime_privileges_it_still_runs_and_says_so() {
 /// Starts a plug-in controller process under the run's prefix, selects it,
 /// and checks that wecc renders it against the simulator, then switches back.
 fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
-    let (prefix, run, mut obs) = start(tag, &[]);
-    let mut child = cmd
-        .env(tandem_ipc::PREFIX_ENV, &prefix.0)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (fx, run, mut obs) = start(tag, &[]);
+    let child = fx.spawn(&mut cmd);
     // A live reference makes the controller's torque non-zero.
     assert!(
-        tandem_cli(&prefix, &["set", "mode", "imu"])
+        tandem_cli(&fx, &["set", "mode", "imu"])
             .status
             .success()
     );
-    let o = tandem_cli(&prefix, &["set", "controller", controller]);
+    let o = tandem_cli(&fx, &["set", "controller", controller]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let torques = obs
         .ipc()
@@ -348,25 +336,19 @@ fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
     // Switching back is bumpless: across the switch the rendered interaction
     // torque moves at most the guard's rate (200 Nm/s = 2 Nm per cycle).
     while commands.next().is_some() {}
-    let switch = std::thread::spawn({
-        let p = prefix.0.clone();
-        move || {
-            std::process::Command::new(bin_path("tandem"))
-                .args(["set", "controller", "impedance"])
-                .env(tandem_ipc::PREFIX_ENV, p)
-                .output()
-                .unwrap()
+    let seen = std::thread::scope(|scope| {
+        let switch = scope.spawn(|| tandem_cli(&fx, &["set", "controller", "impedance"]));
+        let mut seen: Vec<DriveCommand> = Vec::new();
+        let until = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < until {
+            while let Some(c) = commands.next() {
+                seen.push(c);
+            }
+            std::thread::sleep(Duration::from_millis(1));
         }
+        assert!(switch.join().unwrap().status.success());
+        seen
     });
-    let mut seen: Vec<DriveCommand> = Vec::new();
-    let until = Instant::now() + Duration::from_secs(3);
-    while Instant::now() < until {
-        while let Some(c) = commands.next() {
-            seen.push(c);
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    assert!(switch.join().unwrap().status.success());
     assert!(seen.len() > 100, "{} commands seen", seen.len());
     let mut largest = 0.0f64;
     for w in seen.windows(2) {
@@ -388,9 +370,8 @@ fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
         obs.status(ServiceId::CanIo).unwrap().state,
         ServiceState::Active.code()
     );
-    // SAFETY: our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let _ = child.wait();
+    child.signal(libc::SIGTERM);
+    child.wait();
     stop(run);
 }
 

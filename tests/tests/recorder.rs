@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use tandem_contract::codes::{ServiceId, ServiceState, fault};
-use tandem_e2e::{Observer, Prefix, Running, TempDir, bin_path, service_pid};
+use tandem_e2e::{Fixture, Observer, Proc};
 
 const UP: Duration = Duration::from_secs(20);
 
@@ -36,6 +36,7 @@ print(json.dumps({"counts": counts, "bad": bad, "meta": meta,
                   "stats": summary.statistics.message_count}))
 "#;
 
+/// The interpreter with the `mcap` package (a probe, not a process under test).
 fn python() -> Option<String> {
     let python = std::env::var("TANDEM_PYTHON").unwrap_or_else(|_| "python3".into());
     let has = Command::new(&python)
@@ -53,11 +54,8 @@ fn python() -> Option<String> {
     Some(python)
 }
 
-fn tandem(args: &[&str]) -> (bool, String) {
-    let o = Command::new(bin_path("tandem"))
-        .args(args)
-        .output()
-        .unwrap();
+fn tandem(fx: &Fixture, args: &[&str]) -> (bool, String) {
+    let o = fx.run("tandem", args);
     (
         o.status.success(),
         String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr),
@@ -65,13 +63,16 @@ fn tandem(args: &[&str]) -> (bool, String) {
 }
 
 /// `tandem analyze FILE` succeeds and finds student steps and transparency.
-fn analyzable(file: &Path, out: &Path) -> serde_json::Value {
-    let (ok, text) = tandem(&[
+fn analyzable(fx: &Fixture, file: &Path, out: &Path) -> serde_json::Value {
+    let (ok, text) = tandem(
+        fx,
+        &[
         "analyze",
         file.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]);
+        ],
+    );
     assert!(ok, "tandem analyze failed:\n{text}");
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
@@ -82,12 +83,12 @@ fn analyzable(file: &Path, out: &Path) -> serde_json::Value {
     m
 }
 
-fn start(prefix: &Prefix, file: &Path) -> (Running, Observer) {
-    let run = Running::tandem(
-        prefix,
+fn start(fx: &Fixture, file: &Path) -> (Proc, Observer) {
+    let run = fx.start(
+        "tandem",
         &["run", "--sim", "--record", file.to_str().unwrap()],
     );
-    let mut obs = Observer::new(prefix);
+    let mut obs = fx.observer();
     let active = obs.wait_status(ServiceId::CanIo, UP, |s| {
         s.state == ServiceState::Active.code()
     });
@@ -102,10 +103,10 @@ fn start(prefix: &Prefix, file: &Path) -> (Running, Observer) {
 #[test]
 fn a_recorded_run_is_complete_analyzable_and_read_by_python_mcap() {
     let _serial = serial();
-    let dir = TempDir::new("recorder");
-    let file = dir.0.join("run.mcap");
-    let prefix = Prefix::new("rec");
-    let (mut run, _obs) = start(&prefix, &file);
+    let fx = Fixture::new("rec");
+    let dir = fx.dir();
+    let file = dir.join("run.mcap");
+    let (run, _obs) = start(&fx, &file);
     // The student stands, then walks: long enough for complete steps.
     std::thread::sleep(Duration::from_secs(7));
     run.signal(libc::SIGTERM);
@@ -121,14 +122,10 @@ fn a_recorded_run_is_complete_analyzable_and_read_by_python_mcap() {
         out.contains("recorder: ") && out.contains("dropped"),
         "{out}"
     );
-    analyzable(&file, &dir.0.join("analysis"));
+    analyzable(&fx, &file, &dir.join("analysis"));
 
     let Some(python) = python() else { return };
-    let o = Command::new(&python)
-        .args(["-c", SCRIPT])
-        .arg(&file)
-        .output()
-        .unwrap();
+    let o = fx.output(Command::new(&python).args(["-c", SCRIPT]).arg(&file));
     assert!(
         o.status.success(),
         "python mcap failed: {}",
@@ -166,14 +163,14 @@ fn a_recorded_run_is_complete_analyzable_and_read_by_python_mcap() {
 #[test]
 fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
     let _serial = serial();
-    let dir = TempDir::new("recorder_kill");
-    let file = dir.0.join("cut.mcap");
-    let prefix = Prefix::new("reckill");
-    let (run, mut obs) = start(&prefix, &file);
+    let fx = Fixture::new("reckill");
+    let dir = fx.dir();
+    let file = dir.join("cut.mcap");
+    let (run, mut obs) = start(&fx, &file);
     // Long enough for the writer to flush complete chunks (every second)
     // and for the student to finish a step after standing (stride ≈ 2.5 s).
     std::thread::sleep(Duration::from_secs(7));
-    let pid = service_pid("tandem-recorder", &prefix).expect("recorder running");
+    let pid = fx.pid_of("tandem-recorder").expect("recorder running");
     // SAFETY: killing a process this test started.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let before = obs.status(ServiceId::CanIo).expect("can-io status").cycles;
@@ -193,15 +190,22 @@ fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
     let out = run.output();
     assert!(out.contains("recorder died"), "{out}");
     assert!(!out.contains("sent safe-stop"), "{out}");
-    drop(run);
+    // Stopped as the run's handle used to be on drop: SIGINT, 8 s, SIGKILL.
+    run.signal(libc::SIGINT);
+    if run.wait_for(Duration::from_secs(8)).is_none() {
+        run.kill();
+    }
 
-    let fixed = dir.0.join("fixed.mcap");
-    let (ok, text) = tandem(&[
+    let fixed = dir.join("fixed.mcap");
+    let (ok, text) = tandem(
+        &fx,
+        &[
         "record",
         "recover",
         file.to_str().unwrap(),
         fixed.to_str().unwrap(),
-    ]);
+        ],
+    );
     assert!(ok, "tandem record recover failed:\n{text}");
     let saved: u64 = text
         .split("saved ")
@@ -210,13 +214,16 @@ fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no count in: {text}"));
     assert!(saved > 0, "{text}");
-    analyzable(&fixed, &dir.0.join("analysis"));
+    analyzable(&fx, &fixed, &dir.join("analysis"));
     // Recovering into an existing file is refused, naming the fix.
-    let (ok, text) = tandem(&[
+    let (ok, text) = tandem(
+        &fx,
+        &[
         "record",
         "recover",
         file.to_str().unwrap(),
         fixed.to_str().unwrap(),
-    ]);
+        ],
+    );
     assert!(!ok && text.contains("give a new file name"), "{text}");
 }

@@ -3,31 +3,23 @@
 //! (This host has no CAN support; the VM test covers a live vcan.)
 //!
 //! Needs both binaries: `cargo build --workspace --bins` first.
-use std::process::Command;
-
 use tandem_config::EMBEDDED_DEFAULT;
-use tandem_e2e::{TempDir, bin_path};
+use tandem_e2e::Fixture;
 
 /// The default config with its buses renamed to interfaces that do not exist.
-fn config_with_missing_buses(dir: &TempDir) -> std::path::PathBuf {
+fn config_with_missing_buses(fx: &Fixture) -> std::path::PathBuf {
     let text = EMBEDDED_DEFAULT
         .replacen("name = \"can0\"", "name = \"vcantdm8\"", 1)
         .replacen("name = \"can1\"", "name = \"tdmcan9\"", 1);
     assert!(text.contains("vcantdm8") && text.contains("tdmcan9"));
-    let path = dir.0.join("tandem.toml");
+    let path = fx.dir().join("tandem.toml");
     std::fs::write(&path, text).unwrap();
     path
 }
 
 /// Runs `bin args` under a private prefix; its exit success and last stderr line.
 fn run(bin: &str, args: &[&str], tag: &str) -> (bool, String) {
-    let prefix = format!("tdm_{tag}_{}_", std::process::id());
-    let out = Command::new(bin_path(bin))
-        .args(args)
-        .env(tandem_ipc::PREFIX_ENV, &prefix)
-        .output()
-        .unwrap();
-    tandem_ipc::remove_shm_files(&prefix);
+    let out = Fixture::new(tag).run(bin, args);
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     let last = stderr.lines().last().unwrap_or_default().to_string();
     (out.status.success(), last)
@@ -35,8 +27,8 @@ fn run(bin: &str, args: &[&str], tag: &str) -> (bool, String) {
 
 #[test]
 fn a_missing_interface_is_refused_with_its_name_and_the_fix() {
-    let dir = TempDir::new("canio-socketcan");
-    let config = config_with_missing_buses(&dir);
+    let fx = Fixture::new("canio-socketcan");
+    let config = config_with_missing_buses(&fx);
     let config = config.to_str().unwrap();
     for bin in ["tandem-can-io", "tandem-sim"] {
         let (ok, line) = run(bin, &["--config", config, "--bus", "socketcan"], bin);

@@ -4,8 +4,7 @@
 //! (one `DriveCommand` per `JointState`, same header).
 //!
 //! Needs both binaries: `cargo build --workspace --bins` first.
-use std::io::Read;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,73 +16,22 @@ use tandem_contract::sample::{
     ALL_JOINTS, CanBatch, DriveCommand, JointState, OperatorCommand, Stage, Status,
 };
 use tandem_contract::topic;
+use tandem_e2e::{Fixture, Proc};
 use tandem_h3::{CanFrame, Telemetry, decode_telemetry, id};
 use tandem_ipc::{Ipc, Sub};
 
-/// The tests share the process environment (the prefix): one at a time.
+/// One pair at a time: realtime processes on two cores, several pairs at
+/// once starve each other into timeouts that test nothing.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-/// A private installation: its prefix, the test's own node, and the
-/// processes started in it (killed and cleaned up on drop).
-struct Installation {
-    prefix: String,
-    ipc: Option<Ipc>,
-    children: Vec<Child>,
-}
-
-impl Installation {
-    fn new(tag: &str) -> Installation {
-        let prefix = format!("tdm_{tag}_{}_", std::process::id());
-        tandem_ipc::remove_shm_files(&prefix);
-        // SAFETY: tests of this binary run one at a time (SERIAL), and no
-        // other thread reads the environment meanwhile.
-        unsafe { std::env::set_var(tandem_ipc::PREFIX_ENV, &prefix) };
-        let ipc = Ipc::new("e2e-test").unwrap();
-        Installation {
-            prefix,
-            ipc: Some(ipc),
-            children: Vec::new(),
-        }
-    }
-
-    fn ipc(&self) -> &Ipc {
-        self.ipc.as_ref().unwrap()
-    }
-
-    fn start(&mut self, bin: &std::path::Path, args: &[&str], env: &[(&str, &str)]) -> usize {
-        let mut cmd = Command::new(bin);
-        cmd.args(args)
-            .env(tandem_ipc::PREFIX_ENV, &self.prefix)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        self.children.push(cmd.spawn().expect("start the binary"));
-        self.children.len() - 1
-    }
-
-    /// SIGTERM, then the exit code and stderr.
-    fn terminate(&mut self, i: usize) -> (Option<i32>, String) {
-        let c = &mut self.children[i];
-        // SAFETY: plain kill(2) on our own child.
-        unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
-        let status = c.wait().unwrap();
-        let mut err = String::new();
-        c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
-        (status.code(), err)
-    }
-}
-
-impl Drop for Installation {
-    fn drop(&mut self) {
-        for c in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        self.ipc = None;
-        tandem_ipc::remove_shm_files(&self.prefix);
-    }
+/// SIGTERM, then the exit code and stderr.
+fn terminate(p: &Proc) -> (Option<i32>, String) {
+    p.signal(libc::SIGTERM);
+    let o = p.finish();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
 fn can_io_bin() -> std::path::PathBuf {
@@ -130,11 +78,12 @@ struct FakeWecc {
 }
 
 impl FakeWecc {
-    fn start() -> FakeWecc {
+    fn start(fx: &Fixture) -> FakeWecc {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
+        let config = fx.ipc_config();
         let thread = std::thread::spawn(move || {
-            let ipc = Ipc::new("fake-wecc").unwrap();
+            let ipc = Ipc::with_config("fake-wecc", &config).unwrap();
             let states = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
             let drive = ipc
                 .publisher::<DriveCommand>(&topic::DRIVE_COMMAND)
@@ -173,29 +122,24 @@ const LIMIT: Duration = Duration::from_secs(10);
 const ALL_OPEN_LOOP: u8 = ALL_JOINTS;
 
 /// Starts the sim and waits for its first status, then can-io.
-fn start_pair(
-    inst: &mut Installation,
-    status: &Sub<Status>,
-    canio_env: &[(&str, &str)],
-) -> (usize, usize) {
-    let sim = inst.start(&sim_bin(), &["--speed", "1.1"], &[]);
+fn start_pair(fx: &Fixture, status: &Sub<Status>, canio_env: &[(&str, &str)]) -> (Proc, Proc) {
+    let sim = fx.spawn(Command::new(sim_bin()).args(["--speed", "1.1"]));
     wait_status(status, ServiceId::Sim, LIMIT, |_| true).expect("the sim publishes status");
-    let canio = inst.start(&can_io_bin(), &[], canio_env);
+    let canio = fx.spawn(Command::new(can_io_bin()).envs(canio_env.iter().copied()));
     (sim, canio)
 }
 
 #[test]
 fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut inst = Installation::new("pair_starting");
-    let hgrm = tandem_e2e::TempDir::new("canio-hgrm");
-    let hgrm_dir = hgrm.0.to_string_lossy().into_owned();
-    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
-    let states = inst
-        .ipc()
-        .subscriber::<JointState>(&topic::JOINT_STATE)
-        .unwrap();
-    let (sim, canio) = start_pair(&mut inst, &status, &[("TANDEM_HGRM_DIR", &hgrm_dir)]);
+    let fx = Fixture::new("pair_starting");
+    let hgrm = fx.dir().join("hgrm");
+    std::fs::create_dir_all(&hgrm).unwrap();
+    let hgrm_dir = hgrm.to_string_lossy().into_owned();
+    let ipc = fx.ipc("e2e-test");
+    let status = ipc.subscriber::<Status>(&topic::STATUS).unwrap();
+    let states = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
+    let (sim, canio) = start_pair(&fx, &status, &[("TANDEM_HGRM_DIR", &hgrm_dir)]);
 
     let mut got: Vec<JointState> = Vec::new();
     let end = Instant::now() + Duration::from_secs(2);
@@ -245,15 +189,15 @@ fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
     assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
     assert_eq!(s.detail.duty_joints, 0, "no joint is driven by duty: {s:?}");
 
-    let (code, err) = inst.terminate(canio);
+    let (code, err) = terminate(&canio);
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("chain latency"), "{err}");
     assert!(err.contains("tick lateness"), "{err}");
     for f in ["chain_latency.hgrm", "tick_lateness.hgrm"] {
-        let text = std::fs::read_to_string(hgrm.0.join(f)).expect(f);
+        let text = std::fs::read_to_string(hgrm.join(f)).expect(f);
         assert!(text.contains("Percentile"), "{f}: {text}");
     }
-    let (code, err) = inst.terminate(sim);
+    let (code, err) = terminate(&sim);
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("stopped after"), "{err}");
 }
@@ -261,14 +205,14 @@ fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
 #[test]
 fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut inst = Installation::new("pair_active");
-    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
-    let commands = inst
-        .ipc()
+    let fx = Fixture::new("pair_active");
+    let ipc = fx.ipc("e2e-test");
+    let status = ipc.subscriber::<Status>(&topic::STATUS).unwrap();
+    let commands = ipc
         .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
         .unwrap();
-    let mut wecc = FakeWecc::start();
-    let (sim, canio) = start_pair(&mut inst, &status, &[]);
+    let mut wecc = FakeWecc::start(&fx);
+    let (sim, canio) = start_pair(&fx, &status, &[]);
 
     let active = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
         s.state == ServiceState::Active.code()
@@ -304,7 +248,7 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
     assert_eq!(s.faults, 0, "{s:?}");
 
-    let (code, err) = inst.terminate(canio);
+    let (code, err) = terminate(&canio);
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("chain latency: n "), "{err}");
     // can-io's last word to the device was "stopped": the device holds,
@@ -322,29 +266,26 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     });
     assert!(later > 0, "the sim kept reporting");
     assert!(wecc.stop() > 0);
-    let (code, err) = inst.terminate(sim);
+    let (code, err) = terminate(&sim);
     assert_eq!(code, Some(0), "{err}");
 }
 
 #[test]
 fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut inst = Installation::new("pair_kill");
-    let status = inst.ipc().subscriber::<Status>(&topic::STATUS).unwrap();
-    let telemetry = inst
-        .ipc()
-        .subscriber::<CanBatch>(&topic::SIM_CAN_TO_HOST)
-        .unwrap();
-    let mut wecc = FakeWecc::start();
-    let (sim, canio) = start_pair(&mut inst, &status, &[]);
+    let fx = Fixture::new("pair_kill");
+    let ipc = fx.ipc("e2e-test");
+    let status = ipc.subscriber::<Status>(&topic::STATUS).unwrap();
+    let telemetry = ipc.subscriber::<CanBatch>(&topic::SIM_CAN_TO_HOST).unwrap();
+    let mut wecc = FakeWecc::start(&fx);
+    let (sim, canio) = start_pair(&fx, &status, &[]);
     wait_status(&status, ServiceId::Sim, LIMIT, |s| {
         s.detail.duty_joints == ALL_OPEN_LOOP
     })
     .expect("the plant is driven open loop");
 
     // kill -9: no safe last tick, the duty frames just stop.
-    inst.children[canio].kill().unwrap();
-    inst.children[canio].wait().unwrap();
+    canio.kill();
     let s = wait_status(&status, ServiceId::Sim, LIMIT, |s| {
         s.faults & fault::COMMAND_TIMEOUT != 0
     })
@@ -378,6 +319,6 @@ fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
         Some(tandem_h3::codec::exo_state::ALL_JOINTS_BLOCKED)
     );
     wecc.stop();
-    let (code, err) = inst.terminate(sim);
+    let (code, err) = terminate(&sim);
     assert_eq!(code, Some(0), "{err}");
 }
