@@ -273,12 +273,23 @@ impl Fixture {
                 open: AtomicUsize::new(2),
                 ..Default::default()
             },
-            state: Mutex::new(SlotState { child, status: None }),
+            state: Mutex::new(SlotState {
+                child,
+                status: None,
+            }),
         });
         {
             let mut st = lock(&slot.state);
-            let stdout = st.child.stdout.take().map(|p| Box::new(p) as Box<dyn Read + Send>);
-            let stderr = st.child.stderr.take().map(|p| Box::new(p) as Box<dyn Read + Send>);
+            let stdout = st
+                .child
+                .stdout
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>);
+            let stderr = st
+                .child
+                .stderr
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>);
             for (pipe, is_err) in [(stdout, false), (stderr, true)] {
                 let slot = Arc::clone(&slot);
                 match pipe {
@@ -385,10 +396,7 @@ impl Inner {
             self.deadline.as_secs_f64()
         );
         let slots: Vec<Arc<Slot>> = lock(&self.children).clone();
-        r.push_str(&format!(
-            "what it started under prefix {}:\n",
-            self.prefix
-        ));
+        r.push_str(&format!("what it started under prefix {}:\n", self.prefix));
         for s in &slots {
             let state = match s.status() {
                 Some(st) => format!("exited ({st})"),

@@ -20,8 +20,13 @@ pub fn marked(prefix: &str, exact: bool) -> Vec<i32> {
 
 fn has_marker(pid: i32, marker: &[u8], exact: bool) -> bool {
     std::fs::read(format!("/proc/{pid}/environ")).is_ok_and(|env| {
-        env.split(|&b| b == 0)
-            .any(|kv| if exact { kv == marker } else { kv.starts_with(marker) })
+        env.split(|&b| b == 0).any(|kv| {
+            if exact {
+                kv == marker
+            } else {
+                kv.starts_with(marker)
+            }
+        })
     })
 }
 

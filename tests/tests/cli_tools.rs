@@ -13,11 +13,11 @@ fn bode_on_the_papers_profiles_writes_csv_and_png() {
     let o = fx.run(
         "tandem",
         &[
-        "bode",
-        "--csv",
-        csv.to_str().unwrap(),
-        "--png",
-        png.to_str().unwrap(),
+            "bode",
+            "--csv",
+            csv.to_str().unwrap(),
+            "--png",
+            png.to_str().unwrap(),
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
@@ -152,13 +152,13 @@ fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
     let o = fx.run(
         "tandem",
         &[
-        "--config",
-        path.to_str().unwrap(),
-        "gravity",
-        "--angles",
-        "0,0,0,0,0,0",
-        "--stance",
-        "double",
+            "--config",
+            path.to_str().unwrap(),
+            "gravity",
+            "--angles",
+            "0,0,0,0,0,0",
+            "--stance",
+            "double",
         ],
     );
     assert!(!o.status.success());

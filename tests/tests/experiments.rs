@@ -128,15 +128,15 @@ fn the_same_seed_writes_the_same_bytes() {
         ok(&fx.run(
             "tandem",
             &[
-            "experiment",
-            "obstacles",
-            "--duration",
-            "8",
-            "--seed",
-            "11",
-            "--out",
-            d.to_str().unwrap(),
-        ],
+                "experiment",
+                "obstacles",
+                "--duration",
+                "8",
+                "--seed",
+                "11",
+                "--out",
+                d.to_str().unwrap(),
+            ],
         ));
     }
     let fa = std::fs::read(a.join("obstacles.csv")).unwrap();
@@ -173,13 +173,13 @@ fn experiment_all_writes_every_figure_the_correlation_table_and_the_verdicts() {
     ok(&fx.run(
         "tandem",
         &[
-        "experiment",
-        "all",
-        "--duration",
-        "20",
-        "--out",
-        dir.to_str().unwrap(),
-    ],
+            "experiment",
+            "all",
+            "--duration",
+            "20",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
     ));
     for fig in [
         "fig3_bode",

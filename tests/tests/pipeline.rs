@@ -294,11 +294,7 @@ fn plug_in(tag: &str, controller: &str, mut cmd: std::process::Command) {
     let (fx, run, mut obs) = start(tag, &[]);
     let child = fx.spawn(&mut cmd);
     // A live reference makes the controller's torque non-zero.
-    assert!(
-        tandem_cli(&fx, &["set", "mode", "imu"])
-            .status
-            .success()
-    );
+    assert!(tandem_cli(&fx, &["set", "mode", "imu"]).status.success());
     let o = tandem_cli(&fx, &["set", "controller", controller]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let torques = obs

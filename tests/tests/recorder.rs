@@ -67,10 +67,10 @@ fn analyzable(fx: &Fixture, file: &Path, out: &Path) -> serde_json::Value {
     let (ok, text) = tandem(
         fx,
         &[
-        "analyze",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
+            "analyze",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
         ],
     );
     assert!(ok, "tandem analyze failed:\n{text}");
@@ -200,10 +200,10 @@ fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
     let (ok, text) = tandem(
         &fx,
         &[
-        "record",
-        "recover",
-        file.to_str().unwrap(),
-        fixed.to_str().unwrap(),
+            "record",
+            "recover",
+            file.to_str().unwrap(),
+            fixed.to_str().unwrap(),
         ],
     );
     assert!(ok, "tandem record recover failed:\n{text}");
@@ -219,10 +219,10 @@ fn a_killed_recorder_is_no_safety_event_and_its_file_is_recovered() {
     let (ok, text) = tandem(
         &fx,
         &[
-        "record",
-        "recover",
-        file.to_str().unwrap(),
-        fixed.to_str().unwrap(),
+            "record",
+            "recover",
+            file.to_str().unwrap(),
+            fixed.to_str().unwrap(),
         ],
     );
     assert!(!ok && text.contains("give a new file name"), "{text}");

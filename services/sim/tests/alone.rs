@@ -1,23 +1,12 @@
 //! `tandem-sim` alone on a private prefix: it streams the teacher's suit
 //! on `imu_raw`, waits for a host, stops cleanly, and refuses bad options.
-use std::io::Read;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{ImuSample, Status};
 use tandem_contract::topic;
-use tandem_ipc::Ipc;
-
-/// Kills the child if the test fails before stopping it.
-struct Killed(std::process::Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use tandem_e2e::Fixture;
 
 fn sim() -> Command {
     Command::new(env!("CARGO_BIN_EXE_tandem-sim"))
@@ -25,22 +14,11 @@ fn sim() -> Command {
 
 #[test]
 fn the_suit_streams_on_the_200_hz_slots_and_the_sim_waits_for_a_host() {
-    let prefix = format!("tdm_sim_alone_{}_", std::process::id());
-    // SAFETY: the only test of this binary that touches the environment.
-    unsafe { std::env::set_var(tandem_ipc::PREFIX_ENV, &prefix) };
-    let ipc = Ipc::new("sim-test").unwrap();
+    let fx = Fixture::new("sim_alone");
+    let ipc = fx.ipc("sim-test");
     let imu = ipc.subscriber::<ImuSample>(&topic::IMU_RAW).unwrap();
     let status = ipc.subscriber::<Status>(&topic::STATUS).unwrap();
-    let mut child = Killed(
-        sim()
-            .args(["--speed", "1.5", "--teacher", "asymmetric", "--seed", "3"])
-            .env(tandem_ipc::PREFIX_ENV, &prefix)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
-    let child = &mut child.0;
+    let child = fx.spawn(sim().args(["--speed", "1.5", "--teacher", "asymmetric", "--seed", "3"]));
     let mut got = Vec::new();
     let mut last_status = None;
     let end = Instant::now() + Duration::from_secs(1);
@@ -86,24 +64,16 @@ fn the_suit_streams_on_the_200_hz_slots_and_the_sim_waits_for_a_host() {
     );
     assert!(st.ticks > 0);
 
-    // SAFETY: plain kill(2) on our own child.
-    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
-    let code = child.wait().unwrap().code();
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
+    child.signal(libc::SIGTERM);
+    let code = child.wait().code();
+    let err = child.stderr();
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("sim: stopped after"), "{err}");
-    drop((imu, status, ipc));
-    tandem_ipc::remove_shm_files(&prefix);
 }
 
 #[test]
 fn bad_options_are_refused_with_the_fix() {
+    let fx = Fixture::new("sim_badargs");
     for (args, says) in [
         (
             &["--teacher", "sideways"][..],
@@ -114,17 +84,9 @@ fn bad_options_are_refused_with_the_fix() {
         (&["--seed", "x"][..], "--seed"),
         (&["--duration", "3"][..], "usage"),
     ] {
-        let out = sim()
-            .args(args)
-            .env(
-                tandem_ipc::PREFIX_ENV,
-                format!("tdm_sim_badargs_{}_", std::process::id()),
-            )
-            .output()
-            .unwrap();
+        let out = fx.output(sim().args(args));
         let err = String::from_utf8_lossy(&out.stderr);
         assert_ne!(out.status.code(), Some(0), "{args:?}");
         assert!(err.contains(says), "{args:?}: {err}");
     }
-    tandem_ipc::remove_shm_files(&format!("tdm_sim_badargs_{}_", std::process::id()));
 }

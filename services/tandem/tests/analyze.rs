@@ -2,20 +2,9 @@
 //! its exit code, stderr and the files it writes.
 use std::path::PathBuf;
 use std::process::{Command, Output};
+use std::time::Duration;
 
-fn tandem(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tandem"))
-        .args(args)
-        .output()
-        .expect("run tandem")
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("tandem_analyze_{name}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use tandem_e2e::Fixture;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -23,7 +12,13 @@ fn stderr(o: &Output) -> String {
 
 #[test]
 fn analyze_handles_good_cut_stepless_and_foreign_files() {
-    let d = dir("all");
+    // Two simulated experiments and four analyses: a deadline for a hung
+    // run, not a timing figure.
+    let fx = Fixture::with_deadline("analyze", Duration::from_secs(600));
+    let tandem = |args: &[&str]| -> Output {
+        fx.output(Command::new(env!("CARGO_BIN_EXE_tandem")).args(args))
+    };
+    let d = fx.dir().to_path_buf();
     let s = |p: &PathBuf| p.to_str().unwrap().to_string();
     let run = d.join("run");
     let o = tandem(&[
@@ -99,5 +94,4 @@ fn analyze_handles_good_cut_stepless_and_foreign_files() {
     let o = tandem(&["analyze", &s(&foreign), "--out", &s(&d.join("x"))]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("not an MCAP"), "{}", stderr(&o));
-    let _ = std::fs::remove_dir_all(&d);
 }

@@ -2,8 +2,10 @@
 //! well formed. Figures are the host's; nothing here judges their size.
 use std::path::Path;
 use std::process::Command;
+use std::time::Duration;
 
 use serde_json::Value;
+use tandem_e2e::Fixture;
 
 const DIST_KEYS: [&str; 6] = ["p50", "p99", "p999", "p9999", "max", "count"];
 
@@ -28,16 +30,14 @@ fn non_empty(dir: &Path, file: &str) -> String {
 
 #[test]
 fn a_short_audit_writes_every_output_well_formed() {
-    let prefix = format!("tdm_auditsmoke_{}_", std::process::id());
-    let out = std::env::temp_dir().join(format!("tandem_audit_smoke_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let result = Command::new(env!("CARGO_BIN_EXE_tandem"))
-        .args(["audit", "--duration", "10", "--out"])
-        .arg(&out)
-        .env("TANDEM_IPC_PREFIX", &prefix)
-        .output()
-        .expect("tandem audit starts");
-    tandem_ipc::remove_shm_files(&prefix);
+    // The audit may install its tools first: a deadline for a hung run.
+    let fx = Fixture::with_deadline("auditsmoke", Duration::from_secs(600));
+    let out = fx.dir().join("audit");
+    let result = fx.output(
+        Command::new(env!("CARGO_BIN_EXE_tandem"))
+            .args(["audit", "--duration", "10", "--out"])
+            .arg(&out),
+    );
     let stdout = String::from_utf8_lossy(&result.stdout);
     let stderr = String::from_utf8_lossy(&result.stderr);
     assert!(
@@ -128,5 +128,4 @@ fn a_short_audit_writes_every_output_well_formed() {
     }
     let png = std::fs::read(out.join("percentiles.png")).expect("plot written");
     assert!(png.starts_with(b"\x89PNG"), "percentiles.png is a PNG");
-    let _ = std::fs::remove_dir_all(&out);
 }

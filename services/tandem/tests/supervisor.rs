@@ -1,17 +1,18 @@
 //! `tandem run`, `status`, `set`, `estop` against `tandem-fake-service`
 //! standing in for every service (symlinks `tandem-<name>` in a temp dir,
 //! found through `TANDEM_SERVICE_BIN_DIR`). Needs
-//! `cargo build --workspace --bins` first. Each test has its own iceoryx2
-//! prefix, removes its files in /dev/shm and kills what it started; it
+//! `cargo build --workspace --bins` first. Each test has its own
+//! `tandem_e2e::Fixture` (iceoryx2 installation, temp dir, processes); it
 //! judges from outside: exit codes, output lines, the fakes' log, and
 //! samples read with its own subscriber.
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output};
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{CommandKind, ServiceId, ServiceState, fault};
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_contract::topic;
+use tandem_e2e::{Fixture, Proc};
 use tandem_ipc::Ipc;
 
 const SERVICES: [&str; 6] = [
@@ -27,11 +28,11 @@ fn tandem_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_tandem"))
 }
 
-/// One test's world: prefix, bin dir of symlinks, the fakes' log.
+/// One test's world: the fixture (prefix, processes, temp dir), the bin
+/// dir of symlinks to the fake and the fakes' log in it.
 struct World {
-    prefix: String,
-    dir: PathBuf,
-    children: Vec<Child>,
+    bin_dir: PathBuf,
+    fx: Fixture,
 }
 
 impl World {
@@ -42,42 +43,39 @@ impl World {
             "{} is not built; run `cargo build --workspace --bins` first",
             fake.display()
         );
-        let prefix = format!("tdm_{tag}_{}_", std::process::id());
-        let dir = std::env::temp_dir().join(format!("tandem-sup-{prefix}"));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let fx = Fixture::new(tag);
+        let bin_dir = fx.dir().join("bin");
+        std::fs::create_dir_all(&bin_dir).unwrap();
         for s in SERVICES {
-            std::os::unix::fs::symlink(&fake, dir.join(format!("tandem-{s}"))).unwrap();
+            std::os::unix::fs::symlink(&fake, bin_dir.join(format!("tandem-{s}"))).unwrap();
         }
-        World {
-            prefix,
-            dir,
-            children: Vec::new(),
-        }
+        fx.set_env("TANDEM_SERVICE_BIN_DIR", &bin_dir);
+        fx.set_env("TANDEM_FAKE_LOG", fx.dir().join("log"));
+        World { bin_dir, fx }
     }
 
     fn log_path(&self) -> PathBuf {
-        self.dir.join("log")
+        self.fx.dir().join("log")
     }
 
     fn cmd(&self, args: &[&str]) -> Command {
         let mut c = Command::new(tandem_bin());
-        c.args(args)
-            .env("TANDEM_IPC_PREFIX", &self.prefix)
-            .env("TANDEM_SERVICE_BIN_DIR", &self.dir)
-            .env("TANDEM_FAKE_LOG", self.log_path());
+        c.args(args);
         c
     }
 
-    /// `tandem run --sim` in the background; returns its index.
-    fn start_run(&mut self, extra_env: &[(&str, &str)]) -> usize {
+    /// Runs `tandem args` to its end.
+    fn output(&self, args: &[&str]) -> Output {
+        self.fx.output(&mut self.cmd(args))
+    }
+
+    /// `tandem run --sim` in the background, once it started wecc.
+    fn start_run(&self, extra_env: &[(&str, &str)]) -> Proc {
         let mut c = self.cmd(&["run", "--sim", "--duration", "120"]);
-        c.envs(extra_env.iter().copied())
-            .stdout(std::fs::File::create(self.dir.join("run.out")).unwrap())
-            .stderr(std::fs::File::create(self.dir.join("run.err")).unwrap());
-        self.children.push(c.spawn().unwrap());
+        c.envs(extra_env.iter().copied());
+        let run = self.fx.spawn(&mut c);
         self.wait_log(|l| l.iter().any(|e| e.starts_with("start wecc ")));
-        self.children.len() - 1
+        run
     }
 
     fn log(&self) -> Vec<String> {
@@ -110,58 +108,26 @@ impl World {
         line.rsplit(' ').next().unwrap().parse().unwrap()
     }
 
-    /// What the background run printed so far.
-    fn run_stdout(&self) -> String {
-        std::fs::read_to_string(self.dir.join("run.out")).unwrap_or_default()
-    }
-
-    fn wait_stdout(&self, needle: &str) {
+    fn wait_stdout(&self, run: &Proc, needle: &str) {
         let until = Instant::now() + Duration::from_secs(20);
-        while !self.run_stdout().contains(needle) {
+        while !run.stdout().contains(needle) {
             assert!(
                 Instant::now() < until,
                 "never printed {needle:?}: {}",
-                self.run_stdout()
+                run.stdout()
             );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
 
     /// SIGINT to the run; its output once it exited.
-    fn interrupt(&mut self, i: usize) -> Output {
-        let mut child = self.children.remove(i);
-        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-        let status = child.wait().unwrap();
-        Output {
-            status,
-            stdout: self.run_stdout().into_bytes(),
-            stderr: std::fs::read(self.dir.join("run.err")).unwrap_or_default(),
-        }
+    fn interrupt(&self, run: Proc) -> Output {
+        run.signal(libc::SIGINT);
+        run.finish()
     }
 
     fn ipc(&self) -> Ipc {
-        use iceoryx2::prelude::SemanticString;
-        let mut c = iceoryx2::config::Config::default();
-        c.global.prefix = iceoryx2::prelude::FileName::new(self.prefix.as_bytes()).unwrap();
-        Ipc::with_config("supervisor-test", &c).unwrap()
-    }
-}
-
-impl Drop for World {
-    fn drop(&mut self) {
-        for c in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        // Fakes that outlived a failed test.
-        for line in self.log() {
-            if let Some(pid) = line.split(' ').nth(2).and_then(|p| p.parse::<i32>().ok()) {
-                unsafe { libc::kill(pid, libc::SIGKILL) };
-            }
-        }
-        tandem_ipc::remove_shm_files(&self.prefix);
-        let _ = std::fs::remove_file(format!("/tmp/tandem-{}.lock", self.prefix));
-        let _ = std::fs::remove_dir_all(&self.dir);
+        self.fx.ipc("supervisor-test")
     }
 }
 
@@ -171,7 +137,7 @@ fn text(o: &[u8]) -> String {
 
 #[test]
 fn sigint_stops_can_io_first_then_the_chain_back_to_the_sim_and_exits_0() {
-    let mut w = World::new("order");
+    let w = World::new("order");
     let run = w.start_run(&[]);
     let out = w.interrupt(run);
     let stdout = text(&out.stdout);
@@ -206,10 +172,10 @@ fn sigint_stops_can_io_first_then_the_chain_back_to_the_sim_and_exits_0() {
 
 #[test]
 fn a_second_run_of_the_same_prefix_is_refused_with_the_holders_pid() {
-    let mut w = World::new("lock");
+    let w = World::new("lock");
     let run = w.start_run(&[]);
-    let first_pid = w.children[run].id();
-    let out = w.cmd(&["run", "--sim"]).output().unwrap();
+    let first_pid = run.pid();
+    let out = w.output(&["run", "--sim"]);
     assert!(!out.status.success());
     let err = text(&out.stderr);
     assert!(
@@ -230,7 +196,7 @@ fn a_second_run_of_the_same_prefix_is_refused_with_the_holders_pid() {
 
 #[test]
 fn a_killed_service_makes_the_supervisor_send_safe_stop_and_restart_it() {
-    let mut w = World::new("crash");
+    let w = World::new("crash");
     let run = w.start_run(&[]);
     let ipc = w.ipc();
     let commands = ipc
@@ -286,10 +252,10 @@ fn a_killed_service_makes_the_supervisor_send_safe_stop_and_restart_it() {
 
 #[test]
 fn when_can_io_dies_the_supervisor_says_the_device_timeout_stops_the_motors() {
-    let mut w = World::new("canio");
+    let w = World::new("canio");
     let run = w.start_run(&[("TANDEM_FAKE_EXIT", "can-io:abort:300")]);
     // Crashes on every start: three restarts, then it stays down.
-    w.wait_stdout("can-io stays down");
+    w.wait_stdout(&run, "can-io stays down");
     assert_eq!(
         w.log()
             .iter()
@@ -309,7 +275,7 @@ fn when_can_io_dies_the_supervisor_says_the_device_timeout_stops_the_motors() {
 
 #[test]
 fn a_service_ignoring_sigterm_is_killed_and_the_run_fails() {
-    let mut w = World::new("straggler");
+    let w = World::new("straggler");
     let run = w.start_run(&[("TANDEM_FAKE_IGNORE_TERM", "impedance")]);
     let out = w.interrupt(run);
     let stdout = text(&out.stdout);
@@ -330,9 +296,9 @@ fn a_service_ignoring_sigterm_is_killed_and_the_run_fails() {
 
 #[test]
 fn status_and_set_are_answered_by_the_running_services() {
-    let mut w = World::new("ops");
+    let w = World::new("ops");
     let run = w.start_run(&[]);
-    let st = w.cmd(&["status"]).output().unwrap();
+    let st = w.output(&["status"]);
     assert!(st.status.success(), "{}", text(&st.stderr));
     let table = text(&st.stdout);
     for s in SERVICES {
@@ -343,62 +309,56 @@ fn status_and_set_are_answered_by_the_running_services() {
             "{s} missing:\n{table}"
         );
     }
-    let set = w.cmd(&["set", "mode", "playback"]).output().unwrap();
+    let set = w.output(&["set", "mode", "playback"]);
     assert_eq!(
         text(&set.stdout).trim(),
         "trajectory: mode playback requested (was transparent)",
         "{}",
         text(&set.stderr)
     );
-    let again = w.cmd(&["set", "mode", "imu"]).output().unwrap();
+    let again = w.output(&["set", "mode", "imu"]);
     assert_eq!(
         text(&again.stdout).trim(),
         "trajectory: mode imu requested (was playback)"
     );
-    let imp = w
-        .cmd(&[
-            "set",
-            "impedance",
-            "--joint",
-            "RK",
-            "--k-low",
-            "120",
-            "--k-high",
-            "40",
-            "--f-cut",
-            "2",
-        ])
-        .output()
-        .unwrap();
+    let imp = w.output(&[
+        "set",
+        "impedance",
+        "--joint",
+        "RK",
+        "--k-low",
+        "120",
+        "--k-high",
+        "40",
+        "--f-cut",
+        "2",
+    ]);
     assert!(
         text(&imp.stdout).starts_with("impedance: right_knee to k_low 120"),
         "{}{}",
         text(&imp.stdout),
         text(&imp.stderr)
     );
-    let ctl = w
-        .cmd(&["set", "controller", "controller-pd"])
-        .output()
-        .unwrap();
+    let ctl = w.output(&["set", "controller", "controller-pd"]);
     assert_eq!(
         text(&ctl.stdout).trim(),
         "wecc: controller controller-pd requested"
     );
-    let e = w.cmd(&["estop"]).output().unwrap();
+    let e = w.output(&["estop"]);
     assert!(e.status.success(), "{}", text(&e.stderr));
     assert!(
         text(&e.stdout).starts_with("can-io: safe (estop) "),
         "{}",
         text(&e.stdout)
     );
-    let table = text(&w.cmd(&["status"]).output().unwrap().stdout);
+    let table = text(&w.output(&["status"]).stdout);
     assert!(
         table
             .lines()
             .any(|l| l.starts_with("can-io ") && l.contains("safe") && l.contains("estop")),
         "{table}"
     );
-    let r = w.cmd(&["resume"]).output().unwrap();
+    let r = w.output(&["resume"]);
     assert_eq!(text(&r.stdout).trim(), "can-io: resumed (state active)");
     assert!(w.interrupt(run).status.success());
 }
@@ -406,17 +366,17 @@ fn status_and_set_are_answered_by_the_running_services() {
 #[test]
 fn without_services_commands_say_what_is_missing() {
     let w = World::new("none");
-    let st = w.cmd(&["status"]).output().unwrap();
+    let st = w.output(&["status"]);
     assert!(!st.status.success());
     assert!(
         text(&st.stderr).contains(&format!(
             "no tandem services are running under prefix {}; start them with `tandem run --sim`",
-            w.prefix
+            w.fx.prefix()
         )),
         "{}",
         text(&st.stderr)
     );
-    let set = w.cmd(&["set", "mode", "imu"]).output().unwrap();
+    let set = w.output(&["set", "mode", "imu"]);
     assert!(!set.status.success());
     assert!(
         text(&set.stderr)
@@ -425,13 +385,13 @@ fn without_services_commands_say_what_is_missing() {
         text(&set.stderr)
     );
     // Validation happens before anything is sent.
-    let bad = w.cmd(&["set", "profile", "Z9"]).output().unwrap();
+    let bad = w.output(&["set", "profile", "Z9"]);
     assert!(text(&bad.stderr).contains("unknown impedance profile `Z9`"));
     // The real buses: this host has no can0, so the preflight refuses
     // before anything starts, naming the interface and the fix.
     if !Path::new("/sys/class/net/can0").exists() {
         for args in [&["run"][..], &["run", "--sim", "--bus", "socketcan"]] {
-            let real = w.cmd(args).output().unwrap();
+            let real = w.output(args);
             assert!(!real.status.success());
             let err = text(&real.stderr);
             assert!(
@@ -443,7 +403,7 @@ fn without_services_commands_say_what_is_missing() {
         }
         assert!(w.log().is_empty(), "nothing was started");
     }
-    let shm = w.cmd(&["run", "--bus", "shm"]).output().unwrap();
+    let shm = w.output(&["run", "--bus", "shm"]);
     assert!(!shm.status.success());
     let err = text(&shm.stderr);
     assert!(err.contains("--bus shm") && err.contains("--sim"), "{err}");
@@ -452,16 +412,17 @@ fn without_services_commands_say_what_is_missing() {
 #[test]
 fn missing_service_binaries_are_named() {
     let w = World::new("missing");
-    std::fs::remove_file(w.dir.join("tandem-wecc")).unwrap();
-    let out = w
-        .cmd(&["run", "--sim", "--duration", "1"])
-        .output()
-        .unwrap();
+    std::fs::remove_file(w.bin_dir.join("tandem-wecc")).unwrap();
+    let out = w.output(&["run", "--sim", "--duration", "1"]);
     assert!(!out.status.success());
     let err = text(&out.stderr);
     assert!(
-        err.contains(&Path::new(&w.dir).join("tandem-wecc").display().to_string())
-            && err.contains("cargo build --workspace --bins"),
+        err.contains(
+            &Path::new(&w.bin_dir)
+                .join("tandem-wecc")
+                .display()
+                .to_string()
+        ) && err.contains("cargo build --workspace --bins"),
         "{err}"
     );
     assert!(w.log().is_empty(), "nothing was started");

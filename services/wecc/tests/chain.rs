@@ -5,35 +5,22 @@
 //! Needs `cargo build --workspace --bins` first.
 use std::path::PathBuf;
 
-use iceoryx2::prelude::*;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{CommandKind, ReferenceSource, ServiceId, ServiceState, encode_name};
 use tandem_contract::sample::tests_support::zero_joint_state;
 use tandem_contract::sample::*;
 use tandem_contract::topic;
-use tandem_ipc::{Ipc, Pub, Sub, remove_shm_files};
+use tandem_e2e::{Fixture, Proc};
+use tandem_ipc::{Ipc, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 
-fn bin(name: &str) -> PathBuf {
-    let mut dir = std::env::current_exe().unwrap();
-    dir.pop();
-    if dir.ends_with("deps") {
-        dir.pop();
-    }
-    let p = dir.join(name);
-    assert!(
-        p.exists(),
-        "{} is not built; run `cargo build --workspace --bins` first",
-        p.display()
-    );
-    p
-}
-
+/// The test's world: its ports on the fixture's installation, the
+/// processes it started by name, and the fixture last, so the ports drop
+/// before it tears the installation down.
 struct Rig {
-    prefix: String,
-    children: Vec<(String, Child)>,
+    children: Vec<(String, Proc)>,
     ipc: Ipc,
     state: Pub<JointState>,
     teacher: Pub<TeacherAngles>,
@@ -45,14 +32,13 @@ struct Rig {
     cycle: u64,
     seq: u64,
     last: std::collections::HashMap<u8, Status>,
+    fx: Fixture,
 }
 
 impl Rig {
     fn new(tag: &str) -> Rig {
-        let prefix = format!("tdm_{tag}_{}_", std::process::id());
-        let mut c = Config::default();
-        c.global.prefix = FileName::new(prefix.as_bytes()).unwrap();
-        let ipc = Ipc::with_config("chain-test", &c).unwrap();
+        let fx = Fixture::new(tag);
+        let ipc = fx.ipc("chain-test");
         Rig {
             state: ipc.publisher(&topic::JOINT_STATE).unwrap(),
             teacher: ipc.publisher(&topic::TEACHER_ANGLES).unwrap(),
@@ -62,40 +48,29 @@ impl Rig {
             reference: ipc.subscriber(&topic::REFERENCE).unwrap(),
             status: ipc.subscriber(&topic::STATUS).unwrap(),
             ipc,
-            prefix,
             children: Vec::new(),
             cycle: 0,
             seq: 0,
             last: Default::default(),
+            fx,
         }
     }
 
     fn start(&mut self, name: &str, env: &[(&str, &str)]) {
-        let child = Command::new(bin(&format!("tandem-{name}")))
-            .env("TANDEM_IPC_PREFIX", &self.prefix)
-            .envs(env.iter().copied())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        self.children.push((name.to_string(), child));
+        let mut cmd = self.fx.bin(&format!("tandem-{name}"));
+        cmd.envs(env.iter().copied());
+        self.start_cmd(name, cmd);
     }
 
     fn start_cmd(&mut self, name: &str, mut cmd: Command) {
-        let child = cmd
-            .env("TANDEM_IPC_PREFIX", &self.prefix)
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
+        let child = self.fx.spawn(&mut cmd);
         self.children.push((name.to_string(), child));
     }
 
     fn kill(&mut self, name: &str) {
         let i = self.children.iter().position(|(n, _)| n == name).unwrap();
-        let (_, mut c) = self.children.remove(i);
-        let _ = c.kill();
-        let _ = c.wait();
+        let (_, c) = self.children.remove(i);
+        c.kill();
     }
 
     fn poll_status(&mut self) {
@@ -165,16 +140,6 @@ impl Rig {
                 .is_some_and(|s| s.last_command_seq >= seq)
         });
         assert!(ok, "{id:?} never acknowledged command {seq}");
-    }
-}
-
-impl Drop for Rig {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        remove_shm_files(&self.prefix);
     }
 }
 
@@ -331,11 +296,8 @@ fn the_python_controller_is_rendered_when_selected() {
         "python3 with iceoryx2 is needed: pip install -r services/controller-py/requirements.txt (or set TANDEM_SKIP_PYTHON=1)"
     );
     // The Python mirror must speak this build's layout.
-    let out = Command::new(python())
-        .arg(&script)
-        .arg("--print-layout")
-        .output()
-        .unwrap();
+    let layout = Fixture::new("py_layout");
+    let out = layout.output(Command::new(python()).arg(&script).arg("--print-layout"));
     let tag = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         tag.trim(),
