@@ -167,3 +167,45 @@ fn a_bad_config_file_is_refused_with_the_key_and_the_fix() {
     assert!(e.contains("at most 100"), "{e}");
     assert_eq!(e.trim_end().lines().count(), 1, "{e}");
 }
+
+/// `tandem layout` is what a C or Python plug-in checks its mirror
+/// against: the tag, and for every sample each field's offset, size and
+/// type, in order, as the contract lays them out.
+#[test]
+fn layout_prints_the_tag_and_every_field_of_every_sample() {
+    let fx = Fixture::new("layout");
+    let o = fx.run("tandem", &["layout"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let first = text.lines().next().unwrap_or_default();
+    assert!(
+        first.starts_with(&format!(
+            "tandem layout {}",
+            tandem_contract::layout::layout_tag()
+        )),
+        "{first}"
+    );
+    for s in tandem_contract::layout::samples() {
+        let head = format!(
+            "{} ({}): size {}, align {}",
+            s.name, s.type_name, s.size, s.align
+        );
+        let at = text
+            .find(&head)
+            .unwrap_or_else(|| panic!("no `{head}` in:\n{text}"));
+        let rows: Vec<Vec<&str>> = text[at..]
+            .lines()
+            .skip(2)
+            .take(s.fields.len())
+            .map(|l| l.split_whitespace().collect())
+            .collect();
+        for (f, row) in s.fields.iter().zip(&rows) {
+            assert_eq!(row[0], f.offset.to_string(), "{}.{}", s.name, f.name);
+            assert_eq!(row[1], f.size.to_string(), "{}.{}", s.name, f.name);
+            assert_eq!(row[2], f.name, "{}", s.name);
+            assert_eq!(row[3..].join(" "), f.ty, "{}.{}", s.name, f.name);
+        }
+    }
+    // The plug-in docs' Reference table: gain is the f64 at byte 160.
+    assert!(text.contains("     160      8  gain"), "{text}");
+}
