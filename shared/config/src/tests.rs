@@ -462,7 +462,7 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "source = \"bluetooth\"",
         "imu.source",
         "bluetooth",
-        "sim, replay, hub",
+        "sim, replay",
     ),
     (
         "source = \"sim\"",
@@ -491,6 +491,13 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "imu.calibration_max_spread_deg",
         "45",
         "at most 20",
+    ),
+    (
+        "restart = \"on-failure\"",
+        "restart = \"always\"",
+        "supervisor.restart",
+        "always",
+        "never, on-failure",
     ),
     (
         "prefault_stack_kb = 512",

@@ -1,0 +1,587 @@
+//! Each section checks its own values; [`Config::validate`] calls them in
+//! the file's order, so the first problem of a file is the one reported.
+use std::collections::BTreeMap;
+
+use tandem_contract::JointKind;
+
+use crate::{
+    Audit, Can, Config, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind, Patient, Profile,
+    Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Supervisor, WeccSection,
+};
+
+/// A refusal: the dotted key and the problem with its fix.
+pub(crate) type Invalid = (String, String);
+
+/// The device's own range of motion (Exo-H3), the bound of `[rom]`.
+const DEVICE_ROM: RomDeg = RomDeg {
+    hip_deg: [-30.0, 105.0],
+    knee_deg: [-5.0, 105.0],
+    ankle_deg: [-30.0, 30.0],
+};
+
+impl Config {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
+        self.exoskeleton.validate()?;
+        self.rom.validate("rom", &DEVICE_ROM)?;
+        self.patient.validate(&self.rom)?;
+        self.safety.validate()?;
+        self.impedance.validate(&self.profiles)?;
+        self.selector.validate()?;
+        self.wecc.validate()?;
+        self.can.validate()?;
+        self.imu.validate()?;
+        self.supervisor.validate()?;
+        self.audit.validate()?;
+        self.realtime.validate()
+    }
+}
+
+impl Exoskeleton {
+    fn validate(&self) -> Result<(), Invalid> {
+        let e = self;
+
+        within(
+            "exoskeleton.thigh_length_m",
+            e.thigh_length_m,
+            0.2,
+            0.7,
+            "m",
+        )?;
+        within(
+            "exoskeleton.shank_length_m",
+            e.shank_length_m,
+            0.2,
+            0.7,
+            "m",
+        )?;
+        within(
+            "exoskeleton.backpack_mass_kg",
+            e.backpack_mass_kg,
+            0.0,
+            30.0,
+            "kg",
+        )?;
+        within(
+            "exoskeleton.backpack_com_up_m",
+            e.backpack_com_up_m,
+            -0.3,
+            0.6,
+            "m",
+        )?;
+        within(
+            "exoskeleton.backpack_com_forward_m",
+            e.backpack_com_forward_m,
+            -0.4,
+            0.4,
+            "m",
+        )?;
+        within(
+            "exoskeleton.thigh_mass_kg",
+            e.thigh_mass_kg,
+            0.0,
+            15.0,
+            "kg",
+        )?;
+        within(
+            "exoskeleton.shank_mass_kg",
+            e.shank_mass_kg,
+            0.0,
+            15.0,
+            "kg",
+        )?;
+        within("exoskeleton.foot_mass_kg", e.foot_mass_kg, 0.0, 5.0, "kg")?;
+        within(
+            "exoskeleton.foot_com_forward_m",
+            e.foot_com_forward_m,
+            -0.1,
+            0.3,
+            "m",
+        )?;
+        within(
+            "exoskeleton.foot_com_down_m",
+            e.foot_com_down_m,
+            -0.1,
+            0.2,
+            "m",
+        )?;
+        Ok(())
+    }
+}
+
+impl Patient {
+    /// `device_rom`: the validated `[rom]`, which the patient's must lie within.
+    fn validate(&self, device_rom: &RomDeg) -> Result<(), Invalid> {
+        self.rom.validate("patient.rom", device_rom)?;
+
+        // Exo-H3 manual: subjects 40–100 kg, 110–210 cm.
+        within(
+            "patient.body_mass_kg",
+            self.body_mass_kg,
+            40.0,
+            100.0,
+            "kg",
+        )?;
+        within("patient.height_m", self.height_m, 1.10, 2.10, "m")?;
+        Ok(())
+    }
+}
+
+impl Safety {
+    fn validate(&self) -> Result<(), Invalid> {
+        let s = self;
+        within_open(
+            "safety.max_torque_rate_nm_per_s",
+            s.max_torque_rate_nm_per_s,
+            0.0,
+            1000.0,
+            "Nm/s (the paper uses 200)",
+        )?;
+        for kind in JointKind::ALL {
+            within_open(
+                &format!("safety.max_interaction_torque_nm.{}", kind.name()),
+                s.max_interaction_torque_nm.get(kind),
+                0.0,
+                50.0,
+                "Nm (the MC's torque loop caps at 50 Nm)",
+            )?;
+        }
+        within_open("safety.max_duty_pct", s.max_duty_pct, 0.0, 100.0, "%")?;
+        within("safety.rom_margin_deg", s.rom_margin_deg, 0.0, 20.0, "deg")?;
+        within_u(
+            "safety.command_watchdog_cycles",
+            s.command_watchdog_cycles as u64,
+            1,
+            50,
+        )?;
+        within_open(
+            "safety.telemetry_timeout_ms",
+            s.telemetry_timeout_ms,
+            1.0,
+            500.0,
+            "ms",
+        )?;
+        Ok(())
+    }
+}
+
+impl ImpedanceSection {
+    /// `profiles`: the `[profiles]` table, which must hold the start profile.
+    fn validate(&self, profiles: &BTreeMap<String, Profile>) -> Result<(), Invalid> {
+        within("impedance.ramp_s", self.ramp_s, 0.0, 10.0, "s")?;
+        for (name, p) in profiles {
+            within(
+                &format!("profiles.{name}.k_low"),
+                p.k_low,
+                0.0,
+                2000.0,
+                "Nm/rad",
+            )?;
+            within(
+                &format!("profiles.{name}.k_high"),
+                p.k_high,
+                0.0,
+                2000.0,
+                "Nm/rad",
+            )?;
+            within_open(
+                &format!("profiles.{name}.f_cut_hz"),
+                p.f_cut_hz,
+                0.0,
+                50.0,
+                "Hz (below the 50 Hz Nyquist frequency of the 100 Hz loop)",
+            )?;
+        }
+        if !profiles.contains_key(&self.profile) {
+            return Err((
+                "impedance.profile".into(),
+                format!(
+                    "= {:?} is not a profile; choose one of {}",
+                    self.profile,
+                    profiles.keys().map(String::as_str).collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl SelectorSection {
+    fn validate(&self) -> Result<(), Invalid> {
+        let sel = self;
+        one_of(
+            "selector.source",
+            &sel.source,
+            &["transparent", "imu", "playback"],
+        )?;
+        within("selector.fade_s", sel.fade_s, 0.0, 10.0, "s")?;
+        within_open(
+            "selector.teacher_stale_after_s",
+            sel.teacher_stale_after_s,
+            0.0,
+            1.0,
+            "s",
+        )?;
+        within(
+            "selector.teacher_recover_after_s",
+            sel.teacher_recover_after_s,
+            0.0,
+            10.0,
+            "s",
+        )?;
+        Ok(())
+    }
+}
+
+impl WeccSection {
+    fn validate(&self) -> Result<(), Invalid> {
+        let st = &self.stance;
+        within(
+            "wecc.stance.on_threshold",
+            st.on_threshold,
+            0.0,
+            1.0,
+            "(normalized pressure)",
+        )?;
+        within(
+            "wecc.stance.off_threshold",
+            st.off_threshold,
+            0.0,
+            1.0,
+            "(normalized pressure)",
+        )?;
+        if st.off_threshold >= st.on_threshold {
+            return Err((
+                "wecc.stance.off_threshold".into(),
+                format!(
+                    "= {} must be below wecc.stance.on_threshold = {} for hysteresis; lower it (e.g. half of on_threshold)",
+                    st.off_threshold, st.on_threshold
+                ),
+            ));
+        }
+        within_u(
+            "wecc.stance.min_hold_cycles",
+            st.min_hold_cycles as u64,
+            0,
+            100,
+        )?;
+        let pd = &self.pd;
+        for kind in JointKind::ALL {
+            let k = kind.name();
+            within(
+                &format!("wecc.pd.kp_pct_per_nm.{k}"),
+                pd.kp_pct_per_nm.get(kind),
+                0.0,
+                20.0,
+                "%/Nm",
+            )?;
+            within(
+                &format!("wecc.pd.kd_pct_s_per_nm.{k}"),
+                pd.kd_pct_s_per_nm.get(kind),
+                0.0,
+                2.0,
+                "%·s/Nm",
+            )?;
+            within(
+                &format!("wecc.pd.kff_pct_per_nm.{k}"),
+                pd.kff_pct_per_nm.get(kind),
+                0.0,
+                20.0,
+                "%/Nm",
+            )?;
+            let f = &self.friction;
+            within(
+                &format!("wecc.friction.viscous_pct_per_rad_s.{k}"),
+                f.viscous_pct_per_rad_s.get(kind),
+                0.0,
+                50.0,
+                "%/(rad/s)",
+            )?;
+            within(
+                &format!("wecc.friction.coulomb_pct.{k}"),
+                f.coulomb_pct.get(kind),
+                0.0,
+                30.0,
+                "%",
+            )?;
+        }
+        within_open(
+            "wecc.pd.derivative_cutoff_hz",
+            pd.derivative_cutoff_hz,
+            0.0,
+            50.0,
+            "Hz",
+        )?;
+        within_open(
+            "wecc.friction.smoothing_rad_s",
+            self.friction.smoothing_rad_s,
+            0.0,
+            10.0,
+            "rad/s",
+        )?;
+        Ok(())
+    }
+}
+
+impl Can {
+    fn validate(&self) -> Result<(), Invalid> {
+        let can = self;
+        if can.bitrate != 1_000_000 {
+            return Err((
+                "can.bitrate".into(),
+                format!(
+                    "= {} is not the Exo-H3's bitrate; set it to 1000000 (1 Mbit/s)",
+                    can.bitrate
+                ),
+            ));
+        }
+        within_u(
+            "can.telemetry_rate_hz",
+            can.telemetry_rate_hz as u64,
+            100,
+            1000,
+        )?;
+        if can.pressure_full_scale == 0 {
+            return Err((
+                "can.pressure_full_scale".into(),
+                "= 0 would divide by zero; set the raw byte that reads as full contact (255 by default)".into(),
+            ));
+        }
+        within(
+            "can.bus_error_hold_ms",
+            can.bus_error_hold_ms,
+            0.0,
+            10_000.0,
+            "ms",
+        )?;
+        within_u(
+            "can.max_rx_per_tick",
+            u64::from(can.max_rx_per_tick),
+            16,
+            100_000,
+        )?;
+        if can.bus.is_empty() || can.bus.len() > 2 {
+            return Err((
+                "can.bus".into(),
+                format!(
+                    "has {} buses; list one or two [[can.bus]] entries",
+                    can.bus.len()
+                ),
+            ));
+        }
+        for (i, bus) in can.bus.iter().enumerate() {
+            if bus.name.is_empty() || bus.name.len() > 15 {
+                return Err((
+                    format!("can.bus[{i}].name"),
+                    format!(
+                        "= {:?} is not an interface name; use e.g. \"can0\" (at most 15 characters)",
+                        bus.name
+                    ),
+                ));
+            }
+            for &id in &bus.ids {
+                if id > 0x7ff {
+                    return Err((
+                        format!("can.bus[{i}].ids"),
+                        format!("contains {id}, not a standard 11-bit ID; use IDs 0..2047"),
+                    ));
+                }
+                if can.bus[..i].iter().any(|b| b.ids.contains(&id)) {
+                    return Err((
+                        format!("can.bus[{i}].ids"),
+                        format!(
+                            "contains {id}, which another bus already carries; list each ID on one bus"
+                        ),
+                    ));
+                }
+            }
+        }
+        for required in [50u16, 51, 52, 53, 54, 55, 56, 57, 58, 59, 71, 83, 84, 85] {
+            if !can.bus.iter().any(|b| b.ids.contains(&required)) {
+                return Err((
+                    "can.bus".into(),
+                    format!(
+                        "no bus carries frame ID {required}, which tandem needs; add it to one [[can.bus]] ids list"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Imu {
+    fn validate(&self) -> Result<(), Invalid> {
+        let imu = self;
+        if imu.source == ImuSourceKind::Replay && imu.replay_file.is_empty() {
+            return Err((
+                "imu.replay_file".into(),
+                "is empty but imu.source = \"replay\"; name the recorded CSV to replay".into(),
+            ));
+        }
+        within_open("imu.rate_hz", imu.rate_hz, 0.0, 1000.0, "Hz")?;
+        within_u(
+            "imu.calibration_samples",
+            imu.calibration_samples as u64,
+            10,
+            10_000,
+        )?;
+        within_open(
+            "imu.calibration_max_spread_deg",
+            imu.calibration_max_spread_deg,
+            0.0,
+            20.0,
+            "deg",
+        )?;
+        Ok(())
+    }
+}
+
+impl Supervisor {
+    fn validate(&self) -> Result<(), Invalid> {
+        within_u(
+            "supervisor.max_restarts",
+            self.max_restarts as u64,
+            0,
+            100,
+        )?;
+        Ok(())
+    }
+}
+
+impl Audit {
+    fn validate(&self) -> Result<(), Invalid> {
+        let a = self;
+        within_u(
+            "audit.max_deadline_misses",
+            a.max_deadline_misses,
+            0,
+            1_000_000,
+        )?;
+        within_u("audit.max_missed_ticks", a.max_missed_ticks, 0, 1_000_000)?;
+        within_open(
+            "audit.chain_p99_budget_us",
+            a.chain_p99_budget_us,
+            0.0,
+            10_000.0,
+            "µs",
+        )?;
+        within_open(
+            "audit.tick_p99_budget_us",
+            a.tick_p99_budget_us,
+            0.0,
+            1_000.0,
+            "µs",
+        )?;
+        Ok(())
+    }
+}
+
+impl Realtime {
+    fn validate(&self) -> Result<(), Invalid> {
+        let rt = self;
+        within_u(
+            "realtime.prefault_stack_kb",
+            rt.prefault_stack_kb as u64,
+            0,
+            65_536,
+        )?;
+        for (name, sched) in &rt.services {
+            if !SERVICE_NAMES.contains(&name.as_str()) {
+                return Err((
+                    format!("realtime.services.{name}"),
+                    format!(
+                        "is not a tandem process; use one of {}",
+                        SERVICE_NAMES.join(", ")
+                    ),
+                ));
+            }
+            within_u(
+                &format!("realtime.services.{name}.priority"),
+                sched.priority as u64,
+                0,
+                99,
+            )?;
+            within_u(
+                &format!("realtime.services.{name}.cpu"),
+                sched.cpu as u64,
+                0,
+                1023,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+
+fn within(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Invalid> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err((
+            key.to_string(),
+            format!("= {v} is out of range; set it within [{lo}, {hi}] {unit}"),
+        ))
+    }
+}
+
+fn within_open(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Invalid> {
+    if v.is_finite() && v > lo && v <= hi {
+        Ok(())
+    } else {
+        Err((
+            key.to_string(),
+            format!("= {v} is out of range; set it above {lo} and at most {hi} {unit}"),
+        ))
+    }
+}
+
+fn within_u(key: &str, v: u64, lo: u64, hi: u64) -> Result<(), Invalid> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err((
+            key.to_string(),
+            format!("= {v} is out of range; set it within [{lo}, {hi}]"),
+        ))
+    }
+}
+
+fn one_of(key: &str, v: &str, allowed: &[&str]) -> Result<(), Invalid> {
+    if allowed.contains(&v) {
+        Ok(())
+    } else {
+        Err((
+            key.to_string(),
+            format!("= {v:?} is not known; use one of {}", allowed.join(", ")),
+        ))
+    }
+}
+
+impl RomDeg {
+    /// `[min, max]` per joint kind, each within `bound`; keys `{prefix}.hip_deg` etc.
+    fn validate(&self, prefix: &str, bound: &RomDeg) -> Result<(), Invalid> {
+        let rom = self;
+    for kind in JointKind::ALL {
+        let key = format!("{prefix}.{}_deg", kind.name());
+        let [lo, hi] = rom.get(kind);
+        let [blo, bhi] = bound.get(kind);
+        if !(lo.is_finite() && hi.is_finite()) || lo >= hi {
+            return Err((
+                key,
+                format!(
+                    "= [{lo}, {hi}] is not a range; write [min, max] with min < max in degrees"
+                ),
+            ));
+        }
+        if lo < blo || hi > bhi {
+            return Err((
+                key,
+                format!(
+                    "= [{lo}, {hi}] exceeds the device range [{blo}, {bhi}] deg; narrow it to lie within"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+}
