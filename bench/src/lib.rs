@@ -19,18 +19,18 @@ pub fn gait_angles(k: u64, phase_shift: f64) -> JointArray {
 }
 
 pub fn trajectory_stage(config: &Config, source: &str) -> TrajectoryStage {
-    let mut t = config.trajectory_stage().expect("embedded config");
+    let mut t = tandem_trajectory::stage_from_config(config).expect("embedded config");
     t.request(ReferenceSource::from_name(source).expect("source name"))
         .expect("source without a virtual teacher");
     t
 }
 
 pub fn impedance_stage(config: &Config, profile: &str) -> ImpedanceStage {
-    config.impedance_stage(profile).expect("embedded profile")
+    tandem_impedance::stage_from_config(config, profile).expect("embedded profile")
 }
 
 pub fn wecc_stage(config: &Config) -> WeccStage {
-    config.wecc_stage().expect("embedded config")
+    tandem_wecc::stage_from_config(config).expect("embedded config")
 }
 
 pub fn reference_template() -> Reference {

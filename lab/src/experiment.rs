@@ -138,7 +138,7 @@ fn virtual_teacher_from_run(
     let vt = virtual_teacher::from_table(&Table::parse(&text)?, SETTLE_S)?;
     let vt_path = out.join("virtual_teacher.csv");
     let mut f = std::fs::File::create(&vt_path).map_err(|e| e.to_string())?;
-    virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
+    tandem_control::virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
     Ok(vt)
 }
 
@@ -174,7 +174,8 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
             Some(p) => {
                 let text =
                     std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-                virtual_teacher::read(&text).map_err(|e| format!("{}: {e}", p.display()))?
+                tandem_control::virtual_teacher::read(&text)
+                    .map_err(|e| format!("{}: {e}", p.display()))?
             }
             None => virtual_teacher_from_run(config, a.speed, &a.profile, a.seed, &a.out)?,
         });
@@ -262,7 +263,7 @@ pub fn make_virtual_teacher(a: &VirtualTeacherArgs) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", a.from.display()))?;
     let mut f = std::fs::File::create(&a.out)
         .map_err(|e| format!("cannot write {}: {e}", a.out.display()))?;
-    virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
+    tandem_control::virtual_teacher::write(&vt, &mut f).map_err(|e| e.to_string())?;
     println!(
         "{}: stride {:.3} s -> {}",
         a.from.display(),

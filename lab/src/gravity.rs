@@ -54,7 +54,7 @@ fn gravity_json(config: &Config, a: &GravityArgs) -> Result<String, String> {
     for (t, d) in theta.iter_mut().zip(&a.angles) {
         *t = d.to_radians();
     }
-    let model = config.gravity_model();
+    let model = tandem_wecc::gravity_model(config);
     let tau = gravity_torques(&model, &theta, stance, a.right_share);
     let mut fields = serde_json::Map::new();
     fields.insert("stance".into(), stance.name().into());

@@ -12,18 +12,20 @@
 mod service;
 
 pub use service::CanIoService;
-use tandem_canio::{CanIo, Phase};
-use tandem_config::Config;
+use tandem_canio::{CanIo, CanIoParams, Phase};
+use tandem_config::{BusBackend, Can, Config};
 use tandem_contract::codes::{CommandKind, ServiceState, fault};
 use tandem_contract::sample::{DriveCommand, JointState, OperatorCommand, Stage, Status};
 use tandem_contract::timing::DEADLINE_NS;
 use tandem_contract::topic;
+use tandem_contract::{Joint, N_JOINTS};
+use tandem_control::wecc::FrictionParams;
 use tandem_h3::{BusState, CanBus};
 use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub, Sub};
 use tandem_rt::clock::{Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
-use tandem_socketcan::{End, MultiBus, SocketCanBus};
+use tandem_socketcan::{BusParams, End, Interface, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
 pub use tandem_contract::timing::TICK_NS;
@@ -59,18 +61,64 @@ impl TickBus for MultiBus<SocketCanBus> {
     }
 }
 
-/// Which bus can-io drives (`--bus shm|socketcan`, absent: shm).
-pub use tandem_socketcan::BusChoice as Backend;
+/// can-io's friction compensation per joint, from [wecc.friction].
+pub fn friction_params(config: &Config) -> [FrictionParams; N_JOINTS] {
+    let f = &config.wecc.friction;
+    Joint::ALL.map(|j| FrictionParams {
+        viscous_pct_per_rad_s: f.viscous_pct_per_rad_s.get(j.kind()),
+        coulomb_pct: f.coulomb_pct.get(j.kind()),
+        smoothing_rad_s: f.smoothing_rad_s,
+    })
+}
 
-/// Opens can-io's end of `backend`, before the loop starts. SocketCAN
-/// checks every interface first: missing or down → one line with the fix.
-pub fn open_bus(backend: Backend, ipc: &Ipc, config: &Config) -> Result<Box<dyn TickBus>, String> {
+/// can-io's step parameters from the config: friction, the safety limits
+/// and the ROM stop (the trajectory stage's ROM, [`tandem_trajectory::rom_limits`]).
+/// The service and the lockstep simulation both build the step from here.
+pub fn canio_params(config: &Config) -> CanIoParams {
+    CanIoParams {
+        friction: friction_params(config),
+        max_duty_pct: config.safety.max_duty_pct,
+        rom: tandem_trajectory::rom_limits(config),
+        rom_margin_rad: config.safety.rom_margin_deg.to_radians(),
+        command_watchdog_cycles: config.safety.command_watchdog_cycles,
+        telemetry_timeout_s: config.safety.telemetry_timeout_ms * 1e-3,
+        pressure_full_scale: config.can.pressure_full_scale,
+        ticks_per_cycle: 10,
+    }
+}
+
+/// The `[can]` section as the SocketCAN backend's parameters: the one
+/// conversion for both ends of the bus (can-io here, the simulator's
+/// emulated main controller in `tandem-sim`).
+pub fn bus_params(can: &Can) -> BusParams {
+    BusParams {
+        interfaces: can
+            .bus
+            .iter()
+            .map(|b| Interface {
+                name: b.name.clone(),
+                ids: b.ids.clone(),
+            })
+            .collect(),
+        bitrate: can.bitrate,
+        max_rx_per_tick: can.max_rx_per_tick as usize,
+    }
+}
+
+/// Opens can-io's end of `backend` (`--bus shm|socketcan`, absent: shm),
+/// before the loop starts. SocketCAN checks every interface first: missing
+/// or down → one line with the fix.
+pub fn open_bus(
+    backend: BusBackend,
+    ipc: &Ipc,
+    config: &Config,
+) -> Result<Box<dyn TickBus>, String> {
     match backend {
-        Backend::Shm => Ok(Box::new(
+        BusBackend::Shm => Ok(Box::new(
             ShmBus::host(ipc).map_err(|e: IpcError| format!("can-io: {e}"))?,
         )),
-        Backend::SocketCan => Ok(Box::new(
-            tandem_socketcan::open_config(&config.can, End::Host)
+        BusBackend::SocketCan => Ok(Box::new(
+            tandem_socketcan::open(&bus_params(&config.can), End::Host)
                 .map_err(|e| format!("can-io: {e}"))?,
         )),
     }
@@ -301,5 +349,24 @@ impl CanIoLoop {
             t.implausible,
             w.rx_budget_exhausted,
         )
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_config_makes_valid_canio_parameters() {
+        let c = Config::embedded();
+        for f in friction_params(&c) {
+            f.validate().unwrap();
+        }
+        let p = canio_params(&c);
+        assert_eq!(p.max_duty_pct, c.safety.max_duty_pct);
+        let b = bus_params(&c.can);
+        assert_eq!(b.interfaces.len(), c.can.bus.len());
+        assert_eq!(b.interfaces[1].ids, c.can.bus[1].ids);
+        assert_eq!(b.max_rx_per_tick, 256);
     }
 }

@@ -8,7 +8,9 @@ use tandem_rt::latency::LatencyHistogram;
 use tandem_rt::setup::page_faults;
 use tandem_service::{ExtraArgs, HGRM_DIR_ENV, Service, Shell};
 
-use crate::{Backend, CanIoLoop, Ports, TICK_NS, motors_disabled_arg, open_bus};
+use tandem_config::BusBackend;
+
+use crate::{CanIoLoop, Ports, TICK_NS, canio_params, motors_disabled_arg, open_bus};
 
 /// The service: the loop body, its clock and the wake it serves.
 pub struct CanIoService {
@@ -26,11 +28,11 @@ impl Service for CanIoService {
     const OPTIONS: &'static [&'static str] = &["--bus", "--motors-disabled"];
 
     fn create(shell: &Shell, options: &ExtraArgs) -> Result<Self, String> {
-        let backend = Backend::from_arg("can-io", options.get("--bus"))?;
+        let backend = BusBackend::from_arg("can-io", options.get("--bus"))?;
         let motors_disabled = motors_disabled_arg(options.get("--motors-disabled"))?;
         let bus = open_bus(backend, &shell.ipc, &shell.config)?;
         let ports = Ports::open(&shell.ipc).map_err(|e| format!("can-io: {e}"))?;
-        let mut canio = CanIo::new(tandem_lockstep::canio_params(&shell.config));
+        let mut canio = CanIo::new(canio_params(&shell.config));
         canio.set_bus_error_hold_s(shell.config.can.bus_error_hold_ms * 1e-3);
         canio.set_motors_disabled(motors_disabled);
         if motors_disabled {
@@ -101,7 +103,6 @@ impl Service for CanIoService {
         }
     }
 }
-
 
 /// The counters the audit reads next to the percentile files (one JSON
 /// object; page faults of the loop alone, from getrusage).

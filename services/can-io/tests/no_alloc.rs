@@ -7,8 +7,9 @@
 //! sent; a publish therefore costs one allocation, occasionally two on a
 //! topic with history. The test allows exactly that: no allocation in a
 //! tick that published nothing, at most two per published sample otherwise.
-use tandem_can_io::{Backend, CanIoLoop, Ports, TICK_NS, open_bus};
+use tandem_can_io::{CanIoLoop, Ports, TICK_NS, canio_params, open_bus};
 use tandem_canio::{CanIo, Phase};
+use tandem_config::BusBackend;
 use tandem_contract::codes::CommandKind;
 use tandem_contract::sample::tests_support::{zero_command, zero_status};
 use tandem_contract::sample::{DriveCommand, OperatorCommand, Stage, Status};
@@ -40,15 +41,10 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
     {
         let ipc = Ipc::new("can-io-alloc").unwrap();
         let config = tandem_config::Config::embedded();
-        let bus = open_bus(Backend::Shm, &ipc, &config).unwrap();
+        let bus = open_bus(BusBackend::Shm, &ipc, &config).unwrap();
         let ports = Ports::open(&ipc).unwrap();
         let start = monotonic_ns();
-        let mut lp = CanIoLoop::new(
-            CanIo::new(tandem_lockstep::canio_params(&config)),
-            bus,
-            ports,
-            start,
-        );
+        let mut lp = CanIoLoop::new(CanIo::new(canio_params(&config)), bus, ports, start);
         // The device and the chain, played by this test between ticks.
         let mut device = ShmBus::device(&ipc).unwrap();
         let mut mc = MainController::new(McParams::default()).unwrap();

@@ -13,17 +13,40 @@
 //! changes nothing, is counted in `Status.rejected_inputs` and sets
 //! `fault::BAD_INPUT` until the next accepted command.
 use tandem_config::Config;
-use tandem_contract::Joint;
 use tandem_contract::codes::{CommandKind, ServiceId, decode_name, encode_name, fault};
 use tandem_contract::sample::ALL_JOINTS;
 use tandem_contract::sample::{
     ImpedanceWire, InteractionTorque, OperatorCommand, Reference, Status,
 };
+use tandem_contract::{Joint, N_JOINTS};
 use tandem_control::impedance::{ImpedanceParams, JointSelection};
 use tandem_control::stages::{IMPEDANCE_CONTROLLER, ImpedanceStage};
 use tandem_service::Shell;
 pub use tandem_service::controller::Ports;
 use tandem_service::controller::{self, TorqueLaw};
+
+/// A named profile of [profiles] as the control library's parameters (same
+/// on all joints); refused with the known names, or with what is invalid.
+pub fn impedance_params(config: &Config, profile: &str) -> Result<ImpedanceParams, String> {
+    let p = config.profile(profile)?;
+    let params = ImpedanceParams {
+        k_low_nm_per_rad: p.k_low,
+        k_high_nm_per_rad: p.k_high,
+        f_cut_hz: p.f_cut_hz,
+    };
+    params
+        .validate()
+        .map_err(|e| format!("profile `{profile}`: {e}"))?;
+    Ok(params)
+}
+
+/// The impedance stage rendering `profile` on every joint, ramped over
+/// `impedance.ramp_s`. The service and the lockstep simulation both build
+/// it here.
+pub fn stage_from_config(config: &Config, profile: &str) -> Result<ImpedanceStage, String> {
+    let p = impedance_params(config, profile)?;
+    ImpedanceStage::new([p; N_JOINTS], config.impedance.ramp_s).map_err(|e| e.to_string())
+}
 
 /// The service's state between cycles.
 pub struct ImpedanceService {
@@ -39,7 +62,7 @@ pub struct ImpedanceService {
 impl ImpedanceService {
     /// The stage at the configured start profile (`impedance.profile`).
     pub fn new(config: Config) -> Result<ImpedanceService, String> {
-        let stage = config.impedance_stage(&config.impedance.profile)?;
+        let stage = stage_from_config(&config, &config.impedance.profile)?;
         let profile = encode_name(&config.impedance.profile).unwrap_or([0; 16]);
         Ok(ImpedanceService {
             profile,
@@ -75,7 +98,7 @@ impl ImpedanceService {
 
     fn set_profile(&mut self, c: &OperatorCommand) -> Result<(), ()> {
         let name = decode_name(&c.name).ok_or(())?;
-        let p = self.config.impedance_params(name).map_err(|_| ())?;
+        let p = impedance_params(&self.config, name).map_err(|_| ())?;
         self.stage
             .set_params(JointSelection::All, p)
             .map_err(|_| ())?;
@@ -173,5 +196,20 @@ impl TorqueLaw for ImpedanceService {
 
     fn fill_status(&self, s: &mut Status) {
         ImpedanceService::fill_status(self, s)
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn every_profile_builds_a_stage_from_the_embedded_config() {
+        let c = Config::embedded();
+        for name in c.profile_names() {
+            stage_from_config(&c, name).unwrap();
+        }
+        let e = stage_from_config(&c, "nope").err().unwrap();
+        assert!(e.contains("unknown impedance profile `nope`"), "{e}");
     }
 }

@@ -274,11 +274,13 @@ pub fn open_source(
     ipc: &tandem_ipc::Ipc,
     config: &tandem_config::Config,
 ) -> Result<Box<dyn ImuSource>, String> {
-    let replay = std::env::var(REPLAY_ENV)
-        .ok()
-        .or_else(|| (config.imu.source == "replay").then(|| config.imu.replay_file.clone()));
-    match (replay, config.imu.source.as_str()) {
-        (Some(path), _) => {
+    let replay = std::env::var(REPLAY_ENV).ok().or_else(|| {
+        (config.imu.source == tandem_config::ImuSourceKind::Replay)
+            .then(|| config.imu.replay_file.clone())
+    });
+    // The config admits only the sources read here: a replay file, else the suit topic.
+    match replay {
+        Some(path) => {
             let text = std::fs::read_to_string(&path).map_err(|e| {
                 format!("cannot read the IMU replay file `{path}`: {e}; set imu.replay_file (or {REPLAY_ENV}) to a CSV of t_s,seq,present,q0w..q5z")
             })?;
@@ -286,15 +288,12 @@ pub fn open_source(
                 ReplaySource::parse(&text).map_err(|e| format!("IMU replay file `{path}`: {e}"))?;
             Ok(Box::new(r))
         }
-        (None, "sim") => {
+        None => {
             let sub = ipc
                 .subscriber::<ImuSample>(&tandem_contract::topic::IMU_RAW)
                 .map_err(|e: IpcError| e.to_string())?;
             Ok(Box::new(SuitSource { sub }))
         }
-        (None, other) => Err(format!(
-            "imu.source = \"{other}\" is not supported by this build: use \"sim\" (a publisher on tandem/imu_raw) or \"replay\""
-        )),
     }
 }
 

@@ -23,7 +23,7 @@
 //! - `ticks`, `missed_ticks`; `rejected_inputs`:
 //!   malformed frames the MC refused plus calls it dropped for a bad time.
 //! - `latency_us`: tick lateness (wake − scheduled), the sim's only stage.
-use tandem_config::Config;
+use tandem_config::{BusBackend, Config};
 use tandem_contract::codes::{ServiceId, ServiceState, fault};
 use tandem_contract::sample::{Header, ImuSample, Status};
 use tandem_contract::topic;
@@ -34,8 +34,10 @@ use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
 use tandem_service::{ExtraArgs, Service, Shell};
 use tandem_sim::device::Device;
-use tandem_sim::mc::DriveMode;
-use tandem_sim::teacher::GaitMode;
+use tandem_sim::mc::{DriveMode, McParams};
+use tandem_sim::plant::PlantParams;
+use tandem_sim::student::StudentParams;
+use tandem_sim::teacher::{GaitMode, TeacherParams};
 use tandem_socketcan::{End, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
@@ -75,20 +77,84 @@ impl DeviceBus for MultiBus<SocketCanBus> {
     }
 }
 
-/// Which bus the emulated MC is on (`--bus shm|socketcan`, absent: shm).
-pub use tandem_socketcan::BusChoice as SimBus;
-
-/// Opens the device end of `bus`; SocketCAN checks each interface first.
-pub fn open_bus(bus: SimBus, ipc: &Ipc, config: &Config) -> Result<Box<dyn DeviceBus>, String> {
+/// Opens the device end of `bus` (`--bus shm|socketcan`, absent: shm);
+/// SocketCAN checks each interface first, with can-io's bus parameters.
+pub fn open_bus(bus: BusBackend, ipc: &Ipc, config: &Config) -> Result<Box<dyn DeviceBus>, String> {
     match bus {
-        SimBus::Shm => Ok(Box::new(
+        BusBackend::Shm => Ok(Box::new(
             ShmBus::device(ipc).map_err(|e| format!("sim: {e}"))?,
         )),
-        SimBus::SocketCan => Ok(Box::new(
-            tandem_socketcan::open_config(&config.can, End::Device)
+        BusBackend::SocketCan => Ok(Box::new(
+            tandem_socketcan::open(&tandem_can_io::bus_params(&config.can), End::Device)
                 .map_err(|e| format!("sim: {e}"))?,
         )),
     }
+}
+
+/// The simulated student at `speed_kmh`, from [patient] and [sim.student].
+pub fn student_params(config: &Config, speed_kmh: f64) -> StudentParams {
+    let st = &config.sim.student;
+    let per = |p: &tandem_config::PerKind| [p.hip, p.knee, p.ankle];
+    StudentParams {
+        body_mass_kg: config.patient.body_mass_kg,
+        height_m: config.patient.height_m,
+        speed_kmh,
+        stance_stiffness_nm_per_rad_kg: per(&st.stance_stiffness_nm_per_rad_kg),
+        swing_stiffness_nm_per_rad_kg: per(&st.swing_stiffness_nm_per_rad_kg),
+        phase_pull_per_s: st.phase_pull_per_s,
+        adaptation_time_s: st.adaptation_time_s,
+        adaptation_fraction: st.adaptation_fraction,
+        cadence_sd: st.cadence_sd,
+        ..StudentParams::default()
+    }
+}
+
+/// The simulated teacher at `speed_kmh` walking `mode`, from [sim.teacher] and [imu].
+pub fn teacher_params(config: &Config, speed_kmh: f64, mode: GaitMode, seed: u64) -> TeacherParams {
+    let te = &config.sim.teacher;
+    TeacherParams {
+        body_mass_kg: te.body_mass_kg,
+        height_m: te.height_m,
+        speed_kmh,
+        mode,
+        cadence_scale: te.cadence_scale,
+        imu_rate_hz: config.imu.rate_hz,
+        standing_s: te.standing_s,
+        orientation_noise_rad: te.orientation_noise_deg.to_radians(),
+        dropout_probability: te.dropout_probability,
+        obstacle_clearance_m: te.obstacle_clearance_m,
+        seed,
+        ..TeacherParams::default()
+    }
+}
+
+/// The emulated Exo-H3 main controller, from [sim.device] and [can].
+pub fn mc_params(config: &Config) -> McParams {
+    McParams {
+        command_timeout_s: config.sim.device.command_timeout_s,
+        telemetry_rate_hz: f64::from(config.can.telemetry_rate_hz),
+        pressure_full_scale: config.can.pressure_full_scale,
+        ..McParams::default()
+    }
+}
+
+/// The simulated hardware (main controller, plant with the student,
+/// teacher in the suit) at `speed_kmh` with the teacher walking `mode`:
+/// the one place the config becomes a device, for this service and for the
+/// lockstep simulation.
+pub fn sim_device(
+    config: &Config,
+    speed_kmh: f64,
+    mode: GaitMode,
+    seed: u64,
+) -> Result<Device, String> {
+    Device::new(
+        mc_params(config),
+        PlantParams::default(),
+        student_params(config, speed_kmh),
+        teacher_params(config, speed_kmh, mode, seed),
+        seed,
+    )
 }
 
 /// What the simulated session is: treadmill speed, the teacher's gait, the seed.
@@ -185,7 +251,7 @@ impl Simulator {
         ipc: &Ipc,
         start_ns: u64,
     ) -> Result<Simulator, String> {
-        let bus = open_bus(SimBus::Shm, ipc, config)?;
+        let bus = open_bus(BusBackend::Shm, ipc, config)?;
         Simulator::with_bus(config, o, ipc, start_ns, bus)
     }
 
@@ -197,9 +263,8 @@ impl Simulator {
         start_ns: u64,
         bus: Box<dyn DeviceBus>,
     ) -> Result<Simulator, String> {
-        let device = config
-            .sim_device(o.speed_kmh, o.gait, o.seed)
-            .map_err(|e| format!("sim: {e}"))?;
+        let device =
+            sim_device(config, o.speed_kmh, o.gait, o.seed).map_err(|e| format!("sim: {e}"))?;
         let ipc_err = |e: IpcError| format!("sim: {e}");
         Ok(Simulator {
             device,
@@ -306,7 +371,7 @@ impl Service for SimService {
         let sim_options = SimOptions::from_args(options)?;
         let start = monotonic_ns();
         let bus = open_bus(
-            SimBus::from_arg("sim", options.get("--bus"))?,
+            BusBackend::from_arg("sim", options.get("--bus"))?,
             &shell.ipc,
             &shell.config,
         )?;
@@ -332,5 +397,24 @@ impl Service for SimService {
 
     fn fill_status(&self, s: &mut Status) {
         self.sim.fill_status(s);
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn the_simulation_parameters_are_ones_the_simulator_accepts() {
+        let c = Config::embedded();
+        student_params(&c, 1.1).validate().unwrap();
+        teacher_params(&c, 0.7, GaitMode::Obstacles, 3)
+            .validate()
+            .unwrap();
+        assert_eq!(student_params(&c, 0.5).body_mass_kg, c.patient.body_mass_kg);
+        assert_eq!(
+            mc_params(&c).command_timeout_s,
+            c.sim.device.command_timeout_s
+        );
     }
 }

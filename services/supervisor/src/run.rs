@@ -16,7 +16,7 @@ use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
-use tandem_config::Config;
+use tandem_config::{BusBackend, Config, ImuSourceKind, Named, RestartPolicy};
 use tandem_contract::codes::{CommandKind, ReferenceSource, ServiceId, decode_name};
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_contract::topic;
@@ -55,25 +55,6 @@ pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 /// How long the supervisor waits for a new service's first status.
 const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// Which CAN backend can-io (and the simulator) use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum BusKind {
-    /// The simulator's shared memory (needs --sim).
-    Shm,
-    /// The config's `[[can.bus]]` interfaces over SocketCAN.
-    Socketcan,
-}
-
-impl BusKind {
-    /// The value of the services' `--bus` option.
-    pub fn arg(self) -> &'static str {
-        match self {
-            BusKind::Shm => "shm",
-            BusKind::Socketcan => "socketcan",
-        }
-    }
-}
-
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Teacher {
     Normal,
@@ -98,8 +79,8 @@ pub struct RunArgs {
     /// CAN backend: shm (the simulator over shared memory; the default with
     /// --sim) or socketcan (the config's [[can.bus]] interfaces; the only
     /// choice without --sim; with --sim the simulator is the device on them).
-    #[arg(long, value_enum)]
-    pub bus: Option<BusKind>,
+    #[arg(long, value_parser = bus_backend_parser())]
+    pub bus: Option<BusBackend>,
     /// can-io never drives the motors: control type 0 (disabled) every
     /// cycle, no duty frames; everything else runs (telemetry, chain, status).
     #[arg(long)]
@@ -109,15 +90,22 @@ pub struct RunArgs {
     pub record: Option<PathBuf>,
 }
 
+/// `--bus`: the names of [`BusBackend`]'s one table, listed in the help.
+fn bus_backend_parser() -> impl clap::builder::TypedValueParser<Value = BusBackend> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(BusBackend::NAMES.iter().map(|(_, n)| *n))
+        .map(|s| s.parse::<BusBackend>().expect("a listed name"))
+}
+
 /// The backend a run uses: `--bus`, else shm with --sim and socketcan without.
-pub fn resolve_bus(sim: bool, bus: Option<BusKind>) -> Result<BusKind, String> {
+pub fn resolve_bus(sim: bool, bus: Option<BusBackend>) -> Result<BusBackend, String> {
     match (sim, bus) {
-        (false, Some(BusKind::Shm)) => Err(
+        (false, Some(BusBackend::Shm)) => Err(
             "--bus shm is the simulator's bus: add --sim, or use the real buses with --bus socketcan"
                 .into(),
         ),
-        (false, _) => Ok(BusKind::Socketcan),
-        (true, b) => Ok(b.unwrap_or(BusKind::Shm)),
+        (false, _) => Ok(BusBackend::SocketCan),
+        (true, b) => Ok(b.unwrap_or(BusBackend::Shm)),
     }
 }
 
@@ -133,10 +121,10 @@ pub fn preflight_buses(config: &Config, net_dir: &Path) -> Result<(), String> {
 }
 
 /// The options a service gets besides `--config`.
-pub fn service_args(id: ServiceId, bus: BusKind, motors_disabled: bool) -> Vec<&'static str> {
+pub fn service_args(id: ServiceId, bus: BusBackend, motors_disabled: bool) -> Vec<&'static str> {
     let mut v = Vec::new();
-    if matches!(id, ServiceId::CanIo | ServiceId::Sim) && bus == BusKind::Socketcan {
-        v.extend(["--bus", bus.arg()]);
+    if matches!(id, ServiceId::CanIo | ServiceId::Sim) && bus == BusBackend::SocketCan {
+        v.extend(["--bus", bus.name()]);
     }
     if id == ServiceId::CanIo && motors_disabled {
         v.extend(["--motors-disabled", "true"]);
@@ -153,15 +141,19 @@ pub enum Decision {
 }
 
 /// The `[supervisor]` restart policy applied to one exit.
-pub fn restart_decision(policy: &str, success: bool, restarts: u32, max_restarts: u32) -> Decision {
+pub fn restart_decision(
+    policy: RestartPolicy,
+    success: bool,
+    restarts: u32,
+    max_restarts: u32,
+) -> Decision {
     match policy {
-        "never" => Decision::StayDown("restart policy is `never`".into()),
+        RestartPolicy::Never => Decision::StayDown("restart policy is `never`".into()),
         _ if success => Decision::StayDown("it exited cleanly (restart policy on-failure)".into()),
-        "on-failure" if restarts < max_restarts => Decision::Restart,
-        "on-failure" => Decision::StayDown(format!(
+        RestartPolicy::OnFailure if restarts < max_restarts => Decision::Restart,
+        RestartPolicy::OnFailure => Decision::StayDown(format!(
             "it was restarted {restarts} times already (max_restarts {max_restarts})"
         )),
-        other => Decision::StayDown(format!("unknown restart policy `{other}`")),
     }
 }
 
@@ -272,7 +264,7 @@ struct Supervisor {
     services: Vec<Service>,
     config_path: Option<PathBuf>,
     sim_env: Vec<(&'static str, String)>,
-    bus: BusKind,
+    bus: BusBackend,
     motors_disabled: bool,
     tty: bool,
     line_shown: bool,
@@ -359,7 +351,7 @@ fn stop_one(sup: &mut Supervisor, i: usize) -> bool {
 /// is touched. CPUs and priorities are not here: each service applies its
 /// own `[realtime.services.<name>]` from the config it is given.
 pub struct RunPlan {
-    pub bus: BusKind,
+    pub bus: BusBackend,
     /// Seconds until the run stops by itself (None: until a signal).
     pub duration_s: Option<f64>,
     /// The services to start, in [`START_ORDER`].
@@ -431,10 +423,10 @@ struct Ready {
 fn preflight(config: &Config, plan: &RunPlan) -> Result<Ready, String> {
     // A missing or down interface is refused here, with the command that
     // brings it up, not by a can-io stuck safe.
-    if plan.bus == BusKind::Socketcan {
+    if plan.bus == BusBackend::SocketCan {
         preflight_buses(config, Path::new("/sys/class/net"))?;
     }
-    if !plan.sim && config.imu.source == "sim" {
+    if !plan.sim && config.imu.source == ImuSourceKind::Sim {
         eprintln!(
             "tandem run: warning: imu.source = \"sim\" reads tandem/imu_raw, which without --sim only a suit driver publishes; until one does, the teacher is stale and the exoskeleton stays transparent (set [imu] source = \"replay\" to play a recording)"
         );
@@ -725,7 +717,7 @@ impl Running {
             describe_exit(&st)
         ));
         match restart_decision(
-            &config.supervisor.restart,
+            config.supervisor.restart,
             st.success(),
             sup.services[i].restarts,
             config.supervisor.max_restarts,
@@ -805,32 +797,32 @@ mod tests {
 
     #[test]
     fn the_bus_follows_sim_and_shm_needs_the_simulator() {
-        assert_eq!(resolve_bus(true, None), Ok(BusKind::Shm));
+        assert_eq!(resolve_bus(true, None), Ok(BusBackend::Shm));
         assert_eq!(
-            resolve_bus(true, Some(BusKind::Socketcan)),
-            Ok(BusKind::Socketcan)
+            resolve_bus(true, Some(BusBackend::SocketCan)),
+            Ok(BusBackend::SocketCan)
         );
-        assert_eq!(resolve_bus(false, None), Ok(BusKind::Socketcan));
-        let e = resolve_bus(false, Some(BusKind::Shm)).unwrap_err();
+        assert_eq!(resolve_bus(false, None), Ok(BusBackend::SocketCan));
+        let e = resolve_bus(false, Some(BusBackend::Shm)).unwrap_err();
         assert!(e.contains("--sim"), "{e}");
     }
 
     #[test]
     fn services_get_the_bus_and_the_motor_switch() {
-        assert!(service_args(ServiceId::CanIo, BusKind::Shm, false).is_empty());
+        assert!(service_args(ServiceId::CanIo, BusBackend::Shm, false).is_empty());
         assert_eq!(
-            service_args(ServiceId::CanIo, BusKind::Socketcan, true),
+            service_args(ServiceId::CanIo, BusBackend::SocketCan, true),
             vec!["--bus", "socketcan", "--motors-disabled", "true"]
         );
         assert_eq!(
-            service_args(ServiceId::Sim, BusKind::Socketcan, true),
+            service_args(ServiceId::Sim, BusBackend::SocketCan, true),
             vec!["--bus", "socketcan"]
         );
         assert_eq!(
-            service_args(ServiceId::CanIo, BusKind::Shm, true),
+            service_args(ServiceId::CanIo, BusBackend::Shm, true),
             vec!["--motors-disabled", "true"]
         );
-        assert!(service_args(ServiceId::Wecc, BusKind::Socketcan, true).is_empty());
+        assert!(service_args(ServiceId::Wecc, BusBackend::SocketCan, true).is_empty());
     }
 
     #[test]
@@ -861,23 +853,24 @@ mod tests {
     #[test]
     fn on_failure_restarts_failures_up_to_the_limit_only() {
         assert_eq!(
-            restart_decision("on-failure", false, 0, 3),
+            restart_decision(RestartPolicy::OnFailure, false, 0, 3),
             Decision::Restart
         );
         assert_eq!(
-            restart_decision("on-failure", false, 2, 3),
+            restart_decision(RestartPolicy::OnFailure, false, 2, 3),
             Decision::Restart
         );
-        let Decision::StayDown(why) = restart_decision("on-failure", false, 3, 3) else {
+        let Decision::StayDown(why) = restart_decision(RestartPolicy::OnFailure, false, 3, 3)
+        else {
             panic!("restarted past max_restarts");
         };
         assert!(why.contains("max_restarts 3"), "{why}");
         assert!(matches!(
-            restart_decision("on-failure", true, 0, 3),
+            restart_decision(RestartPolicy::OnFailure, true, 0, 3),
             Decision::StayDown(_)
         ));
         assert!(matches!(
-            restart_decision("never", false, 0, 3),
+            restart_decision(RestartPolicy::Never, false, 0, 3),
             Decision::StayDown(_)
         ));
     }

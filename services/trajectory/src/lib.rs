@@ -13,17 +13,48 @@
 //!
 //! A virtual teacher (the playback source) is loaded from the file named by
 //! the environment variable [`VIRTUAL_TEACHER_ENV`] when set (the format of
-//! `tandem virtual-teacher`, read by `tandem_lockstep::virtual_teacher::read`).
+//! `tandem virtual-teacher`, read by `tandem_control::virtual_teacher::read`).
+use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, ReferenceSource, fault};
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     JointState, OperatorCommand, Reference, Stage, Status, TeacherAngles,
 };
-use tandem_control::stages::TrajectoryStage;
+use tandem_control::safety::RomLimits;
+use tandem_control::selector::SelectorParams;
+use tandem_control::stages::{TrajectoryParams, TrajectoryStage};
 use tandem_ipc::{IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
 use tandem_service::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
+
+/// The ROM rendered: device ∩ patient, rad. The one conversion of the ROM
+/// for both of its guards, this stage's clamp and can-io's ROM stop (which
+/// calls it), so the two can never disagree.
+pub fn rom_limits(config: &Config) -> RomLimits {
+    let (lo, hi) = config.effective_rom_rad();
+    RomLimits::new(lo, hi).expect("validated: patient ROM lies inside the device ROM")
+}
+
+/// The selector's and the clamp's parameters, from [selector] and the ROM.
+pub fn trajectory_params(config: &Config) -> TrajectoryParams {
+    let s = &config.selector;
+    TrajectoryParams {
+        selector: SelectorParams {
+            fade_s: s.fade_s,
+            teacher_stale_after_s: s.teacher_stale_after_s,
+            teacher_recover_after_s: s.teacher_recover_after_s,
+        },
+        rom: rom_limits(config),
+        source: ReferenceSource::from_name(&s.source).expect("validated source name"),
+    }
+}
+
+/// The trajectory stage at its configured start (no virtual teacher
+/// loaded). The service and the lockstep simulation both build it here.
+pub fn stage_from_config(config: &Config) -> Result<TrajectoryStage, String> {
+    TrajectoryStage::new(trajectory_params(config), None).map_err(|e| e.to_string())
+}
 
 /// Environment variable naming a virtual-teacher file for playback.
 pub const VIRTUAL_TEACHER_ENV: &str = "TANDEM_VIRTUAL_TEACHER";
@@ -174,12 +205,12 @@ impl Service for TrajectoryService {
     /// The stage from the config, with the virtual teacher of
     /// [`VIRTUAL_TEACHER_ENV`] when set.
     fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
-        let mut stage = shell.config.trajectory_stage()?;
+        let mut stage = stage_from_config(&shell.config)?;
         if let Ok(path) = std::env::var(VIRTUAL_TEACHER_ENV) {
             let text = std::fs::read_to_string(&path).map_err(|e| {
                 format!("trajectory: cannot read {VIRTUAL_TEACHER_ENV}={path}: {e}; give a file written by `tandem virtual-teacher`")
             })?;
-            let vt = tandem_lockstep::virtual_teacher::read(&text)
+            let vt = tandem_control::virtual_teacher::read(&text)
                 .map_err(|e| format!("trajectory: {VIRTUAL_TEACHER_ENV}={path}: {e}"))?;
             stage.selector_mut().set_virtual_teacher(vt);
         }
@@ -208,5 +239,15 @@ impl Service for TrajectoryService {
 
     fn fill_status(&self, s: &mut Status) {
         self.trajectory.fill_status(s);
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn the_stage_builds_from_the_embedded_config() {
+        stage_from_config(&Config::embedded()).unwrap();
     }
 }

@@ -24,7 +24,7 @@ fn the_cycle_body_allocates_nothing_after_warm_up() {
         .unwrap();
     let out = ipc.subscriber::<Reference>(&topic::REFERENCE).unwrap();
     let config = tandem_config::Config::embedded();
-    let mut t = Trajectory::new(config.trajectory_stage().unwrap());
+    let mut t = Trajectory::new(tandem_trajectory::stage_from_config(&config).unwrap());
     t.on_command(&command_set_imu());
     // iceoryx2 0.10 allocates inside `loan_uninit` (one per sample sent):
     // measured here, so the assertion below is on what this crate adds.
@@ -75,7 +75,7 @@ fn command_set_imu() -> tandem_contract::sample::OperatorCommand {
 #[test]
 fn playback_without_a_virtual_teacher_is_refused_and_counted() {
     let config = tandem_config::Config::embedded();
-    let mut t = Trajectory::new(config.trajectory_stage().unwrap());
+    let mut t = Trajectory::new(tandem_trajectory::stage_from_config(&config).unwrap());
     let mut c = zero_command();
     c.kind = tandem_contract::codes::CommandKind::SetMode.code();
     c.mode = ReferenceSource::Playback.code();

@@ -20,16 +20,78 @@
 //! cycles without any torque also in `Status.degraded_cycles`).
 use std::time::Duration;
 
+use tandem_config::Config;
 use tandem_contract::codes::{CommandKind, decode_name, encode_name, fault};
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     DriveCommand, InteractionTorque, JointState, OperatorCommand, Stage, Status,
 };
-use tandem_control::stages::{IMPEDANCE_CONTROLLER, WeccStage};
+use tandem_contract::{Joint, N_JOINTS};
+use tandem_control::stages::{IMPEDANCE_CONTROLLER, WeccStage, WeccStageError};
+use tandem_control::wecc::{GravityModel, StanceParams, TorquePdParams, WeccParams};
 use tandem_ipc::{IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
 use tandem_service::{ExtraArgs, Service, Shell};
+
+/// Standard gravity, m/s².
+pub const G_M_S2: f64 = 9.80665;
+
+/// The WECC's lumped-mass model of the fitted exoskeleton, from [exoskeleton].
+pub fn gravity_model(config: &Config) -> GravityModel {
+    let e = &config.exoskeleton;
+    GravityModel {
+        thigh_length_m: e.thigh_length_m,
+        shank_length_m: e.shank_length_m,
+        backpack_mass_kg: e.backpack_mass_kg,
+        backpack_com_up_m: e.backpack_com_up_m,
+        backpack_com_forward_m: e.backpack_com_forward_m,
+        thigh_mass_kg: e.thigh_mass_kg,
+        shank_mass_kg: e.shank_mass_kg,
+        foot_mass_kg: e.foot_mass_kg,
+        foot_com_forward_m: e.foot_com_forward_m,
+        foot_com_down_m: e.foot_com_down_m,
+        g_m_s2: G_M_S2,
+    }
+}
+
+/// Everything the WECC step needs, from [exoskeleton], [wecc] and [safety].
+pub fn wecc_params(config: &Config) -> WeccParams {
+    let pd = &config.wecc.pd;
+    let mut gains = [TorquePdParams {
+        kp_pct_per_nm: 0.0,
+        kd_pct_s_per_nm: 0.0,
+        kff_pct_per_nm: 0.0,
+        derivative_cutoff_hz: pd.derivative_cutoff_hz,
+    }; N_JOINTS];
+    for j in Joint::ALL {
+        let g = &mut gains[j.index()];
+        g.kp_pct_per_nm = pd.kp_pct_per_nm.get(j.kind());
+        g.kd_pct_s_per_nm = pd.kd_pct_s_per_nm.get(j.kind());
+        g.kff_pct_per_nm = pd.kff_pct_per_nm.get(j.kind());
+    }
+    WeccParams {
+        gravity: gravity_model(config),
+        stance: StanceParams {
+            on_threshold: config.wecc.stance.on_threshold,
+            off_threshold: config.wecc.stance.off_threshold,
+            min_hold_cycles: config.wecc.stance.min_hold_cycles,
+        },
+        pd: gains,
+        max_duty_pct: config.safety.max_duty_pct,
+        gravity_enabled: config.wecc.gravity_enabled,
+    }
+}
+
+/// The wecc stage: guard limits from [safety], WECC from [exoskeleton] and
+/// [wecc]. The service and the lockstep simulation both build it here.
+pub fn stage_from_config(config: &Config) -> Result<WeccStage, WeccStageError> {
+    WeccStage::new(
+        wecc_params(config),
+        config.safety.max_interaction_torque_nm.to_joints(),
+        config.safety.max_torque_rate_nm_per_s,
+    )
+}
 
 /// Controller rendered at start.
 pub const DEFAULT_CONTROLLER: &str = IMPEDANCE_CONTROLLER;
@@ -282,10 +344,7 @@ impl Service for Wecc {
     const ID: ServiceId = ServiceId::Wecc;
 
     fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Self, String> {
-        let stage = shell
-            .config
-            .wecc_stage()
-            .map_err(|e| format!("wecc: {e}"))?;
+        let stage = stage_from_config(&shell.config).map_err(|e| format!("wecc: {e}"))?;
         let ports = Ports::open(&shell.ipc).map_err(|e| format!("wecc: {e}"))?;
         Ok(Wecc {
             wecc: WeccService::new(stage),
@@ -322,5 +381,24 @@ impl Service for Wecc {
 
     fn fill_status(&self, s: &mut Status) {
         self.wecc.fill_status(s);
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_config_makes_valid_wecc_parameters_and_stage() {
+        let c = Config::embedded();
+        gravity_model(&c).validate().unwrap();
+        wecc_params(&c).validate().unwrap();
+        let w = wecc_params(&c);
+        assert_eq!(
+            w.pd[Joint::LeftAnkle.index()].kp_pct_per_nm,
+            c.wecc.pd.kp_pct_per_nm.ankle
+        );
+        assert_eq!(w.max_duty_pct, c.safety.max_duty_pct);
+        stage_from_config(&c).unwrap();
     }
 }

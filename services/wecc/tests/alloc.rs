@@ -29,7 +29,7 @@ fn torque(cycle: u64, name: &str, tau: f64) -> InteractionTorque {
 }
 
 fn service() -> WeccService {
-    WeccService::new(tandem_config::Config::embedded().wecc_stage().unwrap())
+    WeccService::new(tandem_wecc::stage_from_config(&tandem_config::Config::embedded()).unwrap())
 }
 
 #[test]

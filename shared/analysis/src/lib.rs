@@ -10,7 +10,6 @@
 //! steps of both legs, as the paper does; feet per leg (`left`, `right`).
 use serde_json::{Value, json};
 use tandem_contract::{JointArray, N_JOINTS};
-use tandem_lockstep::virtual_teacher::{HEEL_OFF, HEEL_ON, heel_strikes, normalize, strides};
 
 /// A rendered torque this far from τ_des, Nm, counts as held back by the
 /// guard (the device's torque resolution is 0.1 Nm).
@@ -23,42 +22,59 @@ pub const JOINT_NAMES: [&str; 3] = ["hip", "knee", "ankle"];
 /// Legs as they appear in the outputs, index = `Leg` (right = 0, left = 1).
 pub const LEG_NAMES: [&str; 2] = ["right", "left"];
 
-/// The signals of one session at a fixed rate; every present vector has the
-/// length of `t_s`. Joint arrays in contract order (RH, RK, RA, LH, LK, LA),
-/// foot pairs as [right, left]; SI units, flexion / dorsiflexion positive.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Recording {
-    /// Time of each sample, s.
-    pub t_s: Vec<f64>,
-    /// Exoskeleton joint angles as measured, rad (the student's angles).
-    pub theta_act_rad: Option<Vec<JointArray>>,
-    /// Strain-gauge joint torques, Nm.
-    pub tau_joint_nm: Option<Vec<JointArray>>,
-    /// Gravity torques the WECC adds, Nm; joint torque minus this is the
-    /// interaction torque the strain gauges see.
-    pub tau_gravity_nm: Option<Vec<JointArray>>,
-    /// Impedance output τ_des, Nm.
-    pub tau_des_nm: Option<Vec<JointArray>>,
-    /// Interaction torque wecc rendered after its guard (rate and
-    /// magnitude bounds, gain ramps), Nm.
-    pub tau_interaction_nm: Option<Vec<JointArray>>,
-    /// Impedance input θ_e = θ_des − θ_act, rad.
-    pub theta_e_rad: Option<Vec<JointArray>>,
-    /// Heel pressure, normalized 0..1, [right, left].
-    pub heel: Option<Vec<[f64; 2]>>,
-    /// Teacher joint angles from the IMU suit, rad.
-    pub teacher_rad: Option<Vec<JointArray>>,
-    /// Teacher heel strikes from the foot IMU: bit 0 right, bit 1 left, set
-    /// on the sample of the strike.
-    pub teacher_heel_strike: Option<Vec<u8>>,
-    /// Foot heights above ground, m, [right, left], as the simulator knows
-    /// them (a check on the analysis' own forward kinematics, which the
-    /// foot clearance uses).
-    pub student_foot_m: Option<Vec<[f64; 2]>>,
-    pub teacher_foot_m: Option<Vec<[f64; 2]>>,
-    /// Non-zero while the teacher's stride steps over an obstacle.
-    pub teacher_obstacle: Option<Vec<u8>>,
+/// Heel pressure (normalized) that marks a heel strike on its way up, and
+/// the level it must fall below before the next one.
+pub const HEEL_ON: f64 = 0.3;
+pub const HEEL_OFF: f64 = 0.1;
+
+/// Indices where `heel` rises through `on` after having been below `off`.
+pub fn heel_strikes(heel: &[f64], on: f64, off: f64) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut armed = false;
+    for (i, &p) in heel.iter().enumerate() {
+        if p < off {
+            armed = true;
+        } else if armed && p > on {
+            out.push(i);
+            armed = false;
+        }
+    }
+    out
 }
+
+/// Strides between consecutive strikes whose length is within 0.6..1.6 of
+/// the median (a missed or doubled strike is not a stride).
+pub fn strides(strikes: &[usize]) -> Vec<(usize, usize)> {
+    let mut lens: Vec<usize> = strikes.windows(2).map(|w| w[1] - w[0]).collect();
+    if lens.is_empty() {
+        return Vec::new();
+    }
+    lens.sort_unstable();
+    let median = lens[lens.len() / 2] as f64;
+    strikes
+        .windows(2)
+        .filter(|w| {
+            let l = (w[1] - w[0]) as f64;
+            l >= 0.6 * median && l <= 1.6 * median
+        })
+        .map(|w| (w[0], w[1]))
+        .collect()
+}
+
+/// `signal[a..=b]` resampled to 101 points of gait cycle (linear).
+pub fn normalize(signal: &[f64], a: usize, b: usize) -> [f64; CYCLE_POINTS] {
+    let mut out = [0.0; CYCLE_POINTS];
+    let span = (b - a) as f64;
+    for (k, o) in out.iter_mut().enumerate() {
+        let x = a as f64 + span * k as f64 / (CYCLE_POINTS - 1) as f64;
+        let i = (x.floor() as usize).min(b.saturating_sub(1)).max(a);
+        let f = x - i as f64;
+        *o = signal[i] * (1.0 - f) + signal[(i + 1).min(b)] * f;
+    }
+    out
+}
+
+pub use tandem_record::Recording;
 
 /// How to analyse.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -345,3 +345,27 @@ fn teacher_heel_strikes_without_flags_are_where_the_ankle_is_farthest_forward() 
         m.missing
     );
 }
+
+#[test]
+fn heel_strikes_need_the_heel_to_lift_between_them() {
+    let heel = [0.0, 0.5, 0.6, 0.2, 0.35, 0.05, 0.4, 0.0];
+    // 0.35 at index 4 follows 0.2 (not below 0.1): no new strike.
+    assert_eq!(heel_strikes(&heel, 0.3, 0.1), vec![1, 6]);
+}
+
+#[test]
+fn strides_drop_outliers() {
+    assert_eq!(
+        strides(&[0, 100, 200, 230, 330, 430]),
+        vec![(0, 100), (100, 200), (230, 330), (330, 430)]
+    );
+}
+
+#[test]
+fn normalize_keeps_ends_and_interpolates() {
+    let s: Vec<f64> = (0..=50).map(|i| i as f64).collect();
+    let n = normalize(&s, 10, 30);
+    assert_eq!(n[0], 10.0);
+    assert_eq!(n[100], 30.0);
+    assert!((n[50] - 20.0).abs() < 1e-12);
+}

@@ -114,13 +114,7 @@ impl Patient {
         self.rom.validate("patient.rom", device_rom)?;
 
         // Exo-H3 manual: subjects 40–100 kg, 110–210 cm.
-        within(
-            "patient.body_mass_kg",
-            self.body_mass_kg,
-            40.0,
-            100.0,
-            "kg",
-        )?;
+        within("patient.body_mass_kg", self.body_mass_kg, 40.0, 100.0, "kg")?;
         within("patient.height_m", self.height_m, 1.10, 2.10, "m")?;
         Ok(())
     }
@@ -197,7 +191,11 @@ impl ImpedanceSection {
                 format!(
                     "= {:?} is not a profile; choose one of {}",
                     self.profile,
-                    profiles.keys().map(String::as_str).collect::<Vec<_>>().join(", ")
+                    profiles
+                        .keys()
+                        .map(String::as_str)
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
             ));
         }
@@ -438,12 +436,7 @@ impl Imu {
 
 impl Supervisor {
     fn validate(&self) -> Result<(), Invalid> {
-        within_u(
-            "supervisor.max_restarts",
-            self.max_restarts as u64,
-            0,
-            100,
-        )?;
+        within_u("supervisor.max_restarts", self.max_restarts as u64, 0, 100)?;
         Ok(())
     }
 }
@@ -512,7 +505,6 @@ impl Realtime {
     }
 }
 
-
 fn within(key: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Invalid> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
@@ -561,27 +553,27 @@ impl RomDeg {
     /// `[min, max]` per joint kind, each within `bound`; keys `{prefix}.hip_deg` etc.
     fn validate(&self, prefix: &str, bound: &RomDeg) -> Result<(), Invalid> {
         let rom = self;
-    for kind in JointKind::ALL {
-        let key = format!("{prefix}.{}_deg", kind.name());
-        let [lo, hi] = rom.get(kind);
-        let [blo, bhi] = bound.get(kind);
-        if !(lo.is_finite() && hi.is_finite()) || lo >= hi {
-            return Err((
-                key,
-                format!(
-                    "= [{lo}, {hi}] is not a range; write [min, max] with min < max in degrees"
-                ),
-            ));
+        for kind in JointKind::ALL {
+            let key = format!("{prefix}.{}_deg", kind.name());
+            let [lo, hi] = rom.get(kind);
+            let [blo, bhi] = bound.get(kind);
+            if !(lo.is_finite() && hi.is_finite()) || lo >= hi {
+                return Err((
+                    key,
+                    format!(
+                        "= [{lo}, {hi}] is not a range; write [min, max] with min < max in degrees"
+                    ),
+                ));
+            }
+            if lo < blo || hi > bhi {
+                return Err((
+                    key,
+                    format!(
+                        "= [{lo}, {hi}] exceeds the device range [{blo}, {bhi}] deg; narrow it to lie within"
+                    ),
+                ));
+            }
         }
-        if lo < blo || hi > bhi {
-            return Err((
-                key,
-                format!(
-                    "= [{lo}, {hi}] exceeds the device range [{blo}, {bhi}] deg; narrow it to lie within"
-                ),
-            ));
-        }
+        Ok(())
     }
-    Ok(())
-}
 }

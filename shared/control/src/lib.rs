@@ -6,6 +6,7 @@ pub mod imu;
 pub mod safety;
 pub mod selector;
 pub mod stages;
+pub mod virtual_teacher;
 pub mod wecc;
 
 pub use tandem_contract::{Joint, JointArray, JointKind, Leg, N_JOINTS};

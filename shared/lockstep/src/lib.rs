@@ -10,15 +10,16 @@
 //! telemetry; the teacher's suit delivers a 200 Hz sample when due; can-io
 //! takes the telemetry, ticks, and every 10th tick starts a 100 Hz cycle
 //! whose command it applies at the next tick (as in the realtime chain).
-use tandem_canio::{CanIo, CanIoParams, Phase};
+use tandem_canio::{CanIo, Phase};
 use tandem_config::Config;
 use tandem_contract::codes::ReferenceSource;
 use tandem_contract::sample::{Header, JointState, TeacherAngles};
-use tandem_contract::{JointArray, Leg, N_JOINTS};
+use tandem_contract::{Leg, N_JOINTS};
 use tandem_control::imu::StandingCalibration;
 use tandem_control::selector::VirtualTeacher;
 use tandem_control::stages::{ImpedanceStage, TrajectoryStage, WeccStage};
 use tandem_h3::{CanBus, MemoryBus, memory_bus_pair};
+pub use tandem_record::Row;
 use tandem_sim::device::Device;
 use tandem_sim::plant::Plant;
 use tandem_sim::teacher::{GaitMode, Teacher};
@@ -101,53 +102,6 @@ pub struct Scenario {
 pub const TICK_NS: u64 = 1_000_000;
 const TICK_S: f64 = 1e-3;
 
-/// Everything the run produces at 100 Hz (one row per control cycle).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Row {
-    pub t_s: f64,
-    pub cycle: u64,
-    /// Exoskeleton joint angle as measured (θ_act), rad.
-    pub theta_act_rad: JointArray,
-    pub omega_rad_s: JointArray,
-    /// Strain-gauge joint torque as measured, Nm.
-    pub tau_joint_nm: JointArray,
-    /// Interaction torque between cuff and limb in the simulation (truth), Nm.
-    pub tau_cuff_nm: JointArray,
-    pub theta_des_rad: JointArray,
-    pub theta_e_rad: JointArray,
-    /// Controller output τ_des, Nm.
-    pub tau_des_nm: JointArray,
-    /// τ_des after the wecc guard, Nm.
-    pub tau_interaction_nm: JointArray,
-    pub tau_gravity_nm: JointArray,
-    pub duty_pct: JointArray,
-    pub gain: f64,
-    pub source: u8,
-    pub active: u8,
-    pub stance: u8,
-    pub heel: [f64; 2],
-    pub toe: [f64; 2],
-    /// Teacher angles as ingested from the IMU suit (calibrated), rad.
-    pub teacher_imu_rad: JointArray,
-    /// Teacher's true joint angles, rad.
-    pub teacher_true_rad: JointArray,
-    /// Student's own limb angles (truth), rad.
-    pub student_rad: JointArray,
-    /// Student's intended (own-pattern) angles, rad.
-    pub student_intended_rad: JointArray,
-    /// Foot heights above ground, m, [right, left].
-    pub student_foot_m: [f64; 2],
-    pub teacher_foot_m: [f64; 2],
-    pub student_phase: [f64; 2],
-    pub teacher_phase: [f64; 2],
-    /// Bit 0 right, bit 1 left: heel strike since the last row.
-    pub student_heel_strike: u8,
-    pub teacher_heel_strike: u8,
-    pub teacher_obstacle: u8,
-    /// can-io safe state (motors held).
-    pub safe: u8,
-}
-
 /// The world: simulator on one side of the bus, the control chain on the other.
 pub struct World {
     experiment: Experiment,
@@ -179,20 +133,6 @@ pub struct WorldCounters {
     pub calibration_failed: bool,
 }
 
-/// can-io's parameters from the config.
-pub fn canio_params(config: &Config) -> CanIoParams {
-    CanIoParams {
-        friction: config.friction_params(),
-        max_duty_pct: config.safety.max_duty_pct,
-        rom: config.rom_limits(),
-        rom_margin_rad: config.safety.rom_margin_deg.to_radians(),
-        command_watchdog_cycles: config.safety.command_watchdog_cycles,
-        telemetry_timeout_s: config.safety.telemetry_timeout_ms * 1e-3,
-        pressure_full_scale: config.can.pressure_full_scale,
-        ticks_per_cycle: 10,
-    }
-}
-
 impl World {
     pub fn new(config: &Config, s: &Scenario) -> Result<World, String> {
         if !(s.duration_s.is_finite() && s.duration_s > 0.0) {
@@ -201,10 +141,11 @@ impl World {
                 s.duration_s
             ));
         }
-        let device = config.sim_device(s.speed_kmh, s.experiment.gait_mode(), s.seed)?;
+        let device =
+            tandem_sim_service::sim_device(config, s.speed_kmh, s.experiment.gait_mode(), s.seed)?;
         let (sim_bus, pc_bus) = memory_bus_pair(64);
 
-        let mut trajectory = config.trajectory_stage()?;
+        let mut trajectory = tandem_trajectory::stage_from_config(config)?;
         trajectory
             .request(ReferenceSource::Transparent)
             .map_err(|e| e.to_string())?;
@@ -220,15 +161,15 @@ impl World {
             device,
             sim_bus,
             pc_bus,
-            canio: CanIo::new(canio_params(config)),
+            canio: CanIo::new(tandem_can_io::canio_params(config)),
             imu: StandingCalibration::new(
                 config.imu.calibration_samples as usize,
                 config.imu.calibration_max_spread_deg.to_radians(),
             ),
             teacher_angles: None,
             trajectory,
-            impedance: config.impedance_stage(&s.profile)?,
-            wecc: config.wecc_stage().map_err(|e| e.to_string())?,
+            impedance: tandem_impedance::stage_from_config(config, &s.profile)?,
+            wecc: tandem_wecc::stage_from_config(config).map_err(|e| e.to_string())?,
             // Calibrate while the teacher stands, engage once it walks.
             engage_s: teacher_standing + 1.0,
             engaged: false,

@@ -22,11 +22,12 @@ use mcap::read::Options;
 use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::{Compression, WriteOptions, Writer};
 use serde_json::{Map, Value, json};
-use tandem_analysis::Recording;
 use tandem_contract::{Joint, JointArray};
-use tandem_lockstep::Row;
 
 pub mod pipeline;
+mod signals;
+
+pub use signals::{Recording, Row};
 
 /// The channels of a session and the fields of each.
 pub const CHANNELS: &[(&str, &[(&str, Kind)])] = &[

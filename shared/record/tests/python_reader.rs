@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::process::Command;
 
-use tandem_lockstep::Row;
+use tandem_record::Row;
 use tandem_record::{CHANNELS, SessionWriter};
 
 const SCRIPT: &str = r#"

@@ -50,39 +50,35 @@ pub fn open_buses(
     Ok(m)
 }
 
-/// Opens the config's `[[can.bus]]` interfaces for end `end` ([`open_buses`]
-/// with the config's bitrate and receive budget).
-pub fn open_config(can: &tandem_config::Can, end: End) -> Result<MultiBus<SocketCanBus>, String> {
-    let specs: Vec<BusSpec<'_>> = can
-        .bus
+/// One interface of a [`BusParams`]: its name and the frame IDs it carries.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Interface {
+    pub name: String,
+    pub ids: Vec<u16>,
+}
+
+/// Everything this backend needs to open the buses of one end: this
+/// crate's own type, so it does not depend on how an installation
+/// describes them (the services convert their `[can]` section into it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusParams {
+    /// The one or two interfaces, with the IDs routed to each.
+    pub interfaces: Vec<Interface>,
+    /// Bitrate every interface must run at, bit/s.
+    pub bitrate: u32,
+    /// Frames one bus may deliver per tick.
+    pub max_rx_per_tick: usize,
+}
+
+/// Opens every interface of `p` for end `end` ([`open_buses`]).
+pub fn open(p: &BusParams, end: End) -> Result<MultiBus<SocketCanBus>, String> {
+    let specs: Vec<BusSpec<'_>> = p
+        .interfaces
         .iter()
         .map(|b| BusSpec {
             name: &b.name,
             ids: &b.ids,
         })
         .collect();
-    open_buses(&specs, can.bitrate, end, can.max_rx_per_tick as usize)
-}
-
-/// Which bus a service drives: `--bus shm|socketcan`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BusChoice {
-    /// Shared memory between can-io and the simulator (`tandem run --sim`).
-    Shm,
-    /// The config's `[[can.bus]]` interfaces over SocketCAN.
-    SocketCan,
-}
-
-impl BusChoice {
-    /// From the value of `--bus` (absent: shm); `service` names the
-    /// program in the one-line error.
-    pub fn from_arg(service: &str, v: Option<&str>) -> Result<BusChoice, String> {
-        match v {
-            None | Some("shm") => Ok(BusChoice::Shm),
-            Some("socketcan") => Ok(BusChoice::SocketCan),
-            Some(other) => Err(format!(
-                "{service}: --bus {other:?} is not a bus backend; use shm or socketcan"
-            )),
-        }
-    }
+    open_buses(&specs, p.bitrate, end, p.max_rx_per_tick)
 }
