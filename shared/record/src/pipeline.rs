@@ -70,7 +70,7 @@ pub const PIPELINE_CHANNELS: &Channels = &[
     ),
     (
         "status",
-        fields!["service": Scalar, "state": Scalar, "mode": Scalar, "faults": Scalar,
+        fields!["service": Scalar, "state": Scalar, "faults": Scalar,
                 "last_safe_reason": Scalar, "cycles": Scalar, "deadline_misses": Scalar,
                 "rejected_inputs": Scalar, "last_command_seq": Scalar, "latency_us": Array],
     ),
@@ -239,7 +239,7 @@ impl Sample {
             ),
             Sample::Status(s) => header(
                 &s.header,
-                json!({"service": s.service, "state": s.state, "mode": s.mode, "faults": s.faults,
+                json!({"service": s.service, "state": s.state, "faults": s.faults,
                        "last_safe_reason": s.last_safe_reason, "cycles": s.cycles,
                        "deadline_misses": s.deadline_misses, "rejected_inputs": s.rejected_inputs,
                        "last_command_seq": s.last_command_seq, "latency_us": s.latency_us}),
