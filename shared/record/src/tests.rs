@@ -235,17 +235,9 @@ fn every_pipeline_channel_carries_its_declared_fields() {
         }),
         Sample::Status(Status {
             header: h,
-            service: 1,
-            state: 2,
-            mode: 0,
-            reserved: [0; 5],
-            faults: 0,
-            last_safe_reason: 0,
             cycles: 1,
-            deadline_misses: 0,
-            rejected_inputs: 0,
-            last_command_seq: 0,
             latency_us: [1.0; 4],
+            ..Status::empty(1, 2)
         }),
         Sample::Imu(ImuSample {
             header: h,
