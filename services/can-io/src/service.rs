@@ -70,7 +70,7 @@ impl Service for CanIoService {
         self.lp.fill_status(s);
     }
 
-    fn stop(&mut self, shell: &mut Shell) {
+    fn stop(&mut self, shell: &mut Shell) -> Result<(), String> {
         self.lp.stop_safely(monotonic_ns());
         let faults_at_end = page_faults();
         let lp = &self.lp;
@@ -101,6 +101,7 @@ impl Service for CanIoService {
                 }
             }
         }
+        Ok(())
     }
 }
 

@@ -18,6 +18,9 @@
 //! listener that never waits holds one pending notification, and further
 //! notifies to it are no-ops. And the recorder runs SCHED_OTHER, below every
 //! SCHED_FIFO service, off their CPUs where the host has a free one.
+mod service;
+
+pub use service::Recorder;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::time::Duration;
 

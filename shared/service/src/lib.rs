@@ -165,7 +165,8 @@ pub struct Shell {
     pub name: &'static str,
     pub config: Config,
     pub ipc: Ipc,
-    pub rt: RtReport,
+    /// What of the realtime plan held (None: a service off the realtime cores).
+    pub rt: Option<RtReport>,
     status_pub: Pub<Status>,
     commands: Sub<OperatorCommand>,
     status: Status,
@@ -248,10 +249,26 @@ impl Shell {
         id: ServiceId,
         extra: &[&str],
     ) -> Result<(Shell, ExtraArgs), String> {
+        Shell::start_placed(name, id, extra, true)
+    }
+
+    /// [`Shell::start_with_args`]; with `realtime` false the realtime plan
+    /// is not applied (a service off the realtime cores places itself).
+    pub(crate) fn start_placed(
+        name: &'static str,
+        id: ServiceId,
+        extra: &[&str],
+        realtime: bool,
+    ) -> Result<(Shell, ExtraArgs), String> {
         install_signal_handlers();
         let (config, extra_values) = config_and_extra_args(name, extra)?;
-        let rt = tandem_rt::setup::apply(&rt_plan(&config, name));
-        eprintln!("{}", rt.summary(name));
+        let rt = if realtime {
+            let rt = tandem_rt::setup::apply(&rt_plan(&config, name));
+            eprintln!("{}", rt.summary(name));
+            Some(rt)
+        } else {
+            None
+        };
         let ipc = Ipc::new(name).map_err(|e| format!("{name}: {e}"))?;
         let status_pub = ipc
             .publisher::<Status>(&topic::STATUS)

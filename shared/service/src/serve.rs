@@ -10,6 +10,7 @@
 //!
 //! ```text
 //! create ─▶ start ─▶ loop { wait ─▶ commands ─▶ step ─▶ status } ─▶ stop ─▶ finish
+//!                    (until a signal, `Shutdown`, or the service is done)
 //! ```
 //!
 //! Commands are delivered before the step of the same wake, so an
@@ -74,6 +75,11 @@ pub trait Service: Sized {
     /// Options of its own besides `--config`, each taking one value
     /// (e.g. `"--bus"`); their values reach [`Service::create`].
     const OPTIONS: &'static [&'static str] = &[];
+    /// Whether the shell applies the realtime plan of
+    /// `[realtime.services.<name>]` (SCHED_FIFO, pinning, locked memory).
+    /// A service off the realtime cores (the recorder) sets it false and
+    /// places itself in `create`.
+    const REALTIME: bool = true;
 
     /// Builds the step from the config and opens the ports on the shell's
     /// node. An error is one line naming the problem and the fix; the
@@ -102,9 +108,19 @@ pub trait Service: Sized {
     /// Writes the service's counters, faults and detail into its status.
     fn fill_status(&self, s: &mut Status);
 
-    /// After the loop ended (signal or `Shutdown`), before the final
-    /// status: put outputs in a safe state, write summaries.
-    fn stop(&mut self, _shell: &mut Shell) {}
+    /// True when the service cannot go on (e.g. its output is gone): the
+    /// loop ends as on a stop request, and `stop` says why.
+    fn done(&self) -> bool {
+        false
+    }
+
+    /// After the loop ended (signal, `Shutdown` or [`Service::done`]),
+    /// before the final status: put outputs in a safe state, write
+    /// summaries. An error is one line naming the problem and the fix; the
+    /// process then exits with failure.
+    fn stop(&mut self, _shell: &mut Shell) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// How long a service waits for input before it wakes anyway, so its
@@ -120,10 +136,10 @@ pub fn serve<S: Service>() -> ExitCode {
 }
 
 fn run<S: Service>() -> Result<(), String> {
-    let (mut shell, options) = Shell::start_with_args(S::NAME, S::ID, S::OPTIONS)?;
+    let (mut shell, options) = Shell::start_placed(S::NAME, S::ID, S::OPTIONS, S::REALTIME)?;
     let mut service = S::create(&shell, &options)?;
     service.start(monotonic_ns());
-    while !shell.stopping() {
+    while !shell.stopping() && !service.done() {
         service.wait();
         shell.poll_commands(|c| service.on_command(c));
         let now = monotonic_ns();
@@ -134,10 +150,10 @@ fn run<S: Service>() -> Result<(), String> {
         }
         shell.maybe_publish_status(now);
     }
-    service.stop(&mut shell);
+    let stopped = service.stop(&mut shell);
     service.fill_status(shell.status_mut());
     shell.finish();
-    Ok(())
+    stopped
 }
 
 /// [`ServiceState::Active`] when a step published something: the chain
