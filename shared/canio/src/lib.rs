@@ -33,8 +33,8 @@ use tandem_contract::{Leg, N_JOINTS};
 use tandem_control::safety::RomLimits;
 use tandem_control::wecc::{FrictionParams, friction_duty, saturate_duty};
 use tandem_h3::{
-    ALL_JOINTS_FRESH, BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet,
-    TriggerOut, WireCounters, encode_communication_mode, encode_control_type, encode_duty,
+    BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut,
+    WireCounters, encode_communication_mode, encode_control_type, encode_duty,
 };
 
 /// Frames can-io may send in one tick (mode, control type, two duty frames).
@@ -256,7 +256,7 @@ impl CanIo {
             // A joint whose frames did not arrive (lost, or dropped as
             // implausible) holds its last value, which is not news: only a
             // set fresh in every joint feeds the telemetry watchdog.
-            if set.fresh_mask == ALL_JOINTS_FRESH {
+            if set.fresh_mask == tandem_contract::ALL_JOINTS {
                 self.telemetry_ns = Some(now_ns);
             }
             self.telemetry = Some(set);

@@ -133,6 +133,26 @@ impl Leg {
     }
 }
 
+/// A set of joints on the wire: bit `i` set = joint `i` (in [`Joint`]
+/// order) is in it (valid, fresh, clamped, limited, selected — the
+/// field's doc says which). The one mask type of every sample and step.
+pub type JointMask = u8;
+
+/// Every joint: the six low bits.
+pub const ALL_JOINTS: JointMask = (1 << N_JOINTS) - 1;
+
+impl Joint {
+    /// This joint's bit in a [`JointMask`].
+    ///
+    /// ```
+    /// use tandem_contract::{ALL_JOINTS, Joint};
+    /// assert_eq!(Joint::ALL.iter().fold(0, |m, j| m | j.bit()), ALL_JOINTS);
+    /// ```
+    pub const fn bit(self) -> JointMask {
+        1 << self.index()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,4 +8,4 @@ pub mod sample;
 pub mod timing;
 pub mod topic;
 
-pub use joint::{Joint, JointArray, JointKind, Leg, N_JOINTS};
+pub use joint::{ALL_JOINTS, Joint, JointArray, JointKind, JointMask, Leg, N_JOINTS};

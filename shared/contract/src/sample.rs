@@ -117,11 +117,7 @@ impl Default for Header {
     }
 }
 
-/// Bit `i` set: joint `i` (in [`crate::Joint`] order) carries a valid value.
-pub type JointMask = u8;
-
-/// All six joints valid.
-pub const ALL_JOINTS: JointMask = (1 << N_JOINTS) - 1;
+pub use crate::joint::{ALL_JOINTS, JointMask};
 
 /// The exoskeleton's measured state for one cycle (can-io → everything).
 ///

@@ -18,9 +18,6 @@ use crate::{Joint, JointArray, N_JOINTS};
 /// Bound on |dτ/dt| of the desired interaction torque, Nm/s (paper, Methods).
 pub const MAX_TORQUE_RATE_NM_PER_S: f64 = 200.0;
 
-/// Bitmask with bit `j.index()` set for every joint.
-pub const ALL_JOINTS_MASK: u8 = (1 << N_JOINTS) - 1;
-
 /// Shortest and longest control period accepted, s.
 const MIN_DT_S: f64 = 1e-6;
 const MAX_DT_S: f64 = 1.0;

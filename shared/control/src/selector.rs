@@ -41,6 +41,7 @@ use crate::JointArray;
 use crate::N_JOINTS;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
+use tandem_contract::ALL_JOINTS;
 
 /// Number of points per joint in a [`VirtualTeacher`] cycle: 0, 1, …, 100 % of
 /// the gait cycle (the paper's percent-of-gait-cycle normalisation).
@@ -49,9 +50,6 @@ pub const CYCLE_POINTS: usize = 101;
 /// Steepest slope of [`raised_cosine`], at w = 1/2: one step of `dt` moves a
 /// fade by at most `RAMP_MAX_SLOPE · dt / fade_s` of its total change.
 pub const RAMP_MAX_SLOPE: f64 = FRAC_PI_2;
-
-/// `valid_mask` with every joint valid.
-pub const ALL_JOINTS_VALID: u8 = (1 << N_JOINTS) - 1;
 
 /// Raised-cosine ramp s(w) = (1 − cos πw) / 2, w clamped to [0, 1].
 ///
@@ -658,7 +656,7 @@ impl Selector {
     /// Takes the newest sample (if any) and returns whether the teacher is stale.
     fn ingest_teacher(&mut self, sample: Option<&TeacherSample>, now: f64) -> bool {
         if let Some(s) = sample {
-            let ok = s.valid_mask & ALL_JOINTS_VALID == ALL_JOINTS_VALID
+            let ok = s.valid_mask & ALL_JOINTS == ALL_JOINTS
                 && s.stamp_s.is_finite()
                 && s.theta_rad.iter().all(|v| is_joint_angle(*v));
             if ok {
@@ -808,7 +806,7 @@ mod tests {
         Some(TeacherSample {
             theta_rad: theta,
             stamp_s,
-            valid_mask: ALL_JOINTS_VALID,
+            valid_mask: ALL_JOINTS,
         })
     }
 
@@ -1204,7 +1202,7 @@ mod tests {
                     let t = rig.t;
                     let mut s = teacher_at([1.0; N_JOINTS], t).unwrap();
                     if bad == 0 {
-                        s.valid_mask = ALL_JOINTS_VALID & !(1 << 4); // left knee missing
+                        s.valid_mask = ALL_JOINTS & !(1 << 4); // left knee missing
                     } else {
                         s.theta_rad[2] = f64::NAN;
                     }
@@ -1233,7 +1231,7 @@ mod tests {
                 let t = rig.t;
                 let mut s = teacher_at(IMU_THETA, t).unwrap();
                 if k % 3 == 0 {
-                    s.valid_mask = ALL_JOINTS_VALID & !(1 << 2); // right ankle dropped
+                    s.valid_mask = ALL_JOINTS & !(1 << 2); // right ankle dropped
                 }
                 rig.step(Some(s))
             })

@@ -2,7 +2,7 @@
 //! [`TelemetrySet`] in SI units when frame 59 (the last of a set) arrives.
 use crate::codec::{LegQuantity, Telemetry, decode_telemetry};
 use crate::frame::{CanFrame, FrameError, id};
-use tandem_contract::{JointArray, Leg};
+use tandem_contract::{ALL_JOINTS, JointArray, Leg};
 
 /// One telemetry set in SI units (device → SI: deg → rad, deg/s → rad/s).
 ///
@@ -37,12 +37,9 @@ pub struct TelemetrySet {
 impl TelemetrySet {
     /// Every joint and the foot frame are fresh.
     pub fn is_complete(&self) -> bool {
-        self.fresh_mask == ALL_JOINTS_FRESH && self.foot_fresh
+        self.fresh_mask == ALL_JOINTS && self.foot_fresh
     }
 }
-
-/// `fresh_mask` with all six joints fresh.
-pub const ALL_JOINTS_FRESH: u8 = 0b11_1111;
 
 /// What the assembler saw besides complete sets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

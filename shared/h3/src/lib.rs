@@ -16,9 +16,7 @@ pub mod bus;
 pub mod codec;
 pub mod frame;
 
-pub use assembler::{
-    ALL_JOINTS_FRESH, PLAUSIBLE, Plausible, TelemetryAssembler, TelemetryCounters, TelemetrySet,
-};
+pub use assembler::{PLAUSIBLE, Plausible, TelemetryAssembler, TelemetryCounters, TelemetrySet};
 pub use bus::{BusError, BusHealth, BusState, CanBus, MemoryBus, WireCounters, memory_bus_pair};
 pub use codec::{
     CommMode, Command, ExoStatus, FootBattery, LegQuantity, Telemetry, TriggerOut, decode_command,
