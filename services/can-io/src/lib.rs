@@ -83,7 +83,7 @@ pub fn canio_params(config: &Config) -> CanIoParams {
         command_watchdog_cycles: config.safety.command_watchdog_cycles,
         telemetry_timeout_s: config.safety.telemetry_timeout_ms * 1e-3,
         pressure_full_scale: config.can.pressure_full_scale,
-        ticks_per_cycle: 10,
+        ticks_per_cycle: tandem_contract::timing::TICKS_PER_CYCLE,
     }
 }
 

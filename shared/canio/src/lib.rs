@@ -318,7 +318,7 @@ impl CanIo {
             missed_ticks: 0,
         };
         let start = *self.start_ns.get_or_insert(now_ns);
-        let tick_ns = 1_000_000_000 / (100 * self.p.ticks_per_cycle as u64);
+        let tick_ns = tandem_contract::timing::CYCLE_NS / self.p.ticks_per_cycle as u64;
         let due = (now_ns.saturating_sub(start)) / tick_ns;
         if due > self.tick {
             out.missed_ticks = due - self.tick;

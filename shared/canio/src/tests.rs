@@ -20,7 +20,7 @@ fn params() -> CanIoParams {
         command_watchdog_cycles: 3,
         telemetry_timeout_s: 0.020,
         pressure_full_scale: 200,
-        ticks_per_cycle: 10,
+        ticks_per_cycle: tandem_contract::timing::TICKS_PER_CYCLE,
     }
 }
 

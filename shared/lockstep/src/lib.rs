@@ -99,8 +99,8 @@ pub struct Scenario {
 }
 
 /// 1 kHz step of the simulation and of can-io, ns.
-pub const TICK_NS: u64 = 1_000_000;
-const TICK_S: f64 = 1e-3;
+pub use tandem_contract::timing::TICK_NS;
+use tandem_contract::timing::TICK_S;
 
 /// The world: simulator on one side of the bus, the control chain on the other.
 pub struct World {

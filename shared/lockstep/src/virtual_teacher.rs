@@ -14,7 +14,7 @@ pub fn from_table(t: &Table, skip_s: f64) -> Result<VirtualTeacher, String> {
     let dt = if time.len() > 1 {
         time[1] - time[0]
     } else {
-        0.01
+        tandem_contract::timing::CYCLE_S
     };
     let first = time.iter().position(|&x| x >= skip_s).unwrap_or(time.len());
     let mut cycle = [[0.0; CYCLE_POINTS]; N_JOINTS];
