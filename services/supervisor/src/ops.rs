@@ -270,7 +270,7 @@ fn joint_names(mask: u8) -> String {
     let names: Vec<&str> = Joint::ALL
         .into_iter()
         .filter(|j| mask & (1 << j.index()) != 0)
-        .map(|j| j.name())
+        .map(|j| j.abbreviation())
         .collect();
     if names.is_empty() {
         "none".into()
@@ -301,7 +301,7 @@ pub fn status_detail(s: &Status) -> Option<String> {
                     let w = d.impedance[j.index()];
                     format!(
                         "{} {:.0}/{:.0} Nm/rad {:.2} Hz",
-                        j.name(),
+                        j.abbreviation(),
                         w.k_low_nm_per_rad,
                         w.k_high_nm_per_rad,
                         w.f_cut_hz

@@ -147,6 +147,26 @@ impl ImpedanceStage {
         self.z.rejected_inputs() + self.rejected_gain
     }
 
+    /// One 100 Hz cycle: τ_des = gain · Z(z)·(θ_des − θ_act) per joint,
+    /// the reference's header copied (not yet stamped).
+    ///
+    /// ```
+    /// use tandem_contract::sample::tests_support::zero_reference;
+    /// use tandem_control::impedance::ImpedanceParams;
+    /// use tandem_control::stages::ImpedanceStage;
+    ///
+    /// // Z_constant: 100 Nm/rad at every frequency.
+    /// let k = ImpedanceParams { k_low_nm_per_rad: 100.0, k_high_nm_per_rad: 100.0, f_cut_hz: 1.0 };
+    /// let mut z = ImpedanceStage::new([k; 6], 0.5).unwrap();
+    /// let mut r = zero_reference();
+    /// r.gain = 1.0;
+    /// r.theta_des_rad[0] = 0.1; // the teacher's right hip 0.1 rad ahead
+    /// let t = z.step(&r);
+    /// assert!((t.tau_des_nm[0] - 10.0).abs() < 1e-9); // Nm, flexion positive
+    /// assert_eq!(t.tau_des_nm[1], 0.0);
+    /// r.gain = 0.0; // transparent
+    /// assert_eq!(z.step(&r).tau_des_nm[0], 0.0);
+    /// ```
     pub fn step(&mut self, r: &Reference) -> InteractionTorque {
         let tau = self.z.step(&r.theta_des_rad, &r.theta_act_rad);
         // A gain outside [0, 1] is a corrupted sample: render transparency.

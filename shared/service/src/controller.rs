@@ -15,6 +15,55 @@ use crate::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
 /// A control law: one reference in, its torque out. [`Controller`] of a
 /// law is a [`Service`]: a controller's `main` is
 /// `tandem_service::serve::<Controller<ItsLaw>>()`.
+///
+/// A plug-in that pulls every joint toward the reference with a spring of
+/// its own (wecc renders it once `tandem set controller spring`):
+///
+/// ```
+/// use tandem_contract::codes::{ServiceId, encode_name};
+/// use tandem_contract::sample::{InteractionTorque, Reference, Status};
+/// use tandem_service::Shell;
+/// use tandem_service::controller::{Controller, TorqueLaw};
+///
+/// struct Spring {
+///     k_nm_per_rad: f64,
+///     cycles: u64,
+/// }
+///
+/// impl TorqueLaw for Spring {
+///     const NAME: &'static str = "spring";
+///     const ID: ServiceId = ServiceId::Controller;
+///
+///     fn create(_shell: &Shell) -> Result<Self, String> {
+///         Ok(Spring { k_nm_per_rad: 50.0, cycles: 0 })
+///     }
+///     fn torque(&mut self, r: &Reference) -> InteractionTorque {
+///         self.cycles += 1;
+///         let mut t = InteractionTorque {
+///             header: r.header,
+///             tau_des_nm: [0.0; 6],
+///             theta_e_rad: [0.0; 6],
+///             controller: encode_name("spring").unwrap(),
+///         };
+///         for j in 0..6 {
+///             t.theta_e_rad[j] = r.theta_des_rad[j] - r.theta_act_rad[j];
+///             t.tau_des_nm[j] = r.gain * self.k_nm_per_rad * t.theta_e_rad[j];
+///         }
+///         t
+///     }
+///     fn fill_status(&self, s: &mut Status) {
+///         s.cycles = self.cycles;
+///     }
+/// }
+///
+/// let mut r = tandem_contract::sample::tests_support::zero_reference();
+/// r.gain = 1.0;
+/// r.theta_des_rad[3] = 0.2;
+/// let mut law = Spring { k_nm_per_rad: 50.0, cycles: 0 };
+/// assert!((law.torque(&r).tau_des_nm[3] - 10.0).abs() < 1e-12);
+/// // fn main() -> std::process::ExitCode { tandem_service::serve::<Controller<Spring>>() }
+/// # let _ = tandem_service::serve::<Controller<Spring>>;
+/// ```
 pub trait TorqueLaw: Sized {
     /// The service's name (see [`Service::NAME`]).
     const NAME: &'static str;
