@@ -19,13 +19,19 @@ snap() {
     tandem status > /tmp/status.txt 2>&1
     sed 's/^/  | /' /tmp/status.txt
 }
-# col SERVICE N: column N of SERVICE's row in the last snapshot
-# (1 service, 2 state, 3 faults, 4 cycles, 5 misses, 6 rejected).
-col() { awk -v s="$1" -v n="$2" '$1 == s { print $n }' /tmp/status.txt; }
+# col SERVICE COLUMN: the value in the column headed COLUMN (e.g. state,
+# faults, cycles, rejected) of SERVICE's row in the last snapshot. Header
+# cells are apart by two spaces or more (a header may hold one space),
+# values hold none.
+col() {
+    awk -v s="$1" -v c="$2" '
+        $1 == "service" { n = split($0, h, "  +"); for (i = 1; i <= n; i++) if (h[i] == c) k = i }
+        $1 == s && k { print $k }' /tmp/status.txt
+}
 # has_fault SERVICE FAULT: FAULT is among SERVICE's faults (always, for "").
 has_fault() {
     [ -z "$2" ] && return 0
-    case ",$(col "$1" 3)," in *",$2,"*) return 0 ;; esac
+    case ",$(col "$1" faults)," in *",$2,"*) return 0 ;; esac
     return 1
 }
 # wait_state SERVICE STATE SECONDS [FAULT]: polls until SERVICE reports
@@ -34,7 +40,7 @@ wait_state() {
     end=$(($(date +%s) + $3))
     while :; do
         tandem status > /tmp/status.txt 2>&1
-        if [ "$(col "$1" 2)" = "$2" ] && has_fault "$1" "${4:-}"; then
+        if [ "$(col "$1" state)" = "$2" ] && has_fault "$1" "${4:-}"; then
             sed 's/^/  | /' /tmp/status.txt
             return 0
         fi
@@ -103,8 +109,8 @@ else
     bad "shared-memory pipeline: can-io never became active"
     tail -20 /tmp/shm-run.log
 fi
-vmtest shm_canio_state "$(col can-io 2)"
-vmtest shm_wecc_cycles "$(col wecc 4)"
+vmtest shm_canio_state "$(col can-io state)"
+vmtest shm_wecc_cycles "$(col wecc cycles)"
 stop_run "$run" shm_stop_exit
 tail -5 /tmp/shm-run.log | sed 's/^/  | /'
 
@@ -126,9 +132,9 @@ else
     bad "over SocketCAN: can-io never became active"
     tail -20 /tmp/can-run.log
 fi
-vmtest can_canio_state "$(col can-io 2)"
-vmtest can_wecc_cycles "$(col wecc 4)"
-vmtest can_canio_cycles "$(col can-io 4)"
+vmtest can_canio_state "$(col can-io state)"
+vmtest can_wecc_cycles "$(col wecc cycles)"
+vmtest can_canio_cycles "$(col can-io cycles)"
 vmtest can_vcan0_rx $(($(stat vcan0 rx_packets) - rx0))
 vmtest can_vcan1_rx $(($(stat vcan1 rx_packets) - rx1))
 # What the wire carries, by direction, seen by a third socket.
@@ -141,22 +147,22 @@ done
 # 4. A pulled interface: safe state, reason bus_error; back when it returns.
 ip link set vcan1 down
 wait_state can-io safe 30 bus_error || bad "vcan1 down: can-io did not enter the safe state with bus_error"
-vmtest down_canio_state "$(col can-io 2)"
-vmtest down_canio_faults "$(col can-io 3)"
+vmtest down_canio_state "$(col can-io state)"
+vmtest down_canio_faults "$(col can-io faults)"
 ip link set vcan1 up
 if wait_state can-io active 30; then
     vmtest up_recovery by_itself
 else
-    note "can-io still $(col can-io 2) ($(col can-io 3)) after vcan1 came back; trying tandem resume"
+    note "can-io still $(col can-io state) ($(col can-io faults)) after vcan1 came back; trying tandem resume"
     tandem resume
     if wait_state can-io active 30; then vmtest up_recovery after_resume; else vmtest up_recovery none; fi
 fi
-vmtest up_canio_state "$(col can-io 2)"
+vmtest up_canio_state "$(col can-io state)"
 
 # 5. Malformed frames from a raw socket, on the telemetry IDs can-io reads
 # on each bus (the config's [[can.bus]] ids), then a flood.
 snap
-rej0=$(col can-io 6)
+rej0=$(col can-io rejected)
 inject malformed vcan0 --ids 50,52,54,56,58,59 --flood 10000 || bad "injection on vcan0 failed"
 t0=$(injected total)
 inject malformed vcan1 --ids 51,53,55,57 --flood 1000 || bad "injection on vcan1 failed"
@@ -166,8 +172,8 @@ sleep 2
 if pidof tandem-can-io > /dev/null; then vmtest inject_canio_alive yes; else vmtest inject_canio_alive no; fi
 # Counted and ignored: nothing here may latch the safe state.
 wait_state can-io active 30 || bad "after the malformed frames can-io is not active"
-vmtest inject_canio_state "$(col can-io 2)"
-rej1=$(col can-io 6)
+vmtest inject_canio_state "$(col can-io state)"
+rej1=$(col can-io rejected)
 vmtest inject_rejected_before "${rej0:-none}"
 vmtest inject_rejected_after "${rej1:-none}"
 vmtest inject_rejected_rise $((${rej1:-0} - ${rej0:-0}))
@@ -175,7 +181,7 @@ vmtest inject_rejected_rise $((${rej1:-0} - ${rej0:-0}))
 # 6. Well-formed frames carrying joint angles no joint can have (±3276.8°):
 # can-io drops them as implausible and counts them; they must not pass for
 # a ROM excursion (no latch), and can-io stays active on the real stream.
-rej2=$(col can-io 6)
+rej2=$(col can-io rejected)
 inject angles vcan0 --ids 50 --repeat 100 || bad "angle injection on vcan0 failed"
 inject angles vcan1 --ids 51 --repeat 100 || bad "angle injection on vcan1 failed"
 sleep 2
@@ -187,10 +193,10 @@ elif pidof tandem-can-io > /dev/null; then
 else
     vmtest angles_outcome died
 fi
-rej3=$(col can-io 6)
+rej3=$(col can-io rejected)
 vmtest angles_rejected_rise $((${rej3:-0} - ${rej2:-0}))
 wait_state can-io active 30 || bad "after the impossible angles can-io is not active"
-vmtest angles_canio_state "$(col can-io 2)"
+vmtest angles_canio_state "$(col can-io state)"
 
 stop_run "$run" stop_exit
 tail -15 /tmp/can-run.log | sed 's/^/  | /'
