@@ -24,7 +24,7 @@ import sys
 N_JOINTS = 6
 STAGE_COUNT = 5
 STAGE_CONTROLLER = 3
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 LAYOUT_ATTRIBUTE = "tandem.layout"
 NAME = b"py-pd"
 
@@ -42,7 +42,7 @@ class Header(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.Header.v2"
+        return "tandem.Header.v3"
 
 
 class Reference(ctypes.Structure):
@@ -62,7 +62,7 @@ class Reference(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.Reference.v2"
+        return "tandem.Reference.v3"
 
 
 class InteractionTorque(ctypes.Structure):
@@ -75,7 +75,7 @@ class InteractionTorque(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "tandem.InteractionTorque.v2"
+        return "tandem.InteractionTorque.v3"
 
 
 def sample_layouts():
@@ -91,9 +91,10 @@ def sample_layouts():
         (ctypes.sizeof(Reference), ctypes.alignment(Reference)),
         (ctypes.sizeof(InteractionTorque), ctypes.alignment(InteractionTorque)),
         (h + 4 * j + 3 + 5, 8),  # DriveCommand
-        (h + 8 + 3 + 5 + 6 * 24 + 32, 8),  # OperatorCommand
-        (h + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 8 + 184, 8),  # Status
+        (h + 8 + 8 + 3 + 5 + 6 * 24 + 32, 8),  # OperatorCommand
+        (h + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 24 + 4 * 8 + 184, 8),  # Status
         (3 + 5 + 16 + 16 + 6 * 24, 8),  # StatusDetail
+        (8 + 8 + 4 + 1 + 1 + 2, 8),  # CommandAck
         (2 + 1 + 1 + 8, 2),  # WireCanFrame
         (h + 8 + 4 + 4 + 16 * 12, 8),  # CanBatch
         (h + 8 + 8 + 1 + 7 + 6 * (4 + 3 + 3) * 8, 8),  # ImuSample

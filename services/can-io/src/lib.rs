@@ -25,6 +25,7 @@ use tandem_ipc::bus::ShmBus;
 use tandem_ipc::{Ipc, IpcError, Pub, Sub};
 use tandem_rt::clock::{Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
+use tandem_service::Reply;
 use tandem_socketcan::{BusParams, End, Interface, MultiBus, SocketCanBus};
 
 /// The 1 kHz tick, ns.
@@ -208,16 +209,19 @@ impl CanIoLoop {
     /// next tick: e-stop and safe-stop latch the safe state, resume clears
     /// the latch unless a joint is outside the ROM (then counted in
     /// [`LoopCounters::refused_resumes`]; the fault stays in `Status.faults`).
-    pub fn on_operator(&mut self, c: &OperatorCommand) {
+    pub fn on_operator(&mut self, c: &OperatorCommand) -> Reply {
         match CommandKind::from_u8(c.kind) {
             Some(CommandKind::EStop) => self.canio.estop(),
             Some(CommandKind::SafeStop) => self.canio.safe_stop(),
-            // The guard performs the resume; only a refusal needs counting.
-            Some(CommandKind::Resume) if self.canio.resume().is_err() => {
-                self.counters.refused_resumes += 1;
+            Some(CommandKind::Resume) => {
+                if let Err(faults) = self.canio.resume() {
+                    self.counters.refused_resumes += 1;
+                    return Reply::faults(faults);
+                }
             }
-            _ => {}
+            _ => return Reply::IGNORED,
         }
+        Reply::DONE
     }
 
     /// One tick; returns the cycle's `JointState` when this tick started a

@@ -6,7 +6,7 @@ use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
 use tandem_rt::latency::LatencyHistogram;
 use tandem_rt::setup::page_faults;
-use tandem_service::{ExtraArgs, HGRM_DIR_ENV, Service, Shell};
+use tandem_service::{ExtraArgs, HGRM_DIR_ENV, Reply, Service, Shell};
 
 use tandem_config::BusBackend;
 
@@ -56,8 +56,8 @@ impl Service for CanIoService {
         self.wake = Some(self.schedule.wait());
     }
 
-    fn on_command(&mut self, c: &OperatorCommand) {
-        self.lp.on_operator(c);
+    fn on_command(&mut self, c: &OperatorCommand) -> Reply {
+        self.lp.on_operator(c)
     }
 
     fn step(&mut self, _now_ns: u64, chain: &mut LatencyHistogram) -> Option<ServiceState> {

@@ -13,7 +13,9 @@
 //! changes nothing, is counted in `Status.rejected_inputs` and sets
 //! `fault::BAD_INPUT` until the next accepted command.
 use tandem_config::Config;
-use tandem_contract::codes::{CommandKind, ServiceId, decode_name, encode_name, fault};
+use tandem_contract::codes::{
+    CommandKind, CommandResult, ServiceId, decode_name, encode_name, fault,
+};
 use tandem_contract::sample::ALL_JOINTS;
 use tandem_contract::sample::{
     ImpedanceWire, InteractionTorque, OperatorCommand, Reference, Status,
@@ -21,9 +23,9 @@ use tandem_contract::sample::{
 use tandem_contract::{Joint, N_JOINTS};
 use tandem_control::impedance::{ImpedanceParams, JointSelection};
 use tandem_control::stages::{IMPEDANCE_CONTROLLER, ImpedanceStage};
-use tandem_service::Shell;
 pub use tandem_service::controller::Ports;
 use tandem_service::controller::{self, TorqueLaw};
+use tandem_service::{Reply, Shell};
 
 /// A named profile of [profiles] as the control library's parameters (same
 /// on all joints); refused with the known names, or with what is invalid.
@@ -78,22 +80,22 @@ impl ImpedanceService {
         &self.stage
     }
 
-    /// Acts on `SetProfile` and `SetImpedance`; other kinds are not this service's.
-    pub fn on_command(&mut self, c: &OperatorCommand) {
-        let result = if c.kind == CommandKind::SetProfile.code() {
-            self.set_profile(c)
+    /// Acts on `SetProfile` (an unknown profile is refused as such) and
+    /// `SetImpedance` (invalid values are refused, no joint changed);
+    /// other kinds are not this service's.
+    pub fn on_command(&mut self, c: &OperatorCommand) -> Reply {
+        let (result, refusal) = if c.kind == CommandKind::SetProfile.code() {
+            (self.set_profile(c), CommandResult::UnknownName)
         } else if c.kind == CommandKind::SetImpedance.code() {
-            self.set_impedance(c)
+            (self.set_impedance(c), CommandResult::InvalidValue)
         } else {
-            return;
+            return Reply::IGNORED;
         };
-        match result {
-            Ok(()) => self.command_fault = false,
-            Err(()) => {
-                self.refused_commands += 1;
-                self.command_fault = true;
-            }
+        self.command_fault = result.is_err();
+        if result.is_err() {
+            self.refused_commands += 1;
         }
+        Reply::done_or(result.is_ok(), refusal)
     }
 
     fn set_profile(&mut self, c: &OperatorCommand) -> Result<(), ()> {
@@ -190,7 +192,7 @@ impl TorqueLaw for ImpedanceService {
         self.cycle(r)
     }
 
-    fn on_command(&mut self, c: &OperatorCommand) {
+    fn on_command(&mut self, c: &OperatorCommand) -> Reply {
         ImpedanceService::on_command(self, c)
     }
 

@@ -61,7 +61,10 @@ pub struct ImpedanceSet {
 
 /// An empty command of `kind` with sequence number `seq`.
 pub fn command(kind: CommandKind, seq: u64) -> OperatorCommand {
-    OperatorCommand::empty(kind.code(), seq, monotonic_ns())
+    OperatorCommand {
+        sender: tandem_contract::sample::sender_id(),
+        ..OperatorCommand::empty(kind.code(), seq, monotonic_ns())
+    }
 }
 
 /// A validated `set` request: the command (seq still 0), who acts on it,

@@ -15,7 +15,7 @@
 //! the environment variable [`VIRTUAL_TEACHER_ENV`] when set (the format of
 //! `tandem virtual-teacher`, read by `tandem_control::virtual_teacher::read`).
 use tandem_config::Config;
-use tandem_contract::codes::{CommandKind, ReferenceSource, fault};
+use tandem_contract::codes::{CommandKind, CommandResult, ReferenceSource, fault};
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     JointState, OperatorCommand, Reference, Stage, Status, TeacherAngles,
@@ -26,7 +26,7 @@ use tandem_control::stages::{TrajectoryParams, TrajectoryStage};
 use tandem_ipc::{IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
-use tandem_service::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
+use tandem_service::{ExtraArgs, IDLE_WAIT, Reply, Service, Shell, active_if};
 
 /// The ROM rendered: device ∩ patient, rad. The one conversion of the ROM
 /// for both of its guards, this stage's clamp and can-io's ROM stop (which
@@ -113,21 +113,25 @@ impl Trajectory {
         self.teacher = Some(t);
     }
 
-    /// Acts on `SetMode`; other kinds are not this service's.
-    pub fn on_command(&mut self, c: &OperatorCommand) {
+    /// Acts on `SetMode`: an unknown source is refused as such, playback
+    /// without a virtual teacher as not configured; other kinds are not
+    /// this service's.
+    pub fn on_command(&mut self, c: &OperatorCommand) -> Reply {
         if c.kind != CommandKind::SetMode.code() {
-            return;
+            return Reply::IGNORED;
         }
-        let accepted = match ReferenceSource::from_u8(c.mode) {
-            Some(source) => self.stage.request(source).is_ok(),
-            None => false,
+        let reply = match ReferenceSource::from_u8(c.mode) {
+            Some(source) => match self.stage.request(source) {
+                Ok(()) => Reply::DONE,
+                Err(_) => Reply::of(CommandResult::Unavailable),
+            },
+            None => Reply::of(CommandResult::UnknownName),
         };
-        if accepted {
-            self.command_fault = false;
-        } else {
+        self.command_fault = reply != Reply::DONE;
+        if self.command_fault {
             self.refused_commands += 1;
-            self.command_fault = true;
         }
+        reply
     }
 
     /// One cycle on `state` at `now_ns`; the returned reference is stamped
@@ -225,8 +229,8 @@ impl Service for TrajectoryService {
         self.ports.joint_state.wait(IDLE_WAIT);
     }
 
-    fn on_command(&mut self, c: &OperatorCommand) {
-        self.trajectory.on_command(c);
+    fn on_command(&mut self, c: &OperatorCommand) -> Reply {
+        self.trajectory.on_command(c)
     }
 
     fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {

@@ -21,7 +21,7 @@
 use std::time::Duration;
 
 use tandem_config::Config;
-use tandem_contract::codes::{CommandKind, decode_name, encode_name, fault};
+use tandem_contract::codes::{CommandKind, CommandResult, decode_name, encode_name, fault};
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{
     DriveCommand, InteractionTorque, JointState, OperatorCommand, Stage, Status,
@@ -32,7 +32,7 @@ use tandem_control::wecc::{GravityModel, StanceParams, TorquePdParams, WeccParam
 use tandem_ipc::{IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
-use tandem_service::{ExtraArgs, Service, Shell};
+use tandem_service::{ExtraArgs, Reply, Service, Shell};
 
 /// Standard gravity, m/s².
 pub const G_M_S2: f64 = 9.80665;
@@ -180,10 +180,11 @@ impl WeccService {
         &self.stage
     }
 
-    /// Acts on `SetController`: an empty or non-ASCII name is refused.
-    pub fn on_command(&mut self, c: &OperatorCommand) {
+    /// Acts on `SetController`: an empty, non-ASCII or longer than 16
+    /// bytes name is refused as an invalid value.
+    pub fn on_command(&mut self, c: &OperatorCommand) -> Reply {
         if c.kind != CommandKind::SetController.code() {
-            return;
+            return Reply::IGNORED;
         }
         match decode_name(&c.name).and_then(|n| (!n.is_empty()).then(|| encode_name::<16>(n))) {
             Some(Some(name)) => {
@@ -191,10 +192,12 @@ impl WeccService {
                 // A torque of the previous controller must not be held over.
                 self.torque = None;
                 self.command_fault = false;
+                Reply::DONE
             }
             _ => {
                 self.refused_commands += 1;
                 self.command_fault = true;
+                Reply::of(CommandResult::InvalidValue)
             }
         }
     }
@@ -364,8 +367,8 @@ impl Service for Wecc {
         self.ports.torque.wait(wait);
     }
 
-    fn on_command(&mut self, c: &OperatorCommand) {
-        self.wecc.on_command(c);
+    fn on_command(&mut self, c: &OperatorCommand) -> Reply {
+        self.wecc.on_command(c)
     }
 
     fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {

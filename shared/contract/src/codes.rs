@@ -129,6 +129,25 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// A service's answer to an operator command ([`crate::sample::CommandAck`]).
+    CommandResult {
+        /// Acted on.
+        Done = 1 => "done",
+        /// Not this service's kind of command.
+        Ignored = 2 => "ignored",
+        /// Refused while faults are active; the ack names them.
+        FaultActive = 3 => "fault_active",
+        /// Refused: no such profile, controller or source.
+        UnknownName = 4 => "unknown_name",
+        /// Refused: a value is non-finite, out of range or too long.
+        InvalidValue = 5 => "invalid_value",
+        /// Refused: what it asks for is not configured (e.g. playback
+        /// without a virtual teacher).
+        Unavailable = 6 => "unavailable",
+    }
+}
+
+wire_enum! {
     /// The processes of docs/architecture.md.
     ServiceId {
         CanIo = 1 => "can-io",
@@ -180,6 +199,16 @@ pub mod fault {
     pub const LAYOUT_MISMATCH: u32 = 1 << 9;
     /// A service of the pipeline died (reported by the supervisor).
     pub const SERVICE_DIED: u32 = 1 << 10;
+    /// can-io (re)started: the motors stay held until an operator `resume`
+    /// (a restart never clears a latch).
+    pub const NOT_ARMED: u32 = 1 << 11;
+    /// A measured joint speed exceeded the device's limit.
+    pub const OVERSPEED: u32 = 1 << 12;
+    /// The joint's strain gauge and the motor's torque disagree beyond
+    /// the plausible (a sensor or drive fault).
+    pub const TORQUE_IMPLAUSIBLE: u32 = 1 << 13;
+    /// A service stopped beating (hung) (reported by the supervisor).
+    pub const SERVICE_HUNG: u32 = 1 << 14;
 
     /// Every bit with its name, for status output.
     pub const NAMES: &[(u32, &str)] = &[
@@ -194,6 +223,10 @@ pub mod fault {
         (BAD_INPUT, "bad_input"),
         (LAYOUT_MISMATCH, "layout_mismatch"),
         (SERVICE_DIED, "service_died"),
+        (NOT_ARMED, "not_armed"),
+        (OVERSPEED, "overspeed"),
+        (TORQUE_IMPLAUSIBLE, "torque_implausible"),
+        (SERVICE_HUNG, "service_hung"),
     ];
 }
 

@@ -13,7 +13,7 @@ use crate::sample::*;
 use core::mem::{align_of, size_of};
 
 /// Bump on any change of a sample's fields, order, type or meaning.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// Key of the service attribute that carries [`layout_tag`].
 pub const LAYOUT_ATTRIBUTE: &str = "tandem.layout";
@@ -45,6 +45,7 @@ pub const LAYOUT_FINGERPRINT: u64 = {
         (size_of::<OperatorCommand>(), align_of::<OperatorCommand>()),
         (size_of::<Status>(), align_of::<Status>()),
         (size_of::<StatusDetail>(), align_of::<StatusDetail>()),
+        (size_of::<CommandAck>(), align_of::<CommandAck>()),
         (size_of::<WireCanFrame>(), align_of::<WireCanFrame>()),
         (size_of::<CanBatch>(), align_of::<CanBatch>()),
         (size_of::<ImuSample>(), align_of::<ImuSample>()),
@@ -106,6 +107,7 @@ mod tests {
                 OperatorCommand::type_name(),
                 Status::type_name(),
                 StatusDetail::type_name(),
+                CommandAck::type_name(),
                 ImpedanceWire::type_name(),
                 WireCanFrame::type_name(),
                 CanBatch::type_name(),
@@ -124,7 +126,7 @@ mod tests {
     #[test]
     fn the_layout_table_tiles_every_sample_without_gaps() {
         let all = samples();
-        assert_eq!(all.len(), 13, "every sample type is in the table");
+        assert_eq!(all.len(), 14, "every sample type is in the table");
         for s in &all {
             let mut end = 0;
             for f in &s.fields {
@@ -213,7 +215,7 @@ pub struct FieldLayout {
 pub struct SampleLayout {
     /// The Rust name, e.g. `JointState`.
     pub name: &'static str,
-    /// The name iceoryx2 compares, e.g. `tandem.JointState.v2`.
+    /// The name iceoryx2 compares, e.g. `tandem.JointState.v3`.
     pub type_name: &'static str,
     pub size: usize,
     pub align: usize,
@@ -326,12 +328,21 @@ pub fn samples() -> Vec<SampleLayout> {
         sample_layout!(OperatorCommand {
             header: Header,
             seq: u64,
+            sender: u64,
             kind: u8,
             mode: u8,
             joints: u8,
             reserved: [u8; 5],
             impedance: [ImpedanceWire; 6],
             name: [u8; 32],
+        }),
+        sample_layout!(CommandAck {
+            sender: u64,
+            seq: u64,
+            faults: u32,
+            kind: u8,
+            result: u8,
+            reserved: [u8; 2],
         }),
         sample_layout!(StatusDetail {
             source_requested: u8,
@@ -358,6 +369,7 @@ pub fn samples() -> Vec<SampleLayout> {
             degraded_cycles: u64,
             rejected_inputs: u64,
             last_command_seq: u64,
+            acks: [CommandAck; 4],
             latency_us: [f64; 4],
             detail: StatusDetail,
         }),

@@ -66,7 +66,7 @@ impl Stage {
 /// publishes. A slot is 0 when the sample has not passed that stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Header.v2")]
+#[type_name("tandem.Header.v3")]
 pub struct Header {
     /// [`crate::layout::LAYOUT_VERSION`] of the build that wrote the sample.
     pub layout_version: u32,
@@ -126,7 +126,7 @@ pub use crate::joint::{ALL_JOINTS, JointMask};
 /// angles 0.1°, velocities 0.1°/s, torques 0.1 Nm.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.JointState.v2")]
+#[type_name("tandem.JointState.v3")]
 pub struct JointState {
     pub header: Header,
     /// Joint angle θ_act, rad; flexion / dorsiflexion positive.
@@ -162,7 +162,7 @@ pub struct JointState {
 /// The teacher's joint angles from the IMU suit (imu-ingest → trajectory).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.TeacherAngles.v2")]
+#[type_name("tandem.TeacherAngles.v3")]
 pub struct TeacherAngles {
     pub header: Header,
     /// Teacher joint angles after standing calibration, rad; same
@@ -182,7 +182,7 @@ pub struct TeacherAngles {
 /// The desired joint angles of the cycle (trajectory → controller).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Reference.v2")]
+#[type_name("tandem.Reference.v3")]
 pub struct Reference {
     pub header: Header,
     /// θ_des after the ROM clamp, rad.
@@ -215,7 +215,7 @@ pub struct Reference {
 /// whatever it sends (rate ≤ 200 Nm/s by default, |τ| ≤ configured maximum).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.InteractionTorque.v2")]
+#[type_name("tandem.InteractionTorque.v3")]
 pub struct InteractionTorque {
     pub header: Header,
     /// τ_des, Nm; positive toward flexion / dorsiflexion.
@@ -229,7 +229,7 @@ pub struct InteractionTorque {
 /// The drive command of the cycle (wecc → can-io).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.DriveCommand.v2")]
+#[type_name("tandem.DriveCommand.v3")]
 pub struct DriveCommand {
     pub header: Header,
     /// PWM duty per joint, percent of full scale (±100), friction
@@ -271,7 +271,7 @@ impl DriveCommand {
 /// Impedance parameters of one joint as they travel in an operator command.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImpedanceWire.v2")]
+#[type_name("tandem.ImpedanceWire.v3")]
 pub struct ImpedanceWire {
     /// Stiffness at low frequency, Nm/rad.
     pub k_low_nm_per_rad: f64,
@@ -285,11 +285,14 @@ pub struct ImpedanceWire {
 /// a service acts on each `seq` once and reports it in its [`Status`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.OperatorCommand.v2")]
+#[type_name("tandem.OperatorCommand.v3")]
 pub struct OperatorCommand {
     pub header: Header,
     /// Strictly increasing per sender.
     pub seq: u64,
+    /// Who sent it: an id unique to the sending process
+    /// ([`crate::sample::sender_id`]); sequences are tracked per sender.
+    pub sender: u64,
     /// What to do ([`crate::codes::CommandKind`]).
     pub kind: u8,
     /// Source for `SetMode` ([`crate::codes::ReferenceSource`]).
@@ -310,6 +313,7 @@ impl OperatorCommand {
         OperatorCommand {
             header: Header::new(0, now_ns),
             seq,
+            sender: 0,
             kind,
             mode: 0,
             joints: 0,
@@ -331,7 +335,7 @@ impl OperatorCommand {
 /// [`StatusDetail`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Status.v2")]
+#[type_name("tandem.Status.v3")]
 pub struct Status {
     pub header: Header,
     /// Which service ([`crate::codes::ServiceId`]).
@@ -364,19 +368,72 @@ pub struct Status {
     pub degraded_cycles: u64,
     /// Inputs rejected (non-finite, malformed, out of range, refused commands).
     pub rejected_inputs: u64,
-    /// Last operator command `seq` acted on.
+    /// Last operator command `seq` acted on (of any sender).
     pub last_command_seq: u64,
+    /// The answers to the latest operator commands, newest first: a
+    /// sender finds its own by `(sender, seq)`.
+    pub acks: [CommandAck; ACKS],
     /// Latency of this service's stage from the cycle start, µs: p50, p99, p99.9, max.
     pub latency_us: [f64; 4],
     /// What this kind of service reports of its own.
     pub detail: StatusDetail,
 }
 
+/// How many command answers a [`Status`] carries.
+pub const ACKS: usize = 4;
+
+/// A service's answer to one operator command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tandem.CommandAck.v3")]
+pub struct CommandAck {
+    /// [`OperatorCommand::sender`] of the command answered (0: empty slot).
+    pub sender: u64,
+    /// Its [`OperatorCommand::seq`].
+    pub seq: u64,
+    /// While refused for active faults: those faults
+    /// ([`crate::codes::fault`] bits), else 0.
+    pub faults: u32,
+    /// Its [`OperatorCommand::kind`].
+    pub kind: u8,
+    /// What the service did ([`crate::codes::CommandResult`]).
+    pub result: u8,
+    pub reserved: [u8; 2],
+}
+
+impl CommandAck {
+    /// An empty slot.
+    pub const fn empty() -> CommandAck {
+        CommandAck {
+            sender: 0,
+            seq: 0,
+            faults: 0,
+            kind: 0,
+            result: 0,
+            reserved: [0; 2],
+        }
+    }
+}
+
+/// An id for this process as a command sender: its pid in the high half,
+/// the low bits of the wall-clock time of the first call in the low half
+/// (so a reused pid is a new sender). Never 0; the same for every call.
+pub fn sender_id() -> u64 {
+    use std::sync::OnceLock;
+    static ID: OnceLock<u64> = OnceLock::new();
+    *ID.get_or_init(|| {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        (u64::from(std::process::id()) << 32) | (t & 0xffff_ffff) | 1
+    })
+}
+
 /// The part of a [`Status`] that only one kind of service fills; every
 /// other service leaves it zero.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.StatusDetail.v2")]
+#[type_name("tandem.StatusDetail.v3")]
 pub struct StatusDetail {
     /// trajectory: the reference source the operator selected
     /// ([`crate::codes::ReferenceSource`]).
@@ -445,6 +502,7 @@ impl Status {
             degraded_cycles: 0,
             rejected_inputs: 0,
             last_command_seq: 0,
+            acks: [CommandAck::empty(); ACKS],
             latency_us: [0.0; 4],
             detail: StatusDetail::empty(),
         }
@@ -455,7 +513,7 @@ impl Status {
 /// the simulator; a recording of the wire). Device units: this is the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.WireCanFrame.v2")]
+#[type_name("tandem.WireCanFrame.v3")]
 pub struct WireCanFrame {
     /// Standard 11-bit ID.
     pub id: u16,
@@ -471,7 +529,7 @@ pub const CAN_BATCH_FRAMES: usize = 16;
 /// A batch of CAN frames (one tick's worth) on the simulated bus.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.CanBatch.v2")]
+#[type_name("tandem.CanBatch.v3")]
 pub struct CanBatch {
     pub header: Header,
     /// CLOCK_MONOTONIC time the batch was written, ns.
@@ -487,7 +545,7 @@ pub struct CanBatch {
 /// left), as the hub delivers it (imu source → imu-ingest).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImuSample.v2")]
+#[type_name("tandem.ImuSample.v3")]
 pub struct ImuSample {
     pub header: Header,
     /// CLOCK_MONOTONIC time the sample was taken, ns.
@@ -575,11 +633,15 @@ mod tests {
         assert_eq!(size_of::<InteractionTorque>(), H + 2 * J + 16);
         assert_eq!(size_of::<DriveCommand>(), H + 4 * J + 3 + 5);
         assert_eq!(size_of::<ImpedanceWire>(), 24);
-        assert_eq!(size_of::<OperatorCommand>(), H + 8 + 3 + 5 + 6 * 24 + 32);
+        assert_eq!(
+            size_of::<OperatorCommand>(),
+            H + 8 + 8 + 3 + 5 + 6 * 24 + 32
+        );
+        assert_eq!(size_of::<CommandAck>(), 8 + 8 + 4 + 1 + 1 + 2);
         assert_eq!(size_of::<StatusDetail>(), 3 + 5 + 16 + 16 + 6 * 24);
         assert_eq!(
             size_of::<Status>(),
-            H + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 8 + size_of::<StatusDetail>()
+            H + 2 + 6 + 4 + 4 + 9 * 8 + ACKS * 24 + 4 * 8 + size_of::<StatusDetail>()
         );
         assert_eq!(size_of::<WireCanFrame>(), 2 + 1 + 1 + 8);
         assert_eq!(size_of::<CanBatch>(), H + 8 + 4 + 4 + CAN_BATCH_FRAMES * 12);

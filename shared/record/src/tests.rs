@@ -222,6 +222,7 @@ fn every_pipeline_channel_carries_its_declared_fields() {
         Sample::Operator(OperatorCommand {
             header: h,
             seq: 1,
+            sender: 3,
             kind: 1,
             mode: 0,
             joints: 0,

@@ -81,7 +81,9 @@ pub trait TorqueLaw: Sized {
     fn torque(&mut self, r: &Reference) -> InteractionTorque;
 
     /// An operator command; the default ignores every kind.
-    fn on_command(&mut self, _c: &OperatorCommand) {}
+    fn on_command(&mut self, _c: &OperatorCommand) -> crate::Reply {
+        crate::Reply::IGNORED
+    }
 
     /// Writes the law's counters (cycles, rejected inputs, faults) into the
     /// service's status.
@@ -146,8 +148,8 @@ impl<L: TorqueLaw> Service for Controller<L> {
         self.ports.reference.wait(IDLE_WAIT);
     }
 
-    fn on_command(&mut self, c: &OperatorCommand) {
-        self.law.on_command(c);
+    fn on_command(&mut self, c: &OperatorCommand) -> crate::Reply {
+        self.law.on_command(c)
     }
 
     fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {

@@ -15,9 +15,11 @@
 //! the loop started) there: what `tandem audit` reads, for every service
 //! alike.
 pub mod controller;
+pub mod ledger;
 mod serve;
 
-pub use serve::{IDLE_WAIT, Service, active_if, serve};
+pub use ledger::CommandLedger;
+pub use serve::{IDLE_WAIT, Reply, Service, active_if, serve};
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -169,6 +171,7 @@ pub struct Shell {
     pub rt: Option<RtReport>,
     status_pub: Pub<Status>,
     commands: Sub<OperatorCommand>,
+    ledger: CommandLedger,
     status: Status,
     next_status_ns: u64,
     shutdown: bool,
@@ -277,14 +280,11 @@ impl Shell {
             .subscriber::<OperatorCommand>(&topic::OPERATOR_COMMAND)
             .map_err(|e| format!("{name}: {e}"))?;
         // Commands already in the history were meant for an earlier run.
-        let mut last_seq = 0;
+        let mut ledger = CommandLedger::new();
         while let Some(c) = commands.next() {
-            last_seq = last_seq.max(c.seq);
+            ledger.skip(&c);
         }
-        let status = Status {
-            last_command_seq: last_seq,
-            ..Status::empty(id.code(), ServiceState::Starting.code())
-        };
+        let status = Status::empty(id.code(), ServiceState::Starting.code());
         let shell = Shell {
             name,
             config,
@@ -292,6 +292,7 @@ impl Shell {
             rt,
             status_pub,
             commands,
+            ledger,
             status,
             next_status_ns: 0,
             shutdown: false,
@@ -307,25 +308,30 @@ impl Shell {
         self.shutdown || stop_requested()
     }
 
-    /// Hands each new operator command to `f` once, in order; `Shutdown`
-    /// is handled here. Returns how many were delivered.
+    /// Hands each new operator command to `f` once, in order (new per
+    /// sender, [`CommandLedger`]); `Shutdown` is handled here. `f`'s reply
+    /// goes into the status's acks. Returns how many were delivered.
     ///
     /// Every service calls it once per pass of its loop: its first call
     /// marks the loop's start for the counters written at exit.
-    pub fn poll_commands(&mut self, mut f: impl FnMut(&OperatorCommand)) -> usize {
+    pub fn poll_commands(&mut self, mut f: impl FnMut(&OperatorCommand) -> Reply) -> usize {
         self.mark_loop();
         let mut n = 0;
         while let Some(c) = self.commands.next() {
-            if c.seq <= self.status.last_command_seq {
+            if !self.ledger.admit(&c) {
                 continue;
             }
             self.status.last_command_seq = c.seq;
-            if c.kind == CommandKind::Shutdown.code() {
+            let reply = if c.kind == CommandKind::Shutdown.code() {
                 self.shutdown = true;
-            }
-            f(&c);
+                Reply::DONE
+            } else {
+                f(&c)
+            };
+            self.ledger.answer(&c, reply);
             n += 1;
         }
+        self.status.acks = self.ledger.acks();
         n
     }
 

@@ -53,7 +53,7 @@
 //! ```
 use std::process::ExitCode;
 
-use tandem_contract::codes::{ServiceId, ServiceState};
+use tandem_contract::codes::{CommandResult, ServiceId, ServiceState};
 use tandem_contract::sample::{OperatorCommand, Status};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
@@ -95,8 +95,11 @@ pub trait Service: Sized {
     fn wait(&mut self);
 
     /// An operator command, each once, in order (`Shutdown` is the
-    /// shell's). The default ignores every kind.
-    fn on_command(&mut self, _c: &OperatorCommand) {}
+    /// shell's); the reply goes back to the sender in the status. The
+    /// default ignores every kind.
+    fn on_command(&mut self, _c: &OperatorCommand) -> Reply {
+        Reply::IGNORED
+    }
 
     /// One step of the service at `now_ns` (CLOCK_MONOTONIC, read right
     /// after the wake): take the inputs, compute, publish. The latency of
@@ -120,6 +123,38 @@ pub trait Service: Sized {
     /// process then exits with failure.
     fn stop(&mut self, _shell: &mut Shell) -> Result<(), String> {
         Ok(())
+    }
+}
+
+/// A service's answer to one operator command: what it did and, when it
+/// refused for active faults, which.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reply {
+    pub result: CommandResult,
+    /// [`tandem_contract::codes::fault`] bits that made it refuse, else 0.
+    pub faults: u32,
+}
+
+impl Reply {
+    pub const DONE: Reply = Reply::of(CommandResult::Done);
+    pub const IGNORED: Reply = Reply::of(CommandResult::Ignored);
+
+    /// `result` with no faults named.
+    pub const fn of(result: CommandResult) -> Reply {
+        Reply { result, faults: 0 }
+    }
+
+    /// Refused while `faults` are active.
+    pub const fn faults(faults: u32) -> Reply {
+        Reply {
+            result: CommandResult::FaultActive,
+            faults,
+        }
+    }
+
+    /// Done when `ok`, else refused as `refusal`.
+    pub const fn done_or(ok: bool, refusal: CommandResult) -> Reply {
+        if ok { Reply::DONE } else { Reply::of(refusal) }
     }
 }
 
