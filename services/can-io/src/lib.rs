@@ -12,7 +12,7 @@
 mod service;
 
 pub use service::CanIoService;
-use tandem_canio::{CanIo, CanIoParams, Phase};
+use tandem_canio::{CanIo, CanIoParams, EnvelopeParams, Phase};
 use tandem_config::{BusBackend, Can, Config};
 use tandem_contract::codes::{CommandKind, ServiceState, fault};
 use tandem_contract::sample::{DriveCommand, JointState, OperatorCommand, Stage, Status};
@@ -78,13 +78,31 @@ pub fn friction_params(config: &Config) -> [FrictionParams; N_JOINTS] {
 pub fn canio_params(config: &Config) -> CanIoParams {
     CanIoParams {
         friction: friction_params(config),
-        max_duty_pct: config.safety.max_duty_pct,
+        envelope: envelope_params(config),
         rom: tandem_trajectory::rom_limits(config),
         rom_margin_rad: config.safety.rom_margin_deg.to_radians(),
         command_watchdog_cycles: config.safety.command_watchdog_cycles,
         telemetry_timeout_s: config.safety.telemetry_timeout_ms * 1e-3,
         pressure_full_scale: config.can.pressure_full_scale,
         ticks_per_cycle: tandem_contract::timing::TICKS_PER_CYCLE,
+    }
+}
+
+/// can-io's envelope per joint, from `[safety]` and `[safety.envelope]`.
+pub fn envelope_params(config: &Config) -> EnvelopeParams {
+    let s = &config.safety;
+    let e = &s.envelope;
+    EnvelopeParams {
+        max_duty_pct: s.max_duty_pct,
+        max_duty_rate_pct_per_s: Joint::ALL.map(|j| e.max_duty_rate_pct_per_s.get(j.kind())),
+        max_motor_torque_nm: Joint::ALL.map(|j| e.max_motor_torque_nm.get(j.kind())),
+        stall_nm_per_pct: e.drive_stall_nm_per_pct,
+        back_emf_pct_per_rad_s: e.drive_back_emf_pct_per_rad_s,
+        max_speed_rad_s: Joint::ALL.map(|j| e.max_joint_speed_rad_s.get(j.kind())),
+        torque_mismatch_nm: e.torque_mismatch_nm,
+        torque_mismatch_s: e.torque_mismatch_ms * 1e-3,
+        rom_taper_rad: e.rom_taper_deg.to_radians(),
+        resume_ramp_s: e.resume_ramp_s,
     }
 }
 

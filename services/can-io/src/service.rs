@@ -78,6 +78,11 @@ impl Service for CanIoService {
         summary("tick lateness", &lp.tick_lateness);
         summary("command taken after cycle start", &lp.since_cycle_start);
         eprintln!("can-io: {}", lp.bus_summary());
+        let c = &lp.canio.counters;
+        eprintln!(
+            "can-io: envelope limited {} ticks, largest duty step {:.2} % per tick; {} commands refused ({} not for one of can-io's own recent cycles)",
+            c.envelope_limited_ticks, c.max_duty_step_pct, c.rejected_commands, c.foreign_cycles
+        );
         if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
             let dir = std::path::Path::new(&dir);
             let counts = counts_json(
@@ -114,13 +119,16 @@ fn counts_json(
     (maj1, min1): (u64, u64),
 ) -> String {
     format!(
-        "{{\"ticks\": {}, \"cycles\": {}, \"commands\": {}, \"missed_ticks\": {}, \"deadline_misses\": {}, \"foreign_commands\": {}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}\n",
+        "{{\"ticks\": {}, \"cycles\": {}, \"commands\": {}, \"missed_ticks\": {}, \"deadline_misses\": {}, \"foreign_commands\": {}, \"foreign_cycles\": {}, \"envelope_limited_ticks\": {}, \"max_duty_step_pct\": {:.3}, \"major_page_faults\": {}, \"minor_page_faults\": {}}}\n",
         lp.tick_lateness.histogram().len(),
         lp.canio.counters.cycles,
         chain.histogram().len(),
         lp.canio.counters.missed_ticks,
         lp.counters.deadline_misses,
         lp.counters.foreign_commands,
+        lp.canio.counters.foreign_cycles,
+        lp.canio.counters.envelope_limited_ticks,
+        lp.canio.counters.max_duty_step_pct,
         maj1.saturating_sub(maj0),
         min1.saturating_sub(min0),
     )

@@ -204,11 +204,21 @@ impl WeccService {
 
     /// A `JointState` seen at `now_ns`; returns the command of the previous
     /// cycle when that one was still open (its controller never came).
+    ///
+    /// A state of a lower cycle number but a later cycle start is a
+    /// restarted can-io counting from 0 again: a new schedule, taken, with
+    /// the torque of the old one dropped.
     pub fn on_state(&mut self, state: JointState, now_ns: u64) -> Option<DriveCommand> {
-        if let Some((old, _)) = &self.state
-            && state.header.cycle <= old.header.cycle
-        {
-            return None;
+        if let Some((old, _)) = &self.state {
+            let restarted = state.header.cycle < old.header.cycle
+                && state.header.cycle_start_ns > old.header.cycle_start_ns;
+            if restarted {
+                self.state = None;
+                self.torque = None;
+                self.rendered = true;
+            } else if state.header.cycle <= old.header.cycle {
+                return None;
+            }
         }
         let late = if self.rendered {
             None

@@ -5,16 +5,23 @@
 //! tick it encodes the latest [`DriveCommand`] to the duty frames 83/84,
 //! adding friction compensation from the freshest joint velocity (the
 //! paper: controller-independent, a direct input to the motor driver). It
-//! is the last line of safety (docs/architecture.md, "Safety layers", layer 3): duty
-//! saturation, a hard ROM stop, a command watchdog and a telemetry
-//! watchdog, each putting the motors into the safe state within one tick
-//! and saying why.
+//! is the last line of safety (docs/architecture.md, "Safety layers", layer 3),
+//! and trusts nothing it is sent: the device's envelope ([`envelope`]: rate,
+//! motor torque, ROM taper, duty cap; overspeed and torque-plausibility
+//! trips), a hard ROM stop, commands honoured only for the cycle they belong
+//! to, a command watchdog and a telemetry watchdog, each putting the motors
+//! into the safe state within one tick and saying why.
 //!
 //! Safe state: control type 5 ("stopped": the MC holds the current angle),
-//! never a limp leg under a patient's weight, and no duty frames.
-//! Transient faults (command or telemetry timeout, a bus fault) recover by
-//! themselves when fresh data returns or the bus is healthy again; latched
-//! faults (e-stop, ROM exceeded, a dead service) need an operator `resume`.
+//! never a limp leg under a patient's weight, and no duty frames; the held
+//! command is dropped on entering it. Transient faults (command or
+//! telemetry timeout, a bus fault) clear by themselves when fresh data
+//! returns or the bus is healthy again; latched faults (not armed, e-stop,
+//! ROM exceeded, a dead or hung service, a device joint failure, overspeed,
+//! implausible torque) need an operator `resume`, which is refused while any
+//! fault is still active. can-io starts latched (`NOT_ARMED`) on every
+//! start, so a restart never clears a latch. After `resume` the output
+//! ramps in over `resume_ramp_s`.
 //!
 //! Bus faults ([`CanIo::on_bus`], each tick before [`CanIo::tick`]): a bus
 //! down, bus-off or error-passive, error frames within the hold time, or
@@ -31,11 +38,18 @@ use tandem_contract::codes::{ControlType, fault};
 use tandem_contract::sample::{DriveCommand, Header, JointState};
 use tandem_contract::{Leg, N_JOINTS};
 use tandem_control::safety::RomLimits;
-use tandem_control::wecc::{FrictionParams, friction_duty, saturate_duty};
+use tandem_control::wecc::{FrictionParams, friction_duty};
 use tandem_h3::{
     BusHealth, BusState, CanFrame, CommMode, TelemetryAssembler, TelemetrySet, TriggerOut,
     WireCounters, encode_communication_mode, encode_control_type, encode_duty,
 };
+
+pub mod envelope;
+pub use envelope::{Envelope, EnvelopeParams};
+
+/// Cycles whose scheduled start can-io remembers, to check a command's
+/// `(cycle, cycle_start_ns)` against its own schedule.
+pub const CYCLE_MEMORY: usize = 64;
 
 /// Frames can-io may send in one tick (mode, control type, two duty frames).
 pub const MAX_TX_PER_TICK: usize = 4;
@@ -45,13 +59,14 @@ pub const MAX_TX_PER_TICK: usize = 4;
 pub struct CanIoParams {
     /// Friction compensation per joint, duty % against joint speed.
     pub friction: [FrictionParams; N_JOINTS],
-    /// Duty saturation after friction is added, %.
-    pub max_duty_pct: f64,
+    /// The device's envelope, applied after friction is added.
+    pub envelope: EnvelopeParams,
     /// The rendered ROM (device ∩ patient), rad.
     pub rom: RomLimits,
     /// Hard stop when a measured angle leaves `rom` by more than this, rad.
     pub rom_margin_rad: f64,
-    /// Safe state after this many 100 Hz cycles without a fresh command.
+    /// Safe state after this many 100 Hz cycles without a fresh command;
+    /// a command for a cycle further back than this is refused.
     pub command_watchdog_cycles: u32,
     /// Safe state when no complete telemetry set arrived for this long, s.
     pub telemetry_timeout_s: f64,
@@ -92,14 +107,24 @@ impl TickOutput {
 }
 
 /// Counters, for status and the audit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CanIoCounters {
     pub ticks: u64,
     pub cycles: u64,
     pub missed_ticks: u64,
     pub commands: u64,
-    /// Commands refused: older than the one held, wrong control type.
+    /// Commands refused: not newer than the one held, wrong control type,
+    /// or not for one of can-io's own recent cycles (see `foreign_cycles`).
     pub rejected_commands: u64,
+    /// Of those, commands whose `(cycle, cycle_start_ns)` is not one of the
+    /// last `command_watchdog_cycles` cycles can-io started (future, too
+    /// old, or another schedule's).
+    pub foreign_cycles: u64,
+    /// Ticks in which the envelope's torque bound, ROM taper or rate limit
+    /// changed a joint's duty (the duty cap alone is not counted).
+    pub envelope_limited_ticks: u64,
+    /// Largest duty change between two ticks sent to the device, %.
+    pub max_duty_step_pct: f64,
     /// Non-finite duty values replaced by 0.
     pub rejected_values: u64,
     pub safe_entries: u64,
@@ -120,6 +145,12 @@ pub struct CanIo {
     /// Receive time of the last set fresh in every joint, ns; none yet.
     telemetry_ns: Option<u64>,
     command: Option<DriveCommand>,
+    /// `(cycle, scheduled start ns)` of the last cycles started, by
+    /// `cycle % CYCLE_MEMORY`.
+    cycle_starts: [(u64, u64); CYCLE_MEMORY],
+    envelope: Envelope,
+    /// Receive time of the last set the trips were checked on, ns.
+    trips_checked_ns: Option<u64>,
     phase: Phase,
     /// Faults that clear by themselves.
     transient: u32,
@@ -156,9 +187,13 @@ impl CanIo {
             telemetry: None,
             telemetry_ns: None,
             command: None,
+            cycle_starts: [(u64::MAX, 0); CYCLE_MEMORY],
+            envelope: Envelope::new(p.envelope),
+            trips_checked_ns: None,
             phase: Phase::Starting,
             transient: 0,
-            latched: 0,
+            // Every start is latched: only an operator's resume arms it.
+            latched: fault::NOT_ARMED,
             last_safe_reason: 0,
             control_sent: None,
             mode_sent_ns: None,
@@ -258,23 +293,50 @@ impl CanIo {
             // set fresh in every joint feeds the telemetry watchdog.
             if set.fresh_mask == tandem_contract::ALL_JOINTS {
                 self.telemetry_ns = Some(now_ns);
+                let dt = self
+                    .trips_checked_ns
+                    .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 / NS_PER_S);
+                self.trips_checked_ns = Some(now_ns);
+                self.latched |=
+                    self.envelope
+                        .trips(&set.omega_rad_s, &set.tau_joint_nm, &set.tau_motor_nm, dt);
             }
             self.telemetry = Some(set);
         }
     }
 
-    /// The chain's command of a cycle. An older cycle than the one held, or
-    /// a control type other than open loop, is refused and counted.
+    /// The chain's command of a cycle. Honoured only when it is for one of
+    /// the last `command_watchdog_cycles` cycles can-io started — its
+    /// `cycle` and `cycle_start_ns` both as can-io scheduled them — and
+    /// newer than the one held, in open loop; anything else is refused and
+    /// counted.
     pub fn on_command(&mut self, cmd: &DriveCommand) {
+        let ours = self.is_own_cycle(cmd.header.cycle, cmd.header.cycle_start_ns);
         let newer = self
             .command
-            .is_none_or(|held| cmd.header.cycle >= held.header.cycle);
-        if !newer || cmd.control_type != ControlType::OpenLoop.code() {
+            .is_none_or(|held| cmd.header.cycle > held.header.cycle);
+        if !ours {
+            self.counters.foreign_cycles += 1;
+        }
+        if !ours || !newer || cmd.control_type != ControlType::OpenLoop.code() {
             self.counters.rejected_commands += 1;
             return;
         }
         self.counters.commands += 1;
         self.command = Some(*cmd);
+    }
+
+    /// Whether `cycle` started at `start_ns` by this can-io's schedule, no
+    /// more than `command_watchdog_cycles` cycles ago.
+    fn is_own_cycle(&self, cycle: u64, start_ns: u64) -> bool {
+        let Some(current) = self.next_cycle.checked_sub(1) else {
+            return false;
+        };
+        if cycle > current || current - cycle > u64::from(self.p.command_watchdog_cycles) {
+            return false;
+        }
+        let (c, t) = self.cycle_starts[(cycle % CYCLE_MEMORY as u64) as usize];
+        c == cycle && t == start_ns
     }
 
     /// Operator e-stop: safe state now, latched until [`CanIo::resume`].
@@ -288,11 +350,22 @@ impl CanIo {
         self.latched |= fault::SERVICE_DIED;
     }
 
-    /// Clears latched faults (e-stop, ROM exceeded). Refused (returns the
-    /// faults still active) while a measured angle is still outside the ROM.
+    /// Clears latched faults (not armed, e-stop, ROM exceeded, …). Refused,
+    /// returning the faults in the way, while a transient fault is active
+    /// or a measured angle is still outside the ROM: a resume is never
+    /// kept for later, the operator sends it again once they are clear.
     pub fn resume(&mut self) -> Result<(), u32> {
+        let mut blocking = self.transient;
         if self.rom_exceeded() {
-            return Err(fault::ROM_EXCEEDED);
+            blocking |= fault::ROM_EXCEEDED;
+        }
+        if let Some(t) = &self.telemetry
+            && (21..=26).contains(&t.exo_state)
+        {
+            blocking |= fault::DEVICE_FAULT;
+        }
+        if blocking != 0 {
+            return Err(blocking);
         }
         self.latched = 0;
         Ok(())
@@ -334,9 +407,12 @@ impl CanIo {
         if self.rom_exceeded() {
             self.latched |= fault::ROM_EXCEEDED;
         }
-        if let Some(t) = &self.telemetry {
-            let failed = (21..=26).contains(&t.exo_state);
-            self.set_transient(fault::DEVICE_FAULT, failed);
+        // A joint failure the device reports latches: it does not clear
+        // by itself when the state byte changes.
+        if let Some(t) = &self.telemetry
+            && (21..=26).contains(&t.exo_state)
+        {
+            self.latched |= fault::DEVICE_FAULT;
         }
 
         let cycle_start = self.tick.is_multiple_of(self.p.ticks_per_cycle as u64);
@@ -366,6 +442,12 @@ impl CanIo {
         if next_phase == Phase::Safe && self.phase != Phase::Safe {
             self.counters.safe_entries += 1;
             self.last_safe_reason = lowest_bit(faults);
+            // A command held across the safe state would be rendered after
+            // resume; the chain must send a fresh one.
+            self.command = None;
+        }
+        if next_phase != Phase::Active {
+            self.envelope.hold();
         }
         self.phase = next_phase;
 
@@ -423,6 +505,7 @@ impl CanIo {
         }
 
         if cycle_start {
+            self.cycle_starts[(cycle % CYCLE_MEMORY as u64) as usize] = (cycle, now_ns);
             out.state = Some(self.joint_state(cycle, now_ns));
             self.next_cycle += 1;
             self.counters.cycles += 1;
@@ -446,25 +529,46 @@ impl CanIo {
         }
     }
 
-    /// Command duty plus friction compensation from the freshest velocity, saturated.
+    /// Command duty plus friction compensation from the freshest velocity,
+    /// through the device's envelope.
     fn duty(&mut self) -> [f64; N_JOINTS] {
-        let mut duty = [0.0; N_JOINTS];
+        let mut wanted = [0.0; N_JOINTS];
         let (Some(cmd), Some(t)) = (&self.command, &self.telemetry) else {
-            return duty;
+            self.envelope.hold();
+            return wanted;
         };
+        let (omega, theta) = (t.omega_rad_s, t.theta_rad);
         let mut rejected = 0;
-        for (i, d) in duty.iter_mut().enumerate() {
+        for (i, d) in wanted.iter_mut().enumerate() {
             let c = if cmd.duty_pct[i].is_finite() {
                 cmd.duty_pct[i]
             } else {
                 rejected += 1;
                 0.0
             };
-            let f = friction_duty(&self.p.friction[i], t.omega_rad_s[i]);
-            *d = saturate_duty(c + f, self.p.max_duty_pct);
+            *d = c + friction_duty(&self.p.friction[i], omega[i]);
         }
         self.counters.rejected_values += rejected;
+        let before = self.envelope.last_duty();
+        let dt = tandem_contract::timing::CYCLE_S / f64::from(self.p.ticks_per_cycle);
+        let (duty, limited) = self
+            .envelope
+            .limit(&wanted, &omega, &theta, &self.p.rom, dt);
+        if limited.joints != 0 {
+            self.counters.envelope_limited_ticks += 1;
+        }
+        for i in 0..N_JOINTS {
+            let step = (duty[i] - before[i]).abs();
+            if step > self.counters.max_duty_step_pct {
+                self.counters.max_duty_step_pct = step;
+            }
+        }
         duty
+    }
+
+    /// The envelope (its ramp gain, parameters).
+    pub fn envelope(&self) -> &Envelope {
+        &self.envelope
     }
 
     fn joint_state(&self, cycle: u64, now_ns: u64) -> JointState {

@@ -14,13 +14,30 @@ fn params() -> CanIoParams {
             coulomb_pct: 0.0,
             smoothing_rad_s: 0.05,
         }; N_JOINTS],
-        max_duty_pct: 80.0,
+        envelope: wide_envelope(),
         rom: RomLimits::exo_h3(),
         rom_margin_rad: 5f64.to_radians(),
         command_watchdog_cycles: 3,
         telemetry_timeout_s: 0.020,
         pressure_full_scale: 200,
         ticks_per_cycle: tandem_contract::timing::TICKS_PER_CYCLE,
+    }
+}
+
+/// An envelope that stays out of the way of these tests (no ramp, no rate
+/// limit, the full torque): each of its rules is tested on its own below.
+fn wide_envelope() -> EnvelopeParams {
+    EnvelopeParams {
+        max_duty_pct: 80.0,
+        max_duty_rate_pct_per_s: [1e9; N_JOINTS],
+        max_motor_torque_nm: [1e9; N_JOINTS],
+        stall_nm_per_pct: 1.51,
+        back_emf_pct_per_rad_s: 4.0,
+        max_speed_rad_s: [100.0; N_JOINTS],
+        torque_mismatch_nm: 1e9,
+        torque_mismatch_s: 1.0,
+        rom_taper_rad: 0.0,
+        resume_ramp_s: 0.0,
     }
 }
 
@@ -60,8 +77,17 @@ fn feed(c: &mut CanIo, frames: &[CanFrame], now: u64) {
     }
 }
 
+/// The chain's command for `cycle` of a can-io whose first tick was at 0
+/// (cycle `c` started at `c` × 10 ms).
 fn command(cycle: u64, duty: f64) -> DriveCommand {
-    DriveCommand::open_loop(Header::new(cycle, 0), [duty; 6])
+    DriveCommand::open_loop(Header::new(cycle, cycle * 10 * MS), [duty; 6])
+}
+
+/// A can-io the operator has armed (every can-io starts latched).
+fn armed() -> CanIo {
+    let mut c = CanIo::new(params());
+    c.resume().expect("nothing blocks arming at start");
+    c
 }
 
 fn commands(out: &TickOutput) -> Vec<Command> {
@@ -102,7 +128,7 @@ fn run(c: &mut CanIo, from_tick: u64, ticks: u64, omega_deg_s: f64, duty: f64) -
 
 #[test]
 fn starts_by_asking_for_telemetry_and_holding_the_motors() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     let out = c.tick(0);
     let cmds = commands(&out);
     assert!(matches!(
@@ -120,7 +146,7 @@ fn starts_by_asking_for_telemetry_and_holding_the_motors() {
 
 #[test]
 fn publishes_a_state_every_tenth_tick_in_si_units() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     let outs = run(&mut c, 0, 35, 0.0, 0.0);
     let cycles: Vec<(usize, u64)> = outs
         .iter()
@@ -139,7 +165,7 @@ fn publishes_a_state_every_tenth_tick_in_si_units() {
 
 #[test]
 fn renders_the_command_plus_friction_every_tick_saturated() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     // 57.3 °/s = 1 rad/s → 4 % friction compensation.
     let omega = 1f64.to_degrees();
     let outs = run(&mut c, 0, 30, omega, 10.0);
@@ -165,7 +191,7 @@ fn renders_the_command_plus_friction_every_tick_saturated() {
 
 #[test]
 fn command_watchdog_reaches_the_safe_state_and_recovers() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 30, 0.0, 5.0);
     assert_eq!(c.phase(), Phase::Active);
     // The chain stops: telemetry continues, no command.
@@ -195,7 +221,7 @@ fn command_watchdog_reaches_the_safe_state_and_recovers() {
 
 #[test]
 fn telemetry_silence_reaches_the_safe_state_and_the_link_is_reopened() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 30, 0.0, 5.0);
     let mut mode_resends = 0;
     let mut safe_at = None;
@@ -225,7 +251,7 @@ fn telemetry_silence_reaches_the_safe_state_and_the_link_is_reopened() {
 
 #[test]
 fn rom_excursion_latches_until_resume_and_resume_waits_for_the_rom() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 20, 0.0, 5.0);
     // Knee at 115° > 105° + 5° margin.
     feed(
@@ -251,7 +277,7 @@ fn rom_excursion_latches_until_resume_and_resume_waits_for_the_rom() {
 
 #[test]
 fn estop_acts_on_the_next_tick_and_needs_resume() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 25, 0.0, 5.0);
     c.estop();
     let outs = run(&mut c, 25, 1, 0.0, 5.0);
@@ -267,7 +293,7 @@ fn estop_acts_on_the_next_tick_and_needs_resume() {
 
 #[test]
 fn a_dead_service_latches_the_safe_state() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 25, 0.0, 5.0);
     c.safe_stop();
     run(&mut c, 25, 20, 0.0, 5.0);
@@ -280,7 +306,7 @@ fn a_dead_service_latches_the_safe_state() {
 
 #[test]
 fn device_joint_failure_is_a_fault() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 20, 0.0, 5.0);
     feed(&mut c, &telemetry([0.0; 6], [0.0; 6], 23), 20 * MS);
     c.tick(20 * MS);
@@ -290,7 +316,7 @@ fn device_joint_failure_is_a_fault() {
 
 #[test]
 fn bad_commands_are_refused_or_cleaned() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 20, 0.0, 5.0);
     let before = c.counters.rejected_commands;
     c.on_command(&command(0, 50.0)); // older than the held cycle 1
@@ -298,11 +324,13 @@ fn bad_commands_are_refused_or_cleaned() {
     wrong.control_type = ControlType::Torque.code();
     c.on_command(&wrong);
     assert_eq!(c.counters.rejected_commands, before + 2);
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 20 * MS);
+    c.tick(20 * MS);
     let mut nan = command(2, 1.0);
     nan.duty_pct[3] = f64::NAN;
     c.on_command(&nan);
-    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 20 * MS);
-    let d = duties(&c.tick(20 * MS)).unwrap();
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 21 * MS);
+    let d = duties(&c.tick(21 * MS)).unwrap();
     assert_eq!(d[3], 0.0);
     assert!((d[0] - 1.0).abs() < 0.03);
     assert!(c.counters.rejected_values >= 1);
@@ -310,7 +338,7 @@ fn bad_commands_are_refused_or_cleaned() {
 
 #[test]
 fn late_ticks_are_counted_not_replayed() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     c.tick(0);
     c.tick(MS);
     let out = c.tick(7 * MS);
@@ -328,7 +356,7 @@ proptest! {
         frames in proptest::collection::vec((0u16..2048, 0u8..=8, any::<[u8; 8]>()), 0..200),
         duty in proptest::num::f64::ANY,
     ) {
-        let mut c = CanIo::new(params());
+        let mut c = armed();
         for (k, (id, dlc, data)) in frames.into_iter().enumerate() {
             let now = k as u64 * MS;
             let f = CanFrame { id, dlc, data };
@@ -364,7 +392,7 @@ impl Wire {
     fn new(capacity: usize) -> Wire {
         let (host, device) = memory_bus_pair(capacity);
         Wire {
-            c: CanIo::new(params()),
+            c: armed(),
             host,
             device,
             tick: 0,
@@ -472,7 +500,7 @@ fn a_bus_going_down_is_safe_in_the_same_tick_and_recovers_when_it_returns() {
 #[test]
 fn bus_off_and_error_passive_are_safe_error_warning_only_reported() {
     for bad in [BusState::BusOff, BusState::ErrorPassive] {
-        let mut c = CanIo::new(params());
+        let mut c = armed();
         run(&mut c, 0, 30, 0.0, 5.0);
         let safe = run_with_bus(&mut c, 30, 10, health(bad, 0), wire(0));
         assert_eq!(safe, (30..40).collect::<Vec<_>>(), "{bad:?}");
@@ -483,7 +511,7 @@ fn bus_off_and_error_passive_are_safe_error_warning_only_reported() {
         assert_eq!(safe, (40..89).collect::<Vec<_>>(), "{bad:?}");
         assert_eq!(c.phase(), Phase::Active);
     }
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 30, 0.0, 5.0);
     let safe = run_with_bus(&mut c, 30, 50, health(BusState::ErrorWarning, 0), wire(0));
     assert!(safe.is_empty(), "error-warning alone does not stop");
@@ -492,7 +520,7 @@ fn bus_off_and_error_passive_are_safe_error_warning_only_reported() {
 
 #[test]
 fn error_frames_hold_the_safe_state_for_the_hold_time_after_the_last_one() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     c.set_bus_error_hold_s(0.030);
     run(&mut c, 0, 30, 0.0, 5.0);
     let ok = health(BusState::Ok, 0);
@@ -511,7 +539,7 @@ fn error_frames_hold_the_safe_state_for_the_hold_time_after_the_last_one() {
 
 #[test]
 fn a_full_transmit_queue_is_safe_on_the_next_tick_and_counted() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     run(&mut c, 0, 30, 0.0, 5.0);
     assert!(run_with_bus(&mut c, 30, 1, health(BusState::Ok, 0), wire(0)).is_empty());
     // The frames of tick 30 were refused; the next on_bus sees it.
@@ -643,7 +671,7 @@ fn impossible_values_are_counted_and_ignored_and_their_silence_is_safe() {
 
 #[test]
 fn motors_disabled_never_drives_and_sends_disabled_every_cycle() {
-    let mut c = CanIo::new(params());
+    let mut c = armed();
     c.set_motors_disabled(true);
     let outs = run(&mut c, 0, 60, 20.0, 30.0);
     assert_eq!(c.phase(), Phase::Active, "the chain runs as usual");
@@ -673,4 +701,296 @@ fn motors_disabled_never_drives_and_sends_disabled_every_cycle() {
             .iter()
             .all(|c| !matches!(c, Command::ControlType(t) if *t != [ControlType::Disabled; 6]))
     );
+}
+
+// --- The last layer: latches, own cycles, the envelope ----------------------
+
+/// The test envelope with one rule changed.
+fn with_envelope(f: impl FnOnce(&mut EnvelopeParams)) -> CanIo {
+    let mut p = params();
+    f(&mut p.envelope);
+    let mut c = CanIo::new(p);
+    c.resume().unwrap();
+    c
+}
+
+#[test]
+fn every_start_is_latched_until_resume() {
+    let mut c = CanIo::new(params());
+    assert_eq!(c.faults(), fault::NOT_ARMED);
+    let outs = run(&mut c, 0, 50, 0.0, 20.0);
+    assert_eq!(c.phase(), Phase::Safe, "commands do not arm it");
+    assert!(
+        outs.iter().all(|o| duties(o).is_none()),
+        "no duty before resume"
+    );
+    assert_eq!(c.last_safe_reason(), fault::NOT_ARMED);
+    c.resume().unwrap();
+    run(&mut c, 50, 30, 0.0, 20.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
+fn resume_is_refused_while_a_transient_fault_is_active_and_not_kept_for_later() {
+    let mut c = armed();
+    run(&mut c, 0, 30, 0.0, 5.0);
+    c.estop();
+    // Telemetry stops: the timeout is active when the operator resumes.
+    for k in 30..60 {
+        c.tick(k * MS);
+    }
+    assert_ne!(c.faults() & fault::TELEMETRY_TIMEOUT, 0);
+    assert_eq!(
+        c.resume(),
+        Err(fault::TELEMETRY_TIMEOUT),
+        "the blocking fault is named"
+    );
+    // Telemetry returns: the e-stop is still latched, nothing starts by itself.
+    let outs = run(&mut c, 60, 100, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert!(outs.iter().all(|o| duties(o).is_none()));
+    assert_eq!(c.faults(), fault::ESTOP);
+    c.resume().unwrap();
+}
+
+#[test]
+fn commands_are_honoured_only_for_can_ios_own_recent_cycles() {
+    let mut c = armed();
+    run(&mut c, 0, 20, 0.0, 5.0); // cycles 0 and 1 started, cycle 1's command held
+    let before = c.counters;
+    // The future, a forged start time of the current cycle, and too old.
+    let future = DriveCommand::open_loop(Header::new(u64::MAX, 10 * MS), [50.0; 6]);
+    let forged = DriveCommand::open_loop(Header::new(1, 10 * MS + 1), [50.0; 6]);
+    c.on_command(&future);
+    c.on_command(&forged);
+    assert_eq!(c.counters.foreign_cycles, before.foreign_cycles + 2);
+    assert_eq!(c.counters.rejected_commands, before.rejected_commands + 2);
+    let d = duties(&c.tick(20 * MS)).unwrap();
+    assert!(
+        (d[0] - 5.0).abs() < 0.03,
+        "the held command still renders: {d:?}"
+    );
+    for k in 21..60 {
+        feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), k * MS);
+        c.tick(k * MS);
+    }
+    // Cycle 1 is now further back than the watchdog's 3 cycles (cycle 5 is current).
+    c.on_command(&command(1, 50.0));
+    assert_eq!(c.counters.foreign_cycles, before.foreign_cycles + 3);
+}
+
+#[test]
+fn the_held_command_is_dropped_on_entering_the_safe_state() {
+    let mut c = armed();
+    run(&mut c, 0, 30, 0.0, 30.0);
+    c.estop();
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 30 * MS);
+    c.tick(30 * MS);
+    c.resume().unwrap();
+    // No fresh command after the resume: nothing is rendered.
+    for k in 31..40 {
+        feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), k * MS);
+        assert!(duties(&c.tick(k * MS)).is_none(), "tick {k}");
+    }
+    assert_eq!(c.phase(), Phase::Starting);
+}
+
+#[test]
+fn a_device_joint_failure_latches_until_resume() {
+    let mut c = armed();
+    run(&mut c, 0, 20, 0.0, 5.0);
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 24), 20 * MS);
+    c.tick(20 * MS);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert_eq!(
+        c.resume(),
+        Err(fault::DEVICE_FAULT),
+        "refused while the device reports it"
+    );
+    // The state byte clears: still latched.
+    run(&mut c, 21, 50, 0.0, 5.0);
+    assert_eq!(c.faults(), fault::DEVICE_FAULT);
+    c.resume().unwrap();
+    run(&mut c, 71, 30, 0.0, 5.0);
+    assert_eq!(c.phase(), Phase::Active);
+}
+
+#[test]
+fn overspeed_and_an_implausible_gauge_trip_and_latch() {
+    let mut c = with_envelope(|e| e.max_speed_rad_s = [2.0; N_JOINTS]);
+    run(&mut c, 0, 20, 0.0, 5.0);
+    run(&mut c, 20, 2, 3f64.to_degrees(), 5.0);
+    assert_ne!(c.faults() & fault::OVERSPEED, 0);
+    run(&mut c, 22, 20, 0.0, 5.0);
+    assert_eq!(
+        c.phase(),
+        Phase::Safe,
+        "latched after the speed is normal again"
+    );
+
+    // The test telemetry's gauge reads 1..6 Nm against a motor torque of 0.
+    let mut c = with_envelope(|e| {
+        e.torque_mismatch_nm = 4.5;
+        e.torque_mismatch_s = 0.010;
+    });
+    run(&mut c, 0, 5, 0.0, 5.0);
+    assert_eq!(c.faults(), 0, "shorter than the persistence");
+    run(&mut c, 5, 20, 0.0, 5.0);
+    assert_eq!(
+        c.faults(),
+        fault::TORQUE_IMPLAUSIBLE,
+        "joints 5 and 6 disagree for 10 ms"
+    );
+}
+
+#[test]
+fn output_ramps_in_after_resume() {
+    let mut c = with_envelope(|e| e.resume_ramp_s = 0.1);
+    let outs = run(&mut c, 0, 200, 0.0, 40.0);
+    let d: Vec<f64> = outs.iter().filter_map(duties).map(|d| d[0]).collect();
+    assert!(d[0] < 1.0, "starts near 0: {}", d[0]);
+    assert!(
+        d.windows(2).all(|w| w[1] >= w[0] - 1e-9),
+        "rises monotonically"
+    );
+    assert!(
+        (d.last().unwrap() - 40.0).abs() < 0.03,
+        "reaches the command"
+    );
+    let ramp_ticks = d.iter().position(|&v| v > 39.9).unwrap();
+    assert!(
+        (95..=105).contains(&ramp_ticks),
+        "over about 100 ticks: {ramp_ticks}"
+    );
+}
+
+#[test]
+fn the_motor_torque_bound_follows_the_back_emf() {
+    let rom = RomLimits::exo_h3();
+    let mut p = wide_envelope();
+    p.max_motor_torque_nm = [15.1; N_JOINTS]; // 10 % at stall
+    p.back_emf_pct_per_rad_s = 32.0;
+    let mut e = Envelope::new(p);
+    let th = [0.2; N_JOINTS];
+    let (d, l) = e.limit(&[50.0; N_JOINTS], &[0.0; N_JOINTS], &th, &rom, 0.001);
+    assert!(
+        d.iter().all(|&v| (v - 10.0).abs() < 1e-9),
+        "at stall: {d:?}"
+    );
+    assert_eq!(l.joints, 0x3f);
+    // Moving at 1 rad/s the same torque needs 32 % more duty.
+    let (d, _) = e.limit(&[50.0; N_JOINTS], &[1.0; N_JOINTS], &th, &rom, 0.001);
+    assert!(d.iter().all(|&v| (v - 42.0).abs() < 1e-9), "moving: {d:?}");
+    // Against the motion the bound holds the other way.
+    let (d, _) = e.limit(&[-50.0; N_JOINTS], &[1.0; N_JOINTS], &th, &rom, 0.001);
+    assert!(d.iter().all(|&v| (v - 22.0).abs() < 1e-9), "braking: {d:?}");
+}
+
+#[test]
+fn torque_beyond_a_rom_edge_tapers_to_zero() {
+    let rom = RomLimits::exo_h3();
+    let mut p = wide_envelope();
+    p.rom_taper_rad = 0.1;
+    p.back_emf_pct_per_rad_s = 0.0;
+    let mut e = Envelope::new(p);
+    let zero = [0.0; N_JOINTS];
+    let at = |past: f64| {
+        let mut th = [0.0; N_JOINTS];
+        th[1] = rom.max_rad[1] + past;
+        th
+    };
+    let mut push = [0.0; N_JOINTS];
+    push[1] = 20.0;
+    let (d, _) = e.limit(&push, &zero, &at(-0.01), &rom, 0.001);
+    assert!((d[1] - 20.0).abs() < 1e-9, "inside: full authority");
+    let (d, _) = e.limit(&push, &zero, &at(0.05), &rom, 0.001);
+    assert!(
+        (d[1] - 10.0).abs() < 1e-9,
+        "half way through the taper: {}",
+        d[1]
+    );
+    let (d, _) = e.limit(&push, &zero, &at(0.2), &rom, 0.001);
+    assert_eq!(d[1], 0.0, "beyond the taper: nothing pushes further out");
+    push[1] = -20.0;
+    let (d, _) = e.limit(&push, &zero, &at(0.2), &rom, 0.001);
+    assert!(
+        (d[1] + 20.0).abs() < 1e-9,
+        "pulling back in is never tapered"
+    );
+}
+
+proptest! {
+    /// Whatever the chain (or anyone on the topic) sends — any duty, any
+    /// cycle, non-finite values — and whatever the telemetry says, the duty
+    /// that reaches the bus keeps the envelope: within the cap, the motor
+    /// torque bound and the rate limit of its torque part, tick to tick.
+    #[test]
+    fn the_envelope_holds_for_any_command_sequence(
+        steps in proptest::collection::vec(
+            (proptest::num::f64::ANY, -200.0f64..200.0, 0u64..3, -3.0f64..3.0, -60.0f64..60.0),
+            1..400,
+        ),
+    ) {
+        let mut p = params();
+        p.envelope = EnvelopeParams {
+            max_duty_pct: 80.0,
+            max_duty_rate_pct_per_s: [5000.0; N_JOINTS],
+            max_motor_torque_nm: [60.0; N_JOINTS],
+            stall_nm_per_pct: 1.51,
+            back_emf_pct_per_rad_s: 4.0,
+            max_speed_rad_s: [100.0; N_JOINTS],
+            torque_mismatch_nm: 1e9,
+            torque_mismatch_s: 1.0,
+            rom_taper_rad: 0.05,
+            resume_ramp_s: 0.02,
+        };
+        let e = p.envelope;
+        let mut c = CanIo::new(p);
+        c.resume().unwrap();
+        let mut last: Option<([f64; 6], f64)> = None;
+        for (k, (wild, duty, which, omega_rad_s, theta_deg)) in steps.into_iter().enumerate() {
+            let now = k as u64 * MS;
+            feed(&mut c, &telemetry([theta_deg; 6], [omega_rad_s.to_degrees(); 6], 0), now);
+            let out = c.tick(now);
+            if let Some(s) = out.state {
+                let mut cmd = command(s.header.cycle, duty);
+                match which {
+                    0 => cmd.duty_pct[k % 6] = wild,
+                    1 => cmd.header.cycle = cmd.header.cycle.wrapping_add(wild.to_bits() % 5),
+                    _ => {}
+                }
+                c.on_command(&cmd);
+            }
+            let d = duties(&out);
+            if let Some(d) = d {
+                let omega = omega_rad_s;
+                for i in 0..6 {
+                    // The wire's resolution: duty 1/36 %, speed 0.1 °/s.
+                    let eps = 0.05 + e.back_emf_pct_per_rad_s * 0.1f64.to_radians();
+                    prop_assert!(d[i].abs() <= e.max_duty_pct + eps, "cap: {}", d[i]);
+                    let torque_part = d[i] - e.back_emf_pct_per_rad_s * omega;
+                    prop_assert!(
+                        torque_part.abs() * e.stall_nm_per_pct <= e.max_motor_torque_nm[i] + eps * e.stall_nm_per_pct,
+                        "torque bound: {torque_part}"
+                    );
+                    // The rate limit is on the torque part at each tick's own
+                    // speed; a tick at the cap is not the limiter's output.
+                    let capped = |v: f64| v.abs() >= e.max_duty_pct - eps;
+                    if let Some((l, omega_prev)) = last
+                        && !capped(d[i])
+                        && !capped(l[i])
+                    {
+                        let prev_part = l[i] - e.back_emf_pct_per_rad_s * omega_prev;
+                        let step = e.max_duty_rate_pct_per_s[i] * 1e-3;
+                        prop_assert!(
+                            (torque_part - prev_part).abs() <= step + 2.0 * eps,
+                            "rate: {prev_part} → {torque_part}"
+                        );
+                    }
+                }
+            }
+            last = d.map(|d| (d, omega_rad_s));
+        }
+        prop_assert!(c.counters.max_duty_step_pct.is_finite());
+    }
 }

@@ -138,6 +138,32 @@ pub struct Safety {
     pub rom_margin_deg: f64,
     pub command_watchdog_cycles: u32,
     pub telemetry_timeout_ms: f64,
+    /// can-io's envelope: the device's rules, whatever it is sent.
+    pub envelope: EnvelopeSection,
+}
+
+/// `[safety.envelope]`: what can-io enforces on every duty it sends.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeSection {
+    /// Largest change of the torque part of the duty per joint kind, %/s.
+    pub max_duty_rate_pct_per_s: PerKind,
+    /// Largest total motor torque per joint kind, Nm.
+    pub max_motor_torque_nm: PerKind,
+    /// The drive's stall gain, Nm per % duty.
+    pub drive_stall_nm_per_pct: f64,
+    /// The drive's back-EMF, % duty per rad/s of joint speed.
+    pub drive_back_emf_pct_per_rad_s: f64,
+    /// Overspeed trip per joint kind, rad/s.
+    pub max_joint_speed_rad_s: PerKind,
+    /// Strain gauge − motor torque disagreement that trips, Nm …
+    pub torque_mismatch_nm: f64,
+    /// … when it lasts this long, ms.
+    pub torque_mismatch_ms: f64,
+    /// Distance to a ROM edge over which torque towards it tapers to 0, deg.
+    pub rom_taper_deg: f64,
+    /// After the safe state, output ramps back in over this time, s.
+    pub resume_ramp_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]

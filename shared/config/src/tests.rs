@@ -615,3 +615,14 @@ fn can_fault_keys_default_when_an_older_config_omits_them() {
     .unwrap();
     assert_eq!(c.can.bus_error_hold_ms, 120.0);
 }
+
+#[test]
+fn a_chain_service_at_or_above_can_io_on_its_core_is_refused() {
+    let text = edited(
+        "[realtime.services.wecc]\npriority = 86",
+        "[realtime.services.wecc]\npriority = 90",
+    );
+    let e = Config::parse(&text, "t.toml").unwrap_err().to_string();
+    assert!(e.contains("realtime.services.wecc.priority"), "{e}");
+    assert!(e.contains("below can-io"), "{e}");
+}

@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 use tandem_contract::JointKind;
 
 use crate::{
-    Audit, Can, Config, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind, Patient, Profile,
-    Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Supervisor, WeccSection,
+    Audit, Can, Config, EnvelopeSection, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind,
+    Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Supervisor,
+    WeccSection,
 };
 
 /// A refusal: the dotted key and the problem with its fix.
@@ -153,6 +154,79 @@ impl Safety {
             1.0,
             500.0,
             "ms",
+        )?;
+        s.envelope.validate(s)
+    }
+}
+
+impl EnvelopeSection {
+    fn validate(&self, safety: &Safety) -> Result<(), Invalid> {
+        let e = self;
+        within_open(
+            "safety.envelope.drive_stall_nm_per_pct",
+            e.drive_stall_nm_per_pct,
+            0.0,
+            10.0,
+            "Nm/% (the Exo-H3's drive: about 1.5)",
+        )?;
+        within(
+            "safety.envelope.drive_back_emf_pct_per_rad_s",
+            e.drive_back_emf_pct_per_rad_s,
+            0.0,
+            100.0,
+            "%/(rad/s) (the Exo-H3's drive: about 32)",
+        )?;
+        for kind in JointKind::ALL {
+            let k = kind.name();
+            within_open(
+                &format!("safety.envelope.max_motor_torque_nm.{k}"),
+                e.max_motor_torque_nm.get(kind),
+                safety.max_interaction_torque_nm.get(kind),
+                152.0,
+                "Nm, above the interaction limit of the same joint kind and at most the actuator's 152 Nm peak",
+            )?;
+            within_open(
+                &format!("safety.envelope.max_duty_rate_pct_per_s.{k}"),
+                e.max_duty_rate_pct_per_s.get(kind),
+                0.0,
+                200_000.0,
+                "%/s",
+            )?;
+            within_open(
+                &format!("safety.envelope.max_joint_speed_rad_s.{k}"),
+                e.max_joint_speed_rad_s.get(kind),
+                0.0,
+                20.0,
+                "rad/s",
+            )?;
+        }
+        within_open(
+            "safety.envelope.torque_mismatch_nm",
+            e.torque_mismatch_nm,
+            0.0,
+            152.0,
+            "Nm",
+        )?;
+        within_open(
+            "safety.envelope.torque_mismatch_ms",
+            e.torque_mismatch_ms,
+            0.0,
+            1000.0,
+            "ms",
+        )?;
+        within(
+            "safety.envelope.rom_taper_deg",
+            e.rom_taper_deg,
+            0.0,
+            safety.rom_margin_deg,
+            "deg, at most safety.rom_margin_deg (the taper ends where the hard stop trips)",
+        )?;
+        within(
+            "safety.envelope.resume_ramp_s",
+            e.resume_ramp_s,
+            0.0,
+            10.0,
+            "s",
         )?;
         Ok(())
     }
@@ -500,6 +574,24 @@ impl Realtime {
                 0,
                 1023,
             )?;
+        }
+        // can-io is the clock and the last layer: on a shared core a chain
+        // service above it could delay the 1 kHz tick and the safe frames.
+        if let Some(can_io) = rt.services.get("can-io") {
+            for chain in ["trajectory", "impedance", "wecc"] {
+                if let Some(s) = rt.services.get(chain)
+                    && s.cpu == can_io.cpu
+                    && s.priority >= can_io.priority
+                {
+                    return Err((
+                        format!("realtime.services.{chain}.priority"),
+                        format!(
+                            "is {} on can-io's core {} but must be below can-io's {}: lower it or raise can-io's",
+                            s.priority, can_io.cpu, can_io.priority
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }

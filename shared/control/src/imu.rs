@@ -607,7 +607,9 @@ pub enum CalibrationState {
     Collecting(CalibrationBuilder),
     /// Accepted: the angles are calibrated.
     Done,
-    /// Refused: running uncalibrated.
+    /// Refused: every joint is reported invalid (the exoskeleton renders
+    /// transparent) until a calibration is accepted; a standing sample
+    /// starts a new collection.
     Refused(CalibrationError),
 }
 
@@ -616,13 +618,15 @@ pub enum CalibrationState {
 /// joints valid adds its raw angles; [`StandingCalibration::finish`] ends
 /// the collection (upright stance with flat feet expected, all offsets
 /// measured from zero) and the angles are calibrated from then on, or, if
-/// refused, stay uncalibrated. One implementation for imu-ingest (finishes
+/// refused, reported invalid until a new collection is accepted (never
+/// uncalibrated angles marked valid). One implementation for imu-ingest (finishes
 /// after a number of samples) and the lockstep world (finishes when the
 /// simulated teacher starts walking). Does not allocate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StandingCalibration {
     imu: ImuToJoints,
     state: CalibrationState,
+    min_samples: usize,
     max_spread_rad: f64,
 }
 
@@ -633,6 +637,7 @@ impl StandingCalibration {
         StandingCalibration {
             imu: ImuToJoints::default(),
             state: CalibrationState::Collecting(CalibrationBuilder::new(min_samples)),
+            min_samples,
             max_spread_rad,
         }
     }
@@ -667,6 +672,14 @@ impl StandingCalibration {
         standing: bool,
     ) -> (JointArray, u8) {
         let (theta, valid) = self.imu.step(quats, present_mask);
+        if standing && matches!(self.state, CalibrationState::Refused(_)) {
+            self.state = CalibrationState::Collecting(CalibrationBuilder::new(self.min_samples));
+        }
+        let valid = if matches!(self.state, CalibrationState::Refused(_)) {
+            0
+        } else {
+            valid
+        };
         if let CalibrationState::Collecting(b) = &mut self.state
             && standing
             && valid == tandem_contract::sample::ALL_JOINTS
@@ -678,7 +691,8 @@ impl StandingCalibration {
     }
 
     /// Ends the collection: the offsets are set, or the refusal is kept in
-    /// the state and returned. Nothing happens once finished.
+    /// the state and returned (the joints are then invalid until a new
+    /// collection is accepted). Nothing happens once finished.
     pub fn finish(&mut self) -> Result<(), CalibrationError> {
         let CalibrationState::Collecting(b) = &self.state else {
             return Ok(());
@@ -701,6 +715,30 @@ impl StandingCalibration {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_refused_calibration_keeps_the_teacher_invalid_until_a_good_one() {
+        let ident = [[1.0, 0.0, 0.0, 0.0]; N_SEGMENTS];
+        let mut moving = ident;
+        let mut c = StandingCalibration::new(10, 0.01);
+        for k in 0..10 {
+            // The thigh swings 0.2 rad while "standing": too much spread.
+            let a: f64 = if k % 2 == 0 { 0.1 } else { -0.1 };
+            moving[0] = [a.cos(), 0.0, a.sin(), 0.0];
+            c.step(&moving, 0x3f, true);
+        }
+        assert!(c.finish().is_err());
+        let (_, valid) = c.step(&ident, 0x3f, false);
+        assert_eq!(valid, 0, "refused: not valid while walking");
+        // The teacher stands still again: a new collection, accepted.
+        for _ in 0..10 {
+            c.step(&ident, 0x3f, true);
+        }
+        assert!(c.collecting());
+        c.finish().unwrap();
+        let (_, valid) = c.step(&ident, 0x3f, false);
+        assert_eq!(valid, 0x3f);
+    }
 
     const TOL: f64 = 1e-12;
     const X: [f64; 3] = [1.0, 0.0, 0.0];

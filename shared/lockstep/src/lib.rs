@@ -156,12 +156,18 @@ impl World {
             trajectory.selector_mut().set_virtual_teacher(vt);
         }
         let teacher_standing = device.teacher.params().standing_s;
+        let mut canio = CanIo::new(tandem_can_io::canio_params(config));
+        // The operator's `resume` at the start of the session: can-io starts
+        // latched (not armed) as the realtime service does.
+        canio
+            .resume()
+            .map_err(|f| format!("can-io refused to arm at start (faults {f:#x})"))?;
         Ok(World {
             experiment: s.experiment,
             device,
             sim_bus,
             pc_bus,
-            canio: CanIo::new(tandem_can_io::canio_params(config)),
+            canio,
             imu: StandingCalibration::new(
                 config.imu.calibration_samples as usize,
                 config.imu.calibration_max_spread_deg.to_radians(),

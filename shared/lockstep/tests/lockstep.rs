@@ -149,3 +149,71 @@ fn the_csv_header_names_every_value_of_a_row() {
     );
     assert_eq!(csv::column("theta_act_rad_LA"), Some(7));
 }
+
+/// can-io's envelope is the device's outer bound, not a controller: on the
+/// nominal gait of every experiment it must stay out of the way (no trip,
+/// the duty it sends equal to what the chain asked for in almost every
+/// tick) while still being close enough to catch a fault. Prints the
+/// margins it measured.
+#[test]
+fn the_envelope_stays_out_of_the_way_of_nominal_gait() {
+    use tandem_contract::{Joint, JointKind};
+    let config = Config::embedded();
+    for experiment in [
+        Experiment::Transparency,
+        Experiment::Coupling,
+        Experiment::Asymmetric,
+        Experiment::Obstacles,
+    ] {
+        let s = scenario(experiment, 3, 30.0);
+        let mut speed = [0.0f64; 3];
+        let mut mismatch = [0.0f64; 3];
+        let world = {
+            let mut world = tandem_lockstep::World::new(&config, &s).unwrap();
+            for _ in 0..30_000 {
+                if let Some(r) = world.step() {
+                    let st = world.plant().readout();
+                    for j in Joint::ALL {
+                        let k = j.kind() as usize;
+                        speed[k] = speed[k].max(r.omega_rad_s[j.index()].abs());
+                        mismatch[k] = mismatch[k]
+                            .max((st.tau_joint_nm[j.index()] - st.tau_motor_nm[j.index()]).abs());
+                    }
+                }
+            }
+            world
+        };
+        let c = world.canio();
+        let e = &config.safety.envelope;
+        eprintln!(
+            "{experiment:?}: envelope limited {} of {} ticks, largest duty step {:.2} % per tick, faults {:#x}; max |ω| {speed:.2?} rad/s (trip {:?}), max |τ_gauge − τ_motor| {mismatch:.1?} Nm (trip {})",
+            c.counters.envelope_limited_ticks,
+            c.counters.ticks,
+            c.counters.max_duty_step_pct,
+            c.faults(),
+            JointKind::ALL.map(|k| e.max_joint_speed_rad_s.get(k)),
+            e.torque_mismatch_nm,
+        );
+        eprintln!(
+            "{experiment:?}: asked torque {:.1?} Nm, asked step {:.1?} % per tick",
+            c.envelope().asked.torque_nm,
+            c.envelope().asked.step_pct
+        );
+        assert_eq!(c.faults(), 0, "{experiment:?}: no trip on nominal gait");
+        assert!(
+            c.counters.envelope_limited_ticks * 100 <= c.counters.ticks,
+            "{experiment:?}: the envelope changed the duty in more than 1 % of ticks"
+        );
+        for k in JointKind::ALL {
+            let i = k as usize;
+            assert!(
+                speed[i] < 0.8 * e.max_joint_speed_rad_s.get(k),
+                "{experiment:?} {k:?}: speed margin"
+            );
+            assert!(
+                mismatch[i] < 0.8 * e.torque_mismatch_nm,
+                "{experiment:?} {k:?}: torque-plausibility margin"
+            );
+        }
+    }
+}
