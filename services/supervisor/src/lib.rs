@@ -6,4 +6,5 @@
 pub mod doctor;
 pub mod ops;
 pub mod recorder;
+pub mod relay;
 pub mod run;

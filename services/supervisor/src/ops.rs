@@ -10,12 +10,17 @@ use std::time::{Duration, Instant};
 use clap::{Args, Subcommand};
 use tandem_config::Config;
 use tandem_contract::codes::{
-    CommandKind, ReferenceSource, ServiceId, ServiceState, decode_name, encode_name, fault,
+    CommandKind, CommandResult, ReferenceSource, ServiceId, ServiceState, decode_name, encode_name,
+    fault,
 };
-use tandem_contract::sample::{Header, ImpedanceWire, OperatorCommand, Status};
+use tandem_contract::sample::{
+    CommandAck, Header, ImpedanceWire, OperatorCommand, Status, StatusDetail,
+};
 use tandem_contract::{Joint, topic};
 use tandem_control::impedance::ImpedanceParams;
-use tandem_ipc::{Ipc, Sub};
+use tandem_ipc::{Ipc, Pub, Sub};
+
+use crate::relay::RelayError;
 use tandem_rt::clock::monotonic_ns;
 
 /// How long a command waits for the acting service's answer.
@@ -76,12 +81,15 @@ pub struct Request {
     pub what: String,
 }
 
-fn name_field(kind: &str, name: &str) -> Result<[u8; 32], String> {
+/// `name` in the command's name field; `limit` is the length the acting
+/// service accepts (the field holds 32 bytes; the service refuses more
+/// than its limit, and says so in its ack).
+fn name_field(kind: &str, name: &str, limit: usize) -> Result<[u8; 32], String> {
     if name.is_empty() {
         return Err(format!("{kind} name is empty; give one, e.g. `impedance`"));
     }
     encode_name::<32>(name)
-        .ok_or_else(|| format!("{kind} name `{name}` must be ASCII and at most 32 bytes"))
+        .ok_or_else(|| format!("{kind} name `{name}` must be ASCII and at most {limit} bytes"))
 }
 
 /// Checks a `set` request against the config and builds its command.
@@ -102,7 +110,7 @@ pub fn build_set(config: &Config, set: &SetCommand) -> Result<Request, String> {
         SetCommand::Profile { name } => {
             let p = config.profile(name)?;
             let mut c = command(CommandKind::SetProfile, 0);
-            c.name = name_field("profile", name)?;
+            c.name = name_field("profile", name, 32)?;
             Ok(Request {
                 command: c,
                 target: ServiceId::Impedance,
@@ -160,7 +168,7 @@ pub fn build_set(config: &Config, set: &SetCommand) -> Result<Request, String> {
         }
         SetCommand::Controller { name } => {
             let mut c = command(CommandKind::SetController, 0);
-            c.name = name_field("controller", name)?;
+            c.name = name_field("controller", name, CONTROLLER_NAME_MAX)?;
             Ok(Request {
                 command: c,
                 target: ServiceId::Wecc,
@@ -368,15 +376,55 @@ pub fn status() -> Result<(), String> {
     Ok(())
 }
 
+/// How a command went out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// Through the running `tandem run`'s relay (its pre-opened port).
+    Relay,
+    /// From a publisher of this process (no relay answered).
+    Direct,
+}
+
 /// What the acting service answered.
 pub struct Answer {
     /// Its status before the command, if one was seen.
     pub before: Option<Status>,
-    /// Its first status with `last_command_seq ≥ seq` (and, when a state was
-    /// awaited, in that state).
+    /// Its status to judge the command by: the first carrying this
+    /// command's ack, or, when a state was awaited and the command done,
+    /// the first after it that settled the wait.
     pub after: Status,
+    /// Its answer to this command (this process's sender and seq).
+    pub ack: CommandAck,
     /// Time from the send to `after`'s publish stamp, ns.
     pub latency_ns: u64,
+    pub route: Route,
+}
+
+impl Answer {
+    /// The service did what was asked.
+    pub fn done(&self) -> bool {
+        self.ack.result == CommandResult::Done.code()
+    }
+}
+
+/// What [`send`] waits for once the command is acknowledged as done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Nothing more: the acknowledging status.
+    Ack,
+    /// A status in this state, within [`ANSWER_TIMEOUT`] of the send.
+    State(ServiceState),
+    /// A status out of this state, at most this long after the ack (the
+    /// last status seen when it stays).
+    Leave(ServiceState, Duration),
+}
+
+/// This process's ack in `s`, if there.
+pub fn own_ack(s: &Status, c: &OperatorCommand) -> Option<CommandAck> {
+    s.acks
+        .iter()
+        .copied()
+        .find(|a| a.sender == c.sender && a.seq == c.seq && a.sender != 0)
 }
 
 fn next_of(sub: &Sub<Status>, target: ServiceId, until: Instant) -> Option<Status> {
@@ -391,19 +439,41 @@ fn next_of(sub: &Sub<Status>, target: ServiceId, until: Instant) -> Option<Statu
     }
 }
 
-/// Sends `c` with a fresh seq and waits for `target`'s acknowledgement
-/// (and, with `want_state`, for it to report that state).
-pub fn send(
-    mut c: OperatorCommand,
-    target: ServiceId,
-    want_state: Option<ServiceState>,
-) -> Result<Answer, String> {
+/// Hands `c` to the run's relay, else publishes it from a port of `ipc`
+/// (returned: it lives until the answer is read).
+fn deliver(
+    ipc: &Ipc,
+    c: &OperatorCommand,
+) -> Result<(Route, Option<Pub<OperatorCommand>>), String> {
+    let prefix = ipc_prefix();
+    match crate::relay::request(&prefix, c) {
+        Ok(()) => Ok((Route::Relay, None)),
+        Err(RelayError::Refused(e)) => Err(format!(
+            "the operator relay of `tandem run` refused the command: {e}"
+        )),
+        Err(RelayError::Absent(why)) => {
+            let publ = ipc
+                .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+                .map_err(|e| {
+                    format!(
+                        "cannot publish the command: {e}; no `tandem run` relay answered either ({why}): start `tandem run`, whose relay needs no free publisher slot"
+                    )
+                })?;
+            publ.publish(*c).map_err(|e| e.to_string())?;
+            Ok((Route::Direct, Some(publ)))
+        }
+    }
+}
+
+/// Sends `c` with a fresh seq (through the run's relay when there is one)
+/// and waits for `target`'s ack of it, this process's sender and that seq,
+/// in its `Status.acks`; then, when the command was done, for `wait`.
+/// Err when no ack came within [`ANSWER_TIMEOUT`] (or the awaited state
+/// did not); a refusal is an [`Answer`] whose ack says why.
+pub fn send(mut c: OperatorCommand, target: ServiceId, wait: Wait) -> Result<Answer, String> {
     let ipc = open("cli")?;
     let sub = ipc
         .subscriber::<Status>(&topic::STATUS)
-        .map_err(|e| e.to_string())?;
-    let publ = ipc
-        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
         .map_err(|e| e.to_string())?;
     // The target's current status, for "(was ...)"; it publishes at 10 Hz.
     // The history holds up to a second of them: keep the newest.
@@ -429,42 +499,170 @@ pub fn send(
     let sent_ns = monotonic_ns();
     c.seq = sent_ns;
     c.header = Header::new(0, sent_ns);
-    publ.publish(c).map_err(|e| e.to_string())?;
+    let (route, _publ) = deliver(&ipc, &c)?;
     let until = Instant::now() + ANSWER_TIMEOUT;
-    let mut acked = false;
-    while let Some(s) = next_of(&sub, target, until) {
-        if s.last_command_seq < c.seq {
-            continue;
-        }
-        acked = true;
-        if want_state.is_some_and(|w| s.state != w.code()) {
-            continue;
-        }
+    let latency = |s: &Status| {
         let stamp = s.header.cycle_start_ns;
-        let latency_ns = if stamp >= sent_ns {
+        if stamp >= sent_ns {
             stamp - sent_ns
         } else {
             monotonic_ns() - sent_ns
+        }
+    };
+    let mut acked: Option<(CommandAck, Status)> = None;
+    let mut wait_until = until;
+    while let Some(s) = next_of(&sub, target, wait_until) {
+        let ack = match (acked, own_ack(&s, &c)) {
+            (Some((a, _)), _) => a,
+            (None, Some(a)) => {
+                acked = Some((a, s));
+                if let Wait::Leave(_, d) = wait {
+                    wait_until = Instant::now() + d;
+                }
+                a
+            }
+            (None, None) => continue,
         };
-        return Ok(Answer {
-            before,
-            after: s,
-            latency_ns,
-        });
+        let settled = ack.result != CommandResult::Done.code()
+            || match wait {
+                Wait::Ack => true,
+                Wait::State(w) => s.state == w.code(),
+                Wait::Leave(w, _) => s.state != w.code(),
+            };
+        if settled {
+            return Ok(Answer {
+                before,
+                after: s,
+                ack,
+                latency_ns: latency(&s),
+                route,
+            });
+        }
+        acked = acked.map(|(a, _)| (a, s));
     }
     let t = target.name();
-    Err(match (acked, want_state) {
-        (true, Some(w)) => format!(
-            "{t} acknowledged the command but did not report `{}` within {} s; check `tandem status`",
+    let kind = CommandKind::from_u8(c.kind).map_or("command", |k| k.name());
+    match (acked, wait) {
+        (Some((ack, last)), Wait::Leave(..)) => Ok(Answer {
+            before,
+            after: last,
+            ack,
+            latency_ns: latency(&last),
+            route,
+        }),
+        (Some(_), Wait::State(w)) => Err(format!(
+            "{t} acknowledged the {kind} but did not report `{}` within {} s; check `tandem status`",
             w.name(),
             ANSWER_TIMEOUT.as_secs_f64()
-        ),
-        _ => format!(
-            "no {t} service answered within {} s: is `tandem run` running (prefix {})?",
+        )),
+        _ => Err(format!(
+            "no {t} service acknowledged the {kind} within {} s: is `tandem run` running (prefix {})? `tandem status` shows what runs",
             ANSWER_TIMEOUT.as_secs_f64(),
             ipc_prefix()
+        )),
+    }
+}
+
+/// The fault bits of `faults` by name, `, `-separated.
+pub fn fault_list(faults: u32) -> String {
+    fault_names(faults).replace(',', ", ")
+}
+
+/// What clears one fault, in a few words.
+pub fn fault_fix(bit: u32) -> &'static str {
+    match bit {
+        fault::COMMAND_TIMEOUT => "restore the chain's drive commands (see `tandem status`)",
+        fault::TELEMETRY_TIMEOUT => "restore telemetry from the exoskeleton",
+        fault::ROM_EXCEEDED => "move the joint inside the ROM",
+        fault::ESTOP => "resume clears the e-stop",
+        fault::TEACHER_STALE => "restore the teacher's IMU suit",
+        fault::UPSTREAM_SILENT => "restart the silent stage",
+        fault::BUS_ERROR => "fix the CAN bus (`tandem doctor`)",
+        fault::DEVICE_FAULT => "clear the joint fault on the Exo-H3",
+        fault::BAD_INPUT => "stop the invalid inputs",
+        fault::LAYOUT_MISMATCH => "run one build of every process",
+        fault::SERVICE_DIED => "let the supervisor restart the dead service",
+        fault::NOT_ARMED => "resume arms can-io",
+        fault::OVERSPEED => "bring the joints to rest",
+        fault::TORQUE_IMPLAUSIBLE => "check the joint's strain gauge and drive",
+        fault::SERVICE_HUNG => "restart the hung service",
+        _ => "see `tandem status`",
+    }
+}
+
+fn fault_fixes(faults: u32) -> String {
+    let fixes: Vec<&str> = fault::NAMES
+        .iter()
+        .filter(|(bit, _)| faults & bit != 0)
+        .map(|&(bit, _)| fault_fix(bit))
+        .collect();
+    if fixes.is_empty() {
+        fault_fix(0).to_string()
+    } else {
+        fixes.join(", ")
+    }
+}
+
+/// The longest controller name wecc renders (its `Status.detail.controller` field).
+pub const CONTROLLER_NAME_MAX: usize = StatusDetail::empty().controller.len();
+
+/// The refusal of `c` by `target` in one line, naming why and the fix;
+/// `None` when `ack` says done.
+pub fn refusal(c: &OperatorCommand, target: ServiceId, ack: &CommandAck) -> Option<String> {
+    let t = target.name();
+    let kind = CommandKind::from_u8(c.kind);
+    let kind_name = kind.map_or("command", |k| k.name());
+    let name = decode_name(&c.name).unwrap_or("?");
+    let why = match CommandResult::from_u8(ack.result) {
+        Some(CommandResult::Done) => return None,
+        Some(CommandResult::FaultActive) => {
+            let again = if kind == Some(CommandKind::Resume) {
+                "resume"
+            } else {
+                "send it again"
+            };
+            format!(
+                "faults active: {} — clear them ({}), then {again}",
+                fault_list(ack.faults),
+                fault_fixes(ack.faults)
+            )
+        }
+        Some(CommandResult::UnknownName) => match kind {
+            Some(CommandKind::SetProfile) => format!(
+                "it has no profile `{name}` — the run uses another config than this command: give the run's config with --config, or choose one of its [profiles]"
+            ),
+            Some(CommandKind::SetMode) => format!(
+                "it does not know mode code {} — run this CLI of the services' own build",
+                c.mode
+            ),
+            _ => format!("unknown name `{name}` — check `tandem set --help`"),
+        },
+        Some(CommandResult::InvalidValue) => match kind {
+            Some(CommandKind::SetController) => format!(
+                "controller name `{name}` is {} bytes; a controller name has 1 to {CONTROLLER_NAME_MAX} ASCII bytes — choose a name of at most {CONTROLLER_NAME_MAX} bytes",
+                name.len()
+            ),
+            Some(CommandKind::SetImpedance) => {
+                "the impedance is out of the range it accepts — give finite k_low ≥ 0, k_high ≥ 0 and f_cut > 0 (`tandem set impedance --help`)".to_string()
+            }
+            _ => format!("an invalid value in the {kind_name} — check `tandem set --help`"),
+        },
+        Some(CommandResult::Unavailable) => match (kind, ReferenceSource::from_u8(c.mode)) {
+            (Some(CommandKind::SetMode), Some(ReferenceSource::Playback)) => format!(
+                "no virtual teacher is loaded for playback — set {}=<a file written by `tandem virtual-teacher`> in the environment of `tandem run` and start the run again",
+                tandem_trajectory::VIRTUAL_TEACHER_ENV
+            ),
+            _ => format!("the {kind_name} is not available in this run's configuration"),
+        },
+        Some(CommandResult::Ignored) => format!(
+            "it does not act on {kind_name} — run this CLI of the services' own build"
         ),
-    })
+        None => format!(
+            "answer code {} unknown to this build — run this CLI of the services' own build",
+            ack.result
+        ),
+    };
+    Some(format!("{t} refused: {why}"))
 }
 
 /// The answer line of a `set` request.
@@ -481,7 +679,10 @@ pub fn set_answer(req: &Request, a: &Answer) -> String {
 /// `tandem set ...`.
 pub fn set(config: &Config, s: &SetCommand) -> Result<(), String> {
     let req = build_set(config, s)?;
-    let a = send(req.command, req.target, None)?;
+    let a = send(req.command, req.target, Wait::Ack).map_err(|e| format!("set: {e}"))?;
+    if let Some(r) = refusal(&req.command, req.target, &a.ack) {
+        return Err(format!("set: {r}"));
+    }
     println!("{}", set_answer(&req, &a));
     Ok(())
 }
@@ -489,32 +690,56 @@ pub fn set(config: &Config, s: &SetCommand) -> Result<(), String> {
 /// `tandem estop` (and `safe-stop`): can-io to its safe state, latched;
 /// prints the measured time from the send to can-io's status showing safe.
 pub fn estop(kind: CommandKind) -> Result<(), String> {
-    let a = send(command(kind, 0), ServiceId::CanIo, Some(ServiceState::Safe))?;
+    let k = kind.name();
+    let c = command(kind, 0);
+    let a = send(c, ServiceId::CanIo, Wait::State(ServiceState::Safe))
+        .map_err(|e| format!("{k}: {e} — can-io may not be safe: use the hardware e-stop"))?;
+    if let Some(r) = refusal(&c, ServiceId::CanIo, &a.ack) {
+        return Err(format!(
+            "{k}: {r} — can-io may not be safe: use the hardware e-stop"
+        ));
+    }
     println!(
-        "can-io: safe ({}) {:.2} ms after the {} was sent (send → can-io status showing safe); `tandem resume` clears it",
+        "can-io: safe ({}) {:.2} ms after the {k} was sent (send → can-io status showing safe); `tandem resume` clears it",
         fault_names(a.after.last_safe_reason),
         a.latency_ns as f64 / 1e6,
-        kind.name()
     );
     Ok(())
 }
 
+/// How long `tandem resume` watches can-io leave the safe state after its ack.
+pub const RESUME_SETTLE: Duration = Duration::from_millis(300);
+
 /// `tandem resume`.
 pub fn resume() -> Result<(), String> {
-    let a = send(command(CommandKind::Resume, 0), ServiceId::CanIo, None)?;
-    println!("{}", resume_answer(&a.after));
-    Ok(())
+    let c = command(CommandKind::Resume, 0);
+    let a = send(
+        c,
+        ServiceId::CanIo,
+        Wait::Leave(ServiceState::Safe, RESUME_SETTLE),
+    )
+    .map_err(|e| format!("resume: {e}"))?;
+    if let Some(r) = refusal(&c, ServiceId::CanIo, &a.ack) {
+        return Err(format!("resume: {r}"));
+    }
+    resume_answer(&a.after).map(|l| println!("{l}"))
 }
 
-/// What a resume achieved, from can-io's acknowledging status.
-pub fn resume_answer(s: &Status) -> String {
+/// What a resume achieved, from can-io's status after it was done: the
+/// success line, or Err naming what keeps can-io safe.
+pub fn resume_answer(s: &Status) -> Result<String, String> {
     if s.state == ServiceState::Safe.code() {
-        format!(
-            "can-io: resume acknowledged but still safe (faults {}); clear the cause and resume again",
-            fault_names(s.faults)
-        )
+        Err(if s.faults == 0 {
+            "resume: can-io accepted the resume but is still safe, with no fault reported — check `tandem status` and resume again".to_string()
+        } else {
+            format!(
+                "resume: can-io accepted the resume but is still safe: faults active: {} — clear them ({}), then resume",
+                fault_list(s.faults),
+                fault_fixes(s.faults)
+            )
+        })
     } else {
-        format!("can-io: resumed (state {})", state_name(s.state))
+        Ok(format!("can-io: resumed (state {})", state_name(s.state)))
     }
 }
 
@@ -704,7 +929,7 @@ mod tests {
         let c = Config::embedded();
         let long = "x".repeat(33);
         let e = build_set(&c, &SetCommand::Controller { name: long }).unwrap_err();
-        assert!(e.contains("32"), "{e}");
+        assert!(e.contains("at most 16 bytes"), "{e}");
         let r = build_set(
             &c,
             &SetCommand::Controller {
@@ -724,17 +949,135 @@ mod tests {
         let a = Answer {
             before: Some(before),
             after: status(ServiceId::Trajectory, 2),
+            ack: ack(&req.command, CommandResult::Done, 0),
             latency_ns: 0,
+            route: Route::Relay,
         };
+        assert!(a.done());
         assert_eq!(
             set_answer(&req, &a),
             "trajectory: mode imu requested (was transparent)"
         );
         let mut s = status(ServiceId::CanIo, 1);
         s.state = ServiceState::Safe.code();
-        s.faults = fault::ROM_EXCEEDED;
-        assert!(resume_answer(&s).contains("still safe (faults rom_exceeded)"));
+        s.faults = fault::ROM_EXCEEDED | fault::TELEMETRY_TIMEOUT;
+        let e = resume_answer(&s).unwrap_err();
+        assert!(
+            e.contains("still safe: faults active: telemetry_timeout, rom_exceeded")
+                && e.contains("move the joint inside the ROM")
+                && e.contains("then resume"),
+            "{e}"
+        );
         s.state = ServiceState::Active.code();
-        assert_eq!(resume_answer(&s), "can-io: resumed (state active)");
+        assert_eq!(resume_answer(&s).unwrap(), "can-io: resumed (state active)");
+    }
+
+    fn ack(c: &OperatorCommand, result: CommandResult, faults: u32) -> CommandAck {
+        CommandAck {
+            sender: c.sender,
+            seq: c.seq,
+            faults,
+            kind: c.kind,
+            result: result.code(),
+            reserved: [0; 2],
+        }
+    }
+
+    #[test]
+    fn only_this_senders_ack_of_this_seq_counts() {
+        let mut c = command(CommandKind::EStop, 0);
+        c.seq = 42;
+        let mut s = status(ServiceId::CanIo, 1);
+        assert_eq!(own_ack(&s, &c), None);
+        // A hostile sender's ack of the same seq, and ours of another seq.
+        s.acks[0] = CommandAck {
+            sender: c.sender ^ 0xff00,
+            ..ack(&c, CommandResult::Done, 0)
+        };
+        s.acks[1] = CommandAck {
+            seq: u64::MAX,
+            ..ack(&c, CommandResult::Done, 0)
+        };
+        assert_eq!(own_ack(&s, &c), None);
+        s.acks[3] = ack(&c, CommandResult::Done, 0);
+        assert_eq!(own_ack(&s, &c), Some(s.acks[3]));
+    }
+
+    #[test]
+    fn refusals_name_the_reason_and_the_fix_in_one_line() {
+        let resume = command(CommandKind::Resume, 0);
+        let r = refusal(
+            &resume,
+            ServiceId::CanIo,
+            &ack(
+                &resume,
+                CommandResult::FaultActive,
+                fault::ROM_EXCEEDED | fault::TELEMETRY_TIMEOUT,
+            ),
+        )
+        .unwrap();
+        assert_eq!(
+            r,
+            "can-io refused: faults active: telemetry_timeout, rom_exceeded — clear them (restore telemetry from the exoskeleton, move the joint inside the ROM), then resume"
+        );
+        let mut ctl = command(CommandKind::SetController, 0);
+        ctl.name = encode_name("x".repeat(17).as_str()).unwrap();
+        let r = refusal(
+            &ctl,
+            ServiceId::Wecc,
+            &ack(&ctl, CommandResult::InvalidValue, 0),
+        )
+        .unwrap();
+        assert!(
+            r.starts_with("wecc refused: controller name `xxxxxxxxxxxxxxxxx` is 17 bytes"),
+            "{r}"
+        );
+        assert!(r.contains("at most 16 bytes"), "{r}");
+        let mut mode = command(CommandKind::SetMode, 0);
+        mode.mode = ReferenceSource::Playback.code();
+        let r = refusal(
+            &mode,
+            ServiceId::Trajectory,
+            &ack(&mode, CommandResult::Unavailable, 0),
+        )
+        .unwrap();
+        assert!(
+            r.contains("TANDEM_VIRTUAL_TEACHER=") && r.contains("virtual teacher"),
+            "{r}"
+        );
+        let mut prof = command(CommandKind::SetProfile, 0);
+        prof.name = encode_name("Z9").unwrap();
+        let r = refusal(
+            &prof,
+            ServiceId::Impedance,
+            &ack(&prof, CommandResult::UnknownName, 0),
+        )
+        .unwrap();
+        assert!(
+            r.contains("no profile `Z9`") && r.contains("--config"),
+            "{r}"
+        );
+        for result in CommandResult::ALL {
+            let r = refusal(&ctl, ServiceId::Wecc, &ack(&ctl, *result, 0));
+            assert_eq!(r.is_none(), *result == CommandResult::Done);
+            assert!(r.is_none_or(|r| !r.contains('\n')), "one line");
+        }
+        let odd = CommandAck {
+            result: 200,
+            ..ack(&ctl, CommandResult::Done, 0)
+        };
+        assert!(
+            refusal(&ctl, ServiceId::Wecc, &odd)
+                .unwrap()
+                .contains("code 200")
+        );
+    }
+
+    #[test]
+    fn every_fault_has_a_fix() {
+        for &(bit, name) in fault::NAMES {
+            assert_ne!(fault_fix(bit), fault_fix(0), "{name}");
+        }
+        assert_eq!(CONTROLLER_NAME_MAX, 16);
     }
 }

@@ -779,9 +779,13 @@ impl Running {
 pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
     let plan = RunPlan::new(config_path, a)?;
     let ready = preflight(config, &plan)?;
+    // The operator relay's port opens before any service (crate::relay).
+    let relay = crate::relay::Relay::start(&ready.prefix)?;
     let mut running = spawn(config, &plan, ready)?;
     running.watch(config);
-    running.stop()
+    let stopped = running.stop();
+    relay.stop();
+    stopped
 }
 
 /// Stops every running service in [`STOP_ORDER`]; true when all exited 0.
