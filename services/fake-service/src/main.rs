@@ -5,7 +5,8 @@
 //! Which service it is: `--as NAME`, else its own file name without the
 //! `tandem-` prefix (tests make symlinks `tandem-can-io` → this binary).
 //! It follows docs/services.md where the supervisor can see it: Status at
-//! 10 Hz with `last_command_seq` echoed, `Shutdown` and SIGINT/SIGTERM end
+//! 10 Hz with `last_command_seq` echoed and its answers in `acks` (per
+//! sender, as the shell's `CommandLedger` keeps them), `Shutdown` and SIGINT/SIGTERM end
 //! it with exit 0. As the acting service of a command it shows the effect
 //! in its Status: can-io goes `safe` on `EStop`/`SafeStop` (faults `estop`
 //! / `service_died`) and `active` on `Resume`; trajectory reports the
@@ -26,6 +27,7 @@ use tandem_contract::sample::{Header, OperatorCommand, Status};
 use tandem_contract::topic;
 use tandem_ipc::Ipc;
 use tandem_rt::clock::{monotonic_ns, sleep_until_ns};
+use tandem_service::{CommandLedger, Reply};
 
 /// Loop period, ns: commands are answered within this.
 const TICK_NS: u64 = 5_000_000;
@@ -90,10 +92,11 @@ fn planned_exit(name: &str) -> Option<(Option<u8>, u64)> {
     Some((code, ms * 1_000_000))
 }
 
-/// Applies a command to the fake's status the way the acting service would.
-fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) {
+/// Applies a command to the fake's status the way the acting service
+/// would; its answer (done by the acting service, else ignored).
+fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) -> Reply {
     let Some(kind) = CommandKind::from_u8(c.kind) else {
-        return;
+        return Reply::IGNORED;
     };
     match (id, kind) {
         (ServiceId::CanIo, CommandKind::EStop) => {
@@ -111,8 +114,12 @@ fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) {
             status.faults = 0;
         }
         (ServiceId::Trajectory, CommandKind::SetMode) => status.detail.source_requested = c.mode,
-        _ => {}
+        (ServiceId::Impedance, CommandKind::SetProfile | CommandKind::SetImpedance)
+        | (ServiceId::Wecc, CommandKind::SetController)
+        | (_, CommandKind::Shutdown) => {}
+        _ => return Reply::IGNORED,
     }
+    Reply::DONE
 }
 
 fn main() -> ExitCode {
@@ -153,8 +160,9 @@ fn main() -> ExitCode {
         ..Status::empty(id.code(), ServiceState::Active.code())
     };
     // Commands in the history were meant for an earlier run (as the shell does).
+    let mut ledger = CommandLedger::new();
     while let Some(c) = commands.next() {
-        status.last_command_seq = status.last_command_seq.max(c.seq);
+        ledger.skip(&c);
     }
     log("start", &name);
     let start = monotonic_ns();
@@ -165,11 +173,13 @@ fn main() -> ExitCode {
         let mut changed = false;
         let mut shutdown = false;
         while let Some(c) = commands.next() {
-            if c.seq <= status.last_command_seq {
+            if !ledger.admit(&c) {
                 continue;
             }
             status.last_command_seq = c.seq;
-            act(id, &c, &mut status);
+            let reply = act(id, &c, &mut status);
+            ledger.answer(&c, reply);
+            status.acks = ledger.acks();
             shutdown |= c.kind == CommandKind::Shutdown.code();
             changed = true;
         }

@@ -380,7 +380,7 @@ fn without_services_commands_say_what_is_missing() {
     assert!(!set.status.success());
     assert!(
         text(&set.stderr)
-            .contains("no trajectory service answered within 1 s: is `tandem run` running"),
+            .contains("no trajectory service acknowledged the set_mode within 1 s: is `tandem run` running"),
         "{}",
         text(&set.stderr)
     );
