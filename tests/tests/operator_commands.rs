@@ -110,7 +110,10 @@ fn a_controller_name_over_sixteen_bytes_is_refused_naming_the_limit() {
     let o = fx.run("tandem", &["set", "controller", name]);
     let err = refused(&o, "a 17-byte controller name");
     assert!(err.contains("wecc refused"), "{err}");
-    assert!(err.contains(name) && err.contains("at most 16 bytes"), "{err}");
+    assert!(
+        err.contains(name) && err.contains("at most 16 bytes"),
+        "{err}"
+    );
     // wecc still renders the controller it had.
     let after = obs
         .wait_status(ServiceId::Wecc, UP, |s| {
@@ -170,12 +173,7 @@ fn a_hostile_max_sequence_does_not_stop_a_later_estop_or_resume() {
         run.output()
     );
     let o = fx.run("tandem", &["estop"]);
-    assert!(
-        o.status.success(),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    assert!(o.status.success(), "{}{}", text(&o.stdout), text(&o.stderr));
     assert!(
         text(&o.stdout).starts_with("can-io: safe (estop) "),
         "{}",
@@ -209,12 +207,7 @@ fn with_every_publisher_slot_taken_estop_reaches_safe_through_the_relay() {
         held.len()
     );
     let o = fx.run("tandem", &["estop"]);
-    assert!(
-        o.status.success(),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    assert!(o.status.success(), "{}{}", text(&o.stdout), text(&o.stderr));
     assert!(
         text(&o.stdout).starts_with("can-io: safe (estop) "),
         "{}",

@@ -456,7 +456,7 @@ fn deliver(
                 .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
                 .map_err(|e| {
                     format!(
-                        "cannot publish the command: {e}; no `tandem run` relay answered either ({why}): start `tandem run`, whose relay needs no free publisher slot"
+                        "cannot publish the command ({e}) and no relay of a `tandem run` answered ({why}): send it while `tandem run` is up (its relay needs no free publisher slot), or stop the process holding the topic's publisher slots"
                     )
                 })?;
             publ.publish(*c).map_err(|e| e.to_string())?;

@@ -379,8 +379,9 @@ fn without_services_commands_say_what_is_missing() {
     let set = w.output(&["set", "mode", "imu"]);
     assert!(!set.status.success());
     assert!(
-        text(&set.stderr)
-            .contains("no trajectory service acknowledged the set_mode within 1 s: is `tandem run` running"),
+        text(&set.stderr).contains(
+            "no trajectory service acknowledged the set_mode within 1 s: is `tandem run` running"
+        ),
         "{}",
         text(&set.stderr)
     );
