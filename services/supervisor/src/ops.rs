@@ -1,9 +1,13 @@
 //! Operator commands from a second terminal: `tandem status`, `set`,
 //! `estop`, `resume`, `safe-stop` (docs/services.md, "Operator commands").
 //!
-//! Each command is one `OperatorCommand` with a fresh `seq` (CLOCK_MONOTONIC
-//! ns, so separate invocations increase) and is confirmed by the acting
-//! service's `Status.last_command_seq ≥ seq` within [`ANSWER_TIMEOUT`].
+//! Each command is one `OperatorCommand` with this process's sender id and
+//! a fresh `seq` (CLOCK_MONOTONIC ns, so separate invocations increase),
+//! handed to the running `tandem run`'s relay ([`crate::relay`]) or, with
+//! none there, published directly; it is confirmed by the acting service's
+//! ack of that `(sender, seq)` in `Status.acks` within [`ANSWER_TIMEOUT`].
+//! A refusal, or no answer, is one line naming the reason and the fix
+//! ([`refusal`]) and a failure exit.
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
