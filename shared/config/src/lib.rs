@@ -234,6 +234,10 @@ fn default_max_rx_per_tick() -> u32 {
     256
 }
 
+fn default_hang_timeout_ms() -> u64 {
+    300
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Imu {
@@ -288,6 +292,11 @@ pub struct Sim {
 pub struct Supervisor {
     pub restart: RestartPolicy,
     pub max_restarts: u32,
+    /// A service whose status stops arriving (or, for can-io, whose
+    /// `ticks` stop advancing) for this long is hung: handled as a death
+    /// (default 300).
+    #[serde(default = "default_hang_timeout_ms")]
+    pub hang_timeout_ms: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]

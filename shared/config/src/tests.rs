@@ -500,6 +500,13 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "never, on-failure",
     ),
     (
+        "hang_timeout_ms = 300",
+        "hang_timeout_ms = 100",
+        "supervisor.hang_timeout_ms",
+        "= 100",
+        "within [200, 10000]",
+    ),
+    (
         "prefault_stack_kb = 512",
         "prefault_stack_kb = 100000",
         "realtime.prefault_stack_kb",
@@ -614,4 +621,17 @@ fn can_fault_keys_default_when_an_older_config_omits_them() {
     )
     .unwrap();
     assert_eq!(c.can.bus_error_hold_ms, 120.0);
+}
+
+#[test]
+fn hang_timeout_defaults_to_three_status_periods_when_omitted() {
+    assert_eq!(Config::embedded().supervisor.hang_timeout_ms, 300);
+    let c = Config::parse(&edited("hang_timeout_ms = 300\n", ""), "old.toml").unwrap();
+    assert_eq!(c.supervisor.hang_timeout_ms, 300);
+    let c = Config::parse(
+        &edited("hang_timeout_ms = 300", "hang_timeout_ms = 5000"),
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(c.supervisor.hang_timeout_ms, 5000);
 }

@@ -437,6 +437,14 @@ impl Imu {
 impl Supervisor {
     fn validate(&self) -> Result<(), Invalid> {
         within_u("supervisor.max_restarts", self.max_restarts as u64, 0, 100)?;
+        // Above two status periods (100 ms each), so one late status is not
+        // a hang; at most 10 s, so a hung service is not left for long.
+        within_u(
+            "supervisor.hang_timeout_ms",
+            self.hang_timeout_ms,
+            200,
+            10_000,
+        )?;
         Ok(())
     }
 }
