@@ -18,6 +18,10 @@
 //!   ms (`abort` for CODE crashes it with SIGABRT).
 //! - `TANDEM_FAKE_IGNORE_TERM=NAME`: service NAME ignores SIGINT/SIGTERM
 //!   (a straggler the supervisor must kill).
+//! - `TANDEM_FAKE_STUCK_TICKS=NAME:MS`: service NAME's `ticks` stop
+//!   advancing after MS ms while its status keeps flowing (a loop whose
+//!   clock stands still). Otherwise can-io and sim count `ticks` (one per
+//!   loop pass) as the real ones count their 1 kHz ticks.
 use std::io::Write;
 use std::process::ExitCode;
 
@@ -90,6 +94,14 @@ fn planned_exit(name: &str) -> Option<(Option<u8>, u64)> {
     Some((code, ms * 1_000_000))
 }
 
+/// After how many ns this service's ticks stand still, when
+/// `TANDEM_FAKE_STUCK_TICKS` names it.
+fn stuck_ticks_after(name: &str) -> Option<u64> {
+    let v = std::env::var("TANDEM_FAKE_STUCK_TICKS").ok()?;
+    let (who, ms) = v.split_once(':')?;
+    (who == name).then_some(ms.parse::<u64>().ok()? * 1_000_000)
+}
+
 /// Applies a command to the fake's status the way the acting service would.
 fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) {
     let Some(kind) = CommandKind::from_u8(c.kind) else {
@@ -130,6 +142,8 @@ fn main() -> ExitCode {
     tandem_service::install_signal_handlers();
     let ignore_term = std::env::var("TANDEM_FAKE_IGNORE_TERM").is_ok_and(|v| v == name);
     let exit_plan = planned_exit(&name);
+    let stuck_after = stuck_ticks_after(&name);
+    let has_clock = matches!(id, ServiceId::CanIo | ServiceId::Sim);
     let ipc = match Ipc::new(&format!("tandem-{name}")) {
         Ok(i) => i,
         Err(e) => {
@@ -174,6 +188,9 @@ fn main() -> ExitCode {
             changed = true;
         }
         status.cycles += 1;
+        if has_clock && stuck_after.is_none_or(|after| now - start < after) {
+            status.ticks += 1;
+        }
         if changed || now >= next_status {
             next_status = now + tandem_service::STATUS_PERIOD_NS;
             status.header = Header::new(status.cycles, now);

@@ -4,6 +4,7 @@
 //! check (`doctor`). Nothing here simulates, records or plots: the lab's
 //! tools (crate `tandem-lab`) sit above this crate and use it.
 pub mod doctor;
+pub mod hang;
 pub mod ops;
 pub mod recorder;
 pub mod run;

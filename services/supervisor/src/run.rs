@@ -1,7 +1,8 @@
 //! `tandem run`: the supervisor. Starts the services as child processes,
-//! shows a live status line, answers a dead child with `SafeStop` and a
+//! shows a live status line, answers a dead or hung child (its status
+//! heartbeat stopped, [`crate::hang`]) with `SafeStop`, a kill and a
 //! restart, and stops everything in the safe order (docs/services.md,
-//! "Stopping"; architecture "Safety").
+//! "Stopping" and "Hangs"; architecture "Safety").
 //!
 //! Binaries are looked up next to the `tandem` executable, or in
 //! `TANDEM_SERVICE_BIN_DIR` when set (tests point it at symlinks to
@@ -23,6 +24,7 @@ use tandem_contract::topic;
 use tandem_ipc::{Ipc, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 
+use crate::hang::Liveness;
 use crate::ops::{absorb, command, fault_names, ipc_prefix};
 
 /// Environment variable: directory holding the service binaries.
@@ -52,8 +54,9 @@ pub const STOP_ORDER: [ServiceId; 6] = [
 ];
 /// How long a service may take to stop after SIGTERM before it is killed.
 pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
-/// How long the supervisor waits for a new service's first status.
-const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
+/// How long the supervisor waits for a new service's first status: also
+/// the startup grace of the hang detection.
+pub const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Teacher {
@@ -263,6 +266,8 @@ struct Service {
     restarts: u32,
     /// When a restart of the dead service is due.
     restart_at: Option<Instant>,
+    /// Its heartbeat while it runs.
+    liveness: Option<Liveness>,
 }
 
 struct Supervisor {
@@ -283,6 +288,15 @@ impl Supervisor {
             self.line_shown = false;
         }
         println!("tandem run: {msg}");
+    }
+
+    /// Starts service `i`; its heartbeat is judged from now on.
+    fn spawn_at(&mut self, i: usize) -> std::io::Result<Child> {
+        let (now, now_ns) = (Instant::now(), monotonic_ns());
+        let c = self.spawn(&self.services[i])?;
+        let s = &mut self.services[i];
+        s.liveness = Some(Liveness::new(s.id, now, now_ns));
+        Ok(c)
     }
 
     fn spawn(&self, s: &Service) -> std::io::Result<Child> {
@@ -456,6 +470,7 @@ fn preflight(config: &Config, plan: &RunPlan) -> Result<Ready, String> {
             child: None,
             restarts: 0,
             restart_at: None,
+            liveness: None,
         });
     }
     if !missing.is_empty() {
@@ -572,7 +587,7 @@ impl Running {
     fn start_one(&mut self, i: usize) -> Result<(), String> {
         let sup = &mut self.sup;
         let id = sup.services[i].id;
-        match sup.spawn(&sup.services[i]) {
+        match sup.spawn_at(i) {
             Ok(c) => {
                 sup.say(&format!("started {} (pid {})", id.name(), c.id()));
                 sup.services[i].child = Some(c);
@@ -592,7 +607,7 @@ impl Running {
             self.ports.status_sub.wait(Duration::from_millis(20));
             while let Some(s) = self.ports.status_sub.next() {
                 up |= s.service == id.code();
-                absorb(&mut self.statuses, s, monotonic_ns());
+                self.take_status(s);
             }
             if let Some(c) = self.sup.services[i].child.as_mut()
                 && let Ok(Some(_)) = c.try_wait()
@@ -646,14 +661,25 @@ impl Running {
         }
     }
 
+    /// One status: into the latest statuses and the heartbeat of its service.
+    fn take_status(&mut self, s: Status) {
+        let at = Instant::now();
+        for svc in &mut self.sup.services {
+            if let Some(l) = svc.liveness.as_mut() {
+                l.observe(&s, at);
+            }
+        }
+        absorb(&mut self.statuses, s, monotonic_ns());
+    }
+
     /// Statuses, the recorder's death, the profile from the operator
     /// commands; drops the statuses of services that stopped publishing.
     fn take_messages(&mut self) {
-        let ports = &self.ports;
-        ports.status_sub.wait(Duration::from_millis(50));
-        while let Some(s) = ports.status_sub.next() {
-            absorb(&mut self.statuses, s, monotonic_ns());
+        self.ports.status_sub.wait(Duration::from_millis(50));
+        while let Some(s) = self.ports.status_sub.next() {
+            self.take_status(s);
         }
+        let ports = &self.ports;
         if let Some(msg) = self.recorder.as_mut().and_then(|r| r.poll()) {
             self.sup.say(&msg);
         }
@@ -681,7 +707,7 @@ impl Running {
         {
             sup.services[i].restart_at = None;
             sup.services[i].restarts += 1;
-            match sup.spawn(&sup.services[i]) {
+            match sup.spawn_at(i) {
                 Ok(c) => {
                     let msg = format!(
                         "restarted {} (pid {}, restart {} of {})",
@@ -697,18 +723,33 @@ impl Running {
             }
             return;
         }
+        let liveness = sup.services[i].liveness.clone();
         let Some(child) = sup.services[i].child.as_mut() else {
             return;
         };
-        let Ok(Some(st)) = child.try_wait() else {
-            return;
-        };
         let pid = child.id();
-        sup.services[i].child = None;
-        // Motors first: can-io latches the safe state before anything is printed.
+        let exited = match child.try_wait() {
+            Ok(Some(st)) => Some(st),
+            _ => None,
+        };
+        let timeout = Duration::from_millis(config.supervisor.hang_timeout_ms);
+        let hang = match exited {
+            Some(_) => None,
+            None => match liveness
+                .as_ref()
+                .and_then(|l| l.check(Instant::now(), timeout, FIRST_STATUS_TIMEOUT))
+            {
+                Some(h) => Some(h),
+                None => return,
+            },
+        };
+        // Motors first: can-io latches the safe state before anything else.
         let safe = if id == ServiceId::CanIo {
-            "nothing can command the motors now; the Exo-H3's own command timeout stops them"
-                .to_string()
+            if hang.is_some() {
+                "can-io itself is hung: no frame reaches the Exo-H3 until a restarted can-io sends one, and the device keeps its last control type meanwhile (docs/architecture.md, \"When commands stop\")".to_string()
+            } else {
+                "no frame reaches the Exo-H3 until a restarted can-io sends one; the device keeps its last control type meanwhile (docs/architecture.md, \"When commands stop\")".to_string()
+            }
         } else {
             let c = command(CommandKind::SafeStop, monotonic_ns());
             match self.ports.cmd_pub.publish(c) {
@@ -716,11 +757,36 @@ impl Running {
                 Err(e) => format!("could not send safe-stop: {e}"),
             }
         };
-        sup.say(&format!(
-            "{} (pid {pid}) died: {}; {safe}",
-            id.name(),
-            describe_exit(&st)
-        ));
+        let st = match (exited, hang) {
+            (Some(st), _) => {
+                sup.say(&format!(
+                    "{} (pid {pid}) died: {}; {safe}",
+                    id.name(),
+                    describe_exit(&st)
+                ));
+                st
+            }
+            (None, Some(h)) => {
+                // A stopped process dies of SIGKILL as a running one does.
+                let _ = child.kill();
+                let st = child.wait();
+                sup.say(&format!(
+                    "{} (pid {pid}) hung: {} (hang_timeout_ms {}); {safe}; killed it ({}), detected {} ms after its last heartbeat",
+                    id.name(),
+                    h.describe(),
+                    config.supervisor.hang_timeout_ms,
+                    st.as_ref().map(describe_exit).unwrap_or_else(|e| e.to_string()),
+                    h.silent.as_millis()
+                ));
+                match st {
+                    Ok(st) => st,
+                    Err(_) => ExitStatus::from_raw(libc::SIGKILL),
+                }
+            }
+            (None, None) => return,
+        };
+        sup.services[i].child = None;
+        sup.services[i].liveness = None;
         match restart_decision(
             config.supervisor.restart,
             st.success(),

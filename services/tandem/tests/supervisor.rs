@@ -251,7 +251,7 @@ fn a_killed_service_makes_the_supervisor_send_safe_stop_and_restart_it() {
 }
 
 #[test]
-fn when_can_io_dies_the_supervisor_says_the_device_timeout_stops_the_motors() {
+fn when_can_io_dies_the_supervisor_says_no_frame_reaches_the_device() {
     let w = World::new("canio");
     let run = w.start_run(&[("TANDEM_FAKE_EXIT", "can-io:abort:300")]);
     // Crashes on every start: three restarts, then it stays down.
@@ -265,7 +265,10 @@ fn when_can_io_dies_the_supervisor_says_the_device_timeout_stops_the_motors() {
     );
     let out = w.interrupt(run);
     let stdout = text(&out.stdout);
-    assert!(stdout.contains("command timeout stops them"), "{stdout}");
+    assert!(
+        stdout.contains("no frame reaches the Exo-H3 until a restarted can-io sends one"),
+        "{stdout}"
+    );
     assert!(stdout.contains("SIGABRT"), "{stdout}");
     assert!(
         stdout.contains("can-io stays down: it was restarted 3 times already (max_restarts 3)"),
@@ -426,4 +429,86 @@ fn missing_service_binaries_are_named() {
         "{err}"
     );
     assert!(w.log().is_empty(), "nothing was started");
+}
+
+/// The default `[supervisor] hang_timeout_ms` (deploy/config/tandem.toml).
+const HANG_TIMEOUT: Duration = Duration::from_millis(300);
+/// The status period of every service (docs/services.md).
+const STATUS_PERIOD: Duration = Duration::from_millis(100);
+/// What the detection may take beyond the timeout on a loaded test
+/// machine: the supervisor's 50 ms wake, the status period, scheduling.
+const HANG_MARGIN: Duration = Duration::from_millis(1_000);
+
+#[test]
+fn a_stopped_service_is_reported_hung_then_safe_stop_kill_and_restart() {
+    let w = World::new("hung");
+    let run = w.start_run(&[]);
+    let ipc = w.ipc();
+    let commands = ipc
+        .subscriber::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .unwrap();
+    while commands.next().is_some() {}
+    let victim = w.pid_of("wecc");
+    let stopped = Instant::now();
+    // SAFETY: stopping a process this test started (through the run).
+    unsafe { libc::kill(victim, libc::SIGSTOP) };
+    let line = format!("wecc (pid {victim}) hung: no status for ");
+    w.wait_stdout(&run, &line);
+    let detected = stopped.elapsed();
+    eprintln!(
+        "fake wecc stopped: reported hung {} ms later",
+        detected.as_millis()
+    );
+    assert!(
+        // Its last status may be up to one status period older than the stop.
+        detected + STATUS_PERIOD >= HANG_TIMEOUT && detected <= HANG_TIMEOUT + HANG_MARGIN,
+        "hung reported {} ms after SIGSTOP:\n{}",
+        detected.as_millis(),
+        run.stdout()
+    );
+    let safe_stop =
+        std::iter::from_fn(|| commands.next()).find(|c| c.kind == CommandKind::SafeStop.code());
+    assert!(safe_stop.is_some(), "no SafeStop for the hung wecc");
+    // Killed (it was stopped, so only SIGKILL could end it) and restarted.
+    let log = w.wait_log(|l| l.iter().filter(|e| e.starts_with("start wecc ")).count() == 2);
+    assert_ne!(w.pid_of("wecc"), victim, "{log:?}");
+    let out = w.interrupt(run);
+    let stdout = text(&out.stdout);
+    let hung = stdout.lines().find(|l| l.contains(&line)).unwrap();
+    assert!(
+        hung.contains("(hang_timeout_ms 300)")
+            && hung.contains("sent safe-stop")
+            && hung.contains("killed it (killed by signal 9 (SIGKILL))")
+            && hung.contains("ms after its last heartbeat"),
+        "{hung}"
+    );
+    assert!(
+        !stdout.contains(&format!("wecc (pid {victim}) died")),
+        "{stdout}"
+    );
+    assert!(stdout.contains("restarted wecc (pid"), "{stdout}");
+    assert!(out.status.success(), "{stdout}");
+}
+
+#[test]
+fn can_io_whose_ticks_stand_still_is_hung_and_the_supervisor_says_so() {
+    let w = World::new("stuckticks");
+    let run = w.start_run(&[("TANDEM_FAKE_STUCK_TICKS", "can-io:500")]);
+    let victim = w.pid_of("can-io");
+    w.wait_stdout(
+        &run,
+        &format!("can-io (pid {victim}) hung: its status arrives but its ticks stood still"),
+    );
+    w.wait_log(|l| l.iter().filter(|e| e.starts_with("start can-io ")).count() >= 2);
+    let out = w.interrupt(run);
+    let stdout = text(&out.stdout);
+    let hung = stdout
+        .lines()
+        .find(|l| l.contains(&format!("can-io (pid {victim}) hung")))
+        .unwrap();
+    assert!(
+        hung.contains("can-io itself is hung: no frame reaches the Exo-H3"),
+        "{hung}"
+    );
+    assert!(stdout.contains("restarted can-io (pid"), "{stdout}");
 }
