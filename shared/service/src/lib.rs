@@ -16,6 +16,7 @@
 //! alike.
 pub mod controller;
 pub mod ledger;
+pub mod notify;
 mod serve;
 
 pub use ledger::CommandLedger;

@@ -16,6 +16,10 @@
 //! Commands are delivered before the step of the same wake, so an
 //! operator's e-stop is acted on in the tick it was seen.
 //!
+//! Each pass also bumps the loop's heartbeat (one atomic add); under a
+//! systemd unit of `Type=notify` a helper thread turns it into `READY=1`
+//! and `WATCHDOG=1` ([`crate::notify`]).
+//!
 //! A minimal service (it counts its wakes; a real one opens its ports in
 //! `create` and publishes in `step`):
 //!
@@ -174,8 +178,12 @@ fn run<S: Service>() -> Result<(), String> {
     let (mut shell, options) = Shell::start_placed(S::NAME, S::ID, S::OPTIONS, S::REALTIME)?;
     let mut service = S::create(&shell, &options)?;
     service.start(monotonic_ns());
+    // systemd's READY=1 and WATCHDOG=1, from a helper thread (crate::notify).
+    let beat = crate::notify::Heartbeat::new();
+    let notifier = crate::notify::Notifier::from_env(S::NAME, &beat);
     while !shell.stopping() && !service.done() {
         service.wait();
+        beat.bump();
         shell.poll_commands(|c| service.on_command(c));
         let now = monotonic_ns();
         let state = service.step(now, &mut shell.stage_latency);
@@ -185,6 +193,7 @@ fn run<S: Service>() -> Result<(), String> {
         }
         shell.maybe_publish_status(now);
     }
+    drop(notifier);
     let stopped = service.stop(&mut shell);
     service.fill_status(shell.status_mut());
     shell.finish();
