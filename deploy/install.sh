@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Installs tandem on this host: binaries to /usr/local/bin, the config to
-# /etc/tandem/tandem.toml (kept if it exists), systemd units to
-# /etc/systemd/system. Run from a checkout after
+# Installs tandem on this host: binaries to /usr/local/bin, the system user
+# `tandem` the services run as, the config to /etc/tandem/tandem.toml (kept
+# if it exists), systemd units to /etc/systemd/system. Run from a checkout after
 # `cargo build --release --workspace --bins`.
 #
 #   deploy/install.sh [--dry-run] [--target-dir DIR] [--force-config]
@@ -68,6 +68,14 @@ fi
 for b in $binaries; do
     run install -m 0755 "$target_dir/$b" "/usr/local/bin/$b"
 done
+
+# The services run as this system user, never as root (deploy/README.md,
+# "Least privilege"): no login, no home, a group of its own.
+if id -u tandem >/dev/null 2>&1; then
+    echo "keeping the existing system user tandem"
+else
+    run useradd --system --user-group --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin tandem
+fi
 
 run install -d -m 0755 /etc/tandem
 if [ -e /etc/tandem/tandem.toml ] && [ "$force_config" -eq 0 ]; then
