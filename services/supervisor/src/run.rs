@@ -268,6 +268,8 @@ struct Service {
     restart_at: Option<Instant>,
     /// Its heartbeat while it runs.
     liveness: Option<Liveness>,
+    /// A restarted can-io: latch it safe once it is heard from.
+    latch_when_up: bool,
 }
 
 struct Supervisor {
@@ -471,6 +473,7 @@ fn preflight(config: &Config, plan: &RunPlan) -> Result<Ready, String> {
             restarts: 0,
             restart_at: None,
             liveness: None,
+            latch_when_up: false,
         });
     }
     if !missing.is_empty() {
@@ -717,11 +720,26 @@ impl Running {
                         config.supervisor.max_restarts
                     );
                     sup.services[i].child = Some(c);
+                    sup.services[i].latch_when_up = id == ServiceId::CanIo;
                     sup.say(&msg);
                 }
                 Err(e) => sup.say(&format!("cannot restart {}: {e}", id.name())),
             }
             return;
+        }
+        // A restarted can-io skips the commands sent before it started: the
+        // safe-stop goes to it once it is up, so it holds the motors until
+        // `tandem resume` as after any other death.
+        if sup.services[i].latch_when_up
+            && sup.services[i].liveness.as_ref().is_some_and(|l| l.heard())
+        {
+            sup.services[i].latch_when_up = false;
+            let c = command(CommandKind::SafeStop, monotonic_ns());
+            let msg = match self.ports.cmd_pub.publish(c) {
+                Ok(()) => "sent safe-stop to the restarted can-io: it holds the motors until `tandem resume`".to_string(),
+                Err(e) => format!("could not send safe-stop to the restarted can-io: {e}; run `tandem estop`"),
+            };
+            sup.say(&msg);
         }
         let liveness = sup.services[i].liveness.clone();
         let Some(child) = sup.services[i].child.as_mut() else {
@@ -787,6 +805,7 @@ impl Running {
         };
         sup.services[i].child = None;
         sup.services[i].liveness = None;
+        sup.services[i].latch_when_up = false;
         match restart_decision(
             config.supervisor.restart,
             st.success(),

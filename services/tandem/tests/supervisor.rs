@@ -511,4 +511,9 @@ fn can_io_whose_ticks_stand_still_is_hung_and_the_supervisor_says_so() {
         "{hung}"
     );
     assert!(stdout.contains("restarted can-io (pid"), "{stdout}");
+    // It skipped the commands sent before it started: latched once it is up.
+    assert!(
+        stdout.contains("sent safe-stop to the restarted can-io"),
+        "{stdout}"
+    );
 }
