@@ -25,7 +25,28 @@ fn is_state(s: &tandem_contract::sample::Status, state: ServiceState) -> bool {
 
 /// Starts `tandem run --sim` and waits until can-io renders commands.
 fn start(tag: &str, extra: &[&str]) -> (Fixture, Proc, Observer) {
+    start_in(Fixture::new(tag), extra)
+}
+
+/// [`start`] with a supervisor that waits 10 s before it calls a silent
+/// service hung: for the tests that stall a service on purpose to watch
+/// the layers below the supervisor degrade and recover (tests/tests/hangs.rs
+/// tests the hang detection itself).
+fn start_stalling(tag: &str) -> (Fixture, Proc, Observer) {
     let fx = Fixture::new(tag);
+    let path = fx.dir().join("patient-supervisor.toml");
+    let text = include_str!("../../deploy/config/tandem.toml").replacen(
+        "hang_timeout_ms = 300",
+        "hang_timeout_ms = 10000",
+        1,
+    );
+    assert!(text.contains("hang_timeout_ms = 10000"));
+    std::fs::write(&path, text).unwrap();
+    let path = path.to_str().unwrap().to_string();
+    start_in(fx, &["--config", &path])
+}
+
+fn start_in(fx: Fixture, extra: &[&str]) -> (Fixture, Proc, Observer) {
     let mut args = vec!["run", "--sim"];
     args.extend_from_slice(extra);
     let run = fx.start("tandem", &args);
@@ -50,6 +71,11 @@ fn stop(run: Proc) -> String {
     assert!(
         matches!(status, Some(s) if s.success()),
         "tandem run did not stop cleanly:\n{out}"
+    );
+    // No test here hangs a service past the supervisor's hang timeout.
+    assert!(
+        !out.contains(") hung: "),
+        "a service was reported hung:\n{out}"
     );
     out
 }
@@ -188,7 +214,7 @@ fn estop_reaches_can_io_and_resume_restores_the_chain() {
 #[test]
 fn a_stalled_controller_degrades_wecc_and_it_recovers() {
     let _serial = serial();
-    let (fx, run, mut obs) = start("stall", &[]);
+    let (fx, run, mut obs) = start_stalling("stall");
     let pid = fx.pid_of("tandem-impedance").unwrap();
     // SAFETY: our own child's child.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
@@ -215,7 +241,7 @@ fn a_stalled_controller_degrades_wecc_and_it_recovers() {
 #[test]
 fn a_stale_teacher_fades_to_transparent_and_back() {
     let _serial = serial();
-    let (fx, run, obs) = start("stale", &[]);
+    let (fx, run, obs) = start_stalling("stale");
     let o = tandem_cli(&fx, &["set", "mode", "imu"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let refs = obs
