@@ -385,7 +385,7 @@ mod config_tests {
             f.validate().unwrap();
         }
         let p = canio_params(&c);
-        assert_eq!(p.max_duty_pct, c.safety.max_duty_pct);
+        assert_eq!(p.envelope.max_duty_pct, c.safety.max_duty_pct);
         let b = bus_params(&c.can);
         assert_eq!(b.interfaces.len(), c.can.bus.len());
         assert_eq!(b.interfaces[1].ids, c.can.bus[1].ids);

@@ -500,6 +500,13 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "never, on-failure",
     ),
     (
+        "hang_timeout_ms = 300",
+        "hang_timeout_ms = 100",
+        "supervisor.hang_timeout_ms",
+        "= 100",
+        "within [200, 10000]",
+    ),
+    (
         "prefault_stack_kb = 512",
         "prefault_stack_kb = 100000",
         "realtime.prefault_stack_kb",
@@ -625,4 +632,17 @@ fn a_chain_service_at_or_above_can_io_on_its_core_is_refused() {
     let e = Config::parse(&text, "t.toml").unwrap_err().to_string();
     assert!(e.contains("realtime.services.wecc.priority"), "{e}");
     assert!(e.contains("below can-io"), "{e}");
+}
+
+#[test]
+fn hang_timeout_defaults_to_three_status_periods_when_omitted() {
+    assert_eq!(Config::embedded().supervisor.hang_timeout_ms, 300);
+    let c = Config::parse(&edited("hang_timeout_ms = 300\n", ""), "old.toml").unwrap();
+    assert_eq!(c.supervisor.hang_timeout_ms, 300);
+    let c = Config::parse(
+        &edited("hang_timeout_ms = 300", "hang_timeout_ms = 5000"),
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(c.supervisor.hang_timeout_ms, 5000);
 }
