@@ -96,11 +96,6 @@ fn planned_exit(name: &str) -> Option<(Option<u8>, u64)> {
     Some((code, ms * 1_000_000))
 }
 
-<<<<<<< HEAD
-/// Applies a command to the fake's status the way the acting service
-/// would; its answer (done by the acting service, else ignored).
-fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) -> Reply {
-=======
 /// After how many ns this service's ticks stand still, when
 /// `TANDEM_FAKE_STUCK_TICKS` names it.
 fn stuck_ticks_after(name: &str) -> Option<u64> {
@@ -109,9 +104,9 @@ fn stuck_ticks_after(name: &str) -> Option<u64> {
     (who == name).then_some(ms.parse::<u64>().ok()? * 1_000_000)
 }
 
-/// Applies a command to the fake's status the way the acting service would.
-fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) {
->>>>>>> issue12-c
+/// Applies a command to the fake's status the way the acting service
+/// would; its answer (done by the acting service, else ignored).
+fn act(id: ServiceId, c: &OperatorCommand, status: &mut Status) -> Reply {
     let Some(kind) = CommandKind::from_u8(c.kind) else {
         return Reply::IGNORED;
     };
