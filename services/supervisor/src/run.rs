@@ -867,11 +867,74 @@ pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(
     // The operator relay's port opens before any service (crate::relay).
     let relay = crate::relay::Relay::start(&ready.prefix)?;
     let mut running = spawn(config, &plan, ready)?;
+    if plan.sim {
+        running.arm_simulated();
+    }
     running.watch(config);
     let stopped = running.stop();
     relay.stop();
     stopped
 }
+
+impl Running {
+    /// With the simulated device only: arms can-io once at the start of
+    /// the run (every can-io starts latched, `not_armed`), as an operator's
+    /// `tandem resume` would; retried while can-io refuses because its
+    /// telemetry is not there yet. Never after a restart: a restarted
+    /// can-io stays latched until the operator resumes. On the lab's device
+    /// nothing is armed by the run.
+    fn arm_simulated(&mut self) {
+        let until = Instant::now() + ARM_TIMEOUT;
+        let me = tandem_contract::sample::sender_id();
+        let mut last_refusal = 0;
+        while Instant::now() < until && !tandem_service::stop_requested() {
+            let seq = monotonic_ns();
+            if let Err(e) = self
+                .ports
+                .cmd_pub
+                .publish(command(CommandKind::Resume, seq))
+            {
+                self.sup.say(&format!(
+                    "could not arm can-io: {e}; arm it with `tandem resume`"
+                ));
+                return;
+            }
+            let answer_by = Instant::now() + Duration::from_millis(300);
+            while Instant::now() < answer_by {
+                self.ports.status_sub.wait(Duration::from_millis(20));
+                while let Some(s) = self.ports.status_sub.next() {
+                    absorb(&mut self.statuses, s, monotonic_ns());
+                }
+                let ack = self.statuses.get(&ServiceId::CanIo.code()).and_then(|s| {
+                    s.acks
+                        .iter()
+                        .find(|a| a.sender == me && a.seq == seq)
+                        .copied()
+                });
+                match ack {
+                    Some(a) if a.result == tandem_contract::codes::CommandResult::Done.code() => {
+                        self.sup.say("armed can-io (simulated device; on the lab's device arm it with `tandem resume`)");
+                        return;
+                    }
+                    Some(a) => {
+                        last_refusal = a.faults;
+                        break;
+                    }
+                    None => {}
+                }
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        self.sup.say(&format!(
+            "can-io did not arm within {} s (faults: {}); arm it with `tandem resume` once they clear",
+            ARM_TIMEOUT.as_secs(),
+            if last_refusal == 0 { "none reported".to_string() } else { fault_names(last_refusal) }
+        ));
+    }
+}
+
+/// How long a simulated run tries to arm can-io at its start.
+const ARM_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// Stops every running service in [`STOP_ORDER`]; true when all exited 0.
 fn stop_all(sup: &mut Supervisor) -> bool {
