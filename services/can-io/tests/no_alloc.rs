@@ -45,6 +45,8 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
         let ports = Ports::open(&ipc).unwrap();
         let start = monotonic_ns();
         let mut lp = CanIoLoop::new(CanIo::new(canio_params(&config)), bus, ports, start);
+        // Armed as the operator's first `resume` does (every can-io starts latched).
+        lp.canio.resume().unwrap();
         // The device and the chain, played by this test between ticks.
         let mut device = ShmBus::device(&ipc).unwrap();
         let mut mc = MainController::new(McParams::default()).unwrap();

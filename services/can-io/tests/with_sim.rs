@@ -18,7 +18,7 @@ use tandem_contract::sample::{
 use tandem_contract::topic;
 use tandem_e2e::{Fixture, Proc};
 use tandem_h3::{CanFrame, Telemetry, decode_telemetry, id};
-use tandem_ipc::{Ipc, Sub};
+use tandem_ipc::{Ipc, Pub, Sub};
 
 /// One pair at a time: realtime processes on two cores, several pairs at
 /// once starve each other into timeouts that test nothing.
@@ -60,6 +60,28 @@ fn wait_status(
         sub.wait(Duration::from_millis(20));
     }
     None
+}
+
+/// The operator's first `resume` (every can-io starts latched), retried
+/// until can-io has its telemetry and takes it; numbered from `seq` up
+/// (below 100, which the tests' later commands start at).
+fn arm(commands: &Pub<OperatorCommand>, status: &Sub<Status>, seq: u64) {
+    let end = Instant::now() + LIMIT;
+    let mut seq = seq;
+    while Instant::now() < end {
+        commands
+            .publish(operator(CommandKind::Resume, seq))
+            .unwrap();
+        if wait_status(status, ServiceId::CanIo, Duration::from_millis(300), |s| {
+            s.faults & fault::NOT_ARMED == 0
+        })
+        .is_some()
+        {
+            return;
+        }
+        seq += 1;
+    }
+    panic!("can-io never took the resume");
 }
 
 fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
@@ -176,14 +198,13 @@ fn without_a_chain_can_io_holds_the_motors_and_streams_joint_state() {
     assert_eq!(last.valid, ALL_JOINTS, "the sim's telemetry reaches can-io");
     assert!(last.theta_rad.iter().all(|t| t.is_finite()));
     assert!(last.battery_v > 0.0);
-    // No DriveCommand ever: can-io never leaves Starting (the command
-    // watchdog only runs once a chain has spoken), holding the motors with
-    // control type 5 re-sent every cycle.
+    // Never armed and no DriveCommand ever: can-io holds the motors with
+    // control type 5 re-sent every cycle, latched as not armed.
     assert_eq!(last.control_type, ControlType::Stopped.code());
     assert_eq!(last.safe_state, 1);
     let c = wait_status(&status, ServiceId::CanIo, LIMIT, |_| true).unwrap();
-    assert_eq!(c.state, ServiceState::Starting.code(), "{c:?}");
-    assert_eq!(c.faults, 0, "{c:?}");
+    assert_eq!(c.state, ServiceState::Safe.code(), "{c:?}");
+    assert_eq!(c.faults, fault::NOT_ARMED, "{c:?}");
     // The device streams but drives no joint open loop.
     let s = wait_status(&status, ServiceId::Sim, LIMIT, |_| true).unwrap();
     assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
@@ -213,11 +234,12 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
         .unwrap();
     let mut wecc = FakeWecc::start(&fx);
     let (sim, canio) = start_pair(&fx, &status, &[]);
+    arm(&commands, &status, 1);
 
     let active = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
         s.state == ServiceState::Active.code()
     })
-    .expect("can-io becomes active on the chain's commands");
+    .expect("can-io becomes active on the chain's commands once armed");
     assert_eq!(active.faults, 0);
     wait_status(&status, ServiceId::Sim, LIMIT, |s| {
         s.detail.duty_joints == ALL_OPEN_LOOP
@@ -227,9 +249,9 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
         .expect("chain latency is measured from the commands' cycle start");
     assert!(c.latency_us[0] <= c.latency_us[3]);
 
-    commands.publish(operator(CommandKind::EStop, 1)).unwrap();
+    commands.publish(operator(CommandKind::EStop, 100)).unwrap();
     let s = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
-        s.last_command_seq >= 1
+        s.last_command_seq >= 100
     })
     .expect("can-io takes the e-stop");
     assert_eq!(s.state, ServiceState::Safe.code(), "{s:?}");
@@ -240,12 +262,15 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     })
     .expect("the device holds every joint after the e-stop");
 
-    commands.publish(operator(CommandKind::Resume, 2)).unwrap();
+    commands
+        .publish(operator(CommandKind::Resume, 101))
+        .unwrap();
+    // The held command was dropped at the e-stop: active again on the
+    // chain's next one.
     let s = wait_status(&status, ServiceId::CanIo, LIMIT, |s| {
-        s.last_command_seq >= 2
+        s.last_command_seq >= 101 && s.state == ServiceState::Active.code()
     })
-    .expect("can-io takes the resume");
-    assert_eq!(s.state, ServiceState::Active.code(), "{s:?}");
+    .expect("can-io takes the resume and the chain's next command");
     assert_eq!(s.faults, 0, "{s:?}");
 
     let (code, err) = terminate(&canio);
@@ -277,8 +302,12 @@ fn when_can_io_is_killed_the_devices_watchdog_holds_the_motors() {
     let ipc = fx.ipc("e2e-test");
     let status = ipc.subscriber::<Status>(&topic::STATUS).unwrap();
     let telemetry = ipc.subscriber::<CanBatch>(&topic::SIM_CAN_TO_HOST).unwrap();
+    let commands = ipc
+        .publisher::<OperatorCommand>(&topic::OPERATOR_COMMAND)
+        .unwrap();
     let mut wecc = FakeWecc::start(&fx);
     let (sim, canio) = start_pair(&fx, &status, &[]);
+    arm(&commands, &status, 1);
     wait_status(&status, ServiceId::Sim, LIMIT, |s| {
         s.detail.duty_joints == ALL_OPEN_LOOP
     })
