@@ -226,7 +226,8 @@ impl Envelope {
         let p = &self.p;
         let mut bits = 0;
         for i in 0..N_JOINTS {
-            if !(omega[i].abs() <= p.max_speed_rad_s[i]) {
+            let fast = omega[i].abs() > p.max_speed_rad_s[i] || omega[i].is_nan();
+            if fast {
                 bits |= fault::OVERSPEED;
             }
             let gap = (tau_joint[i] - tau_motor[i]).abs();
