@@ -22,8 +22,10 @@
 //! `imu.calibration_samples` samples that have all six IMUs present.
 //! While it accumulates, `TeacherAngles.valid` is 0 (the teacher's angles
 //! are not yet meaningful). If the calibration is refused (teacher moved,
-//! offset too large) the service keeps going uncalibrated, sets
-//! `fault::DEVICE_FAULT` in its status and prints one line on stderr.
+//! offset too large) the teacher stays invalid — the selector renders the
+//! exoskeleton transparent — and a new collection starts (the teacher is
+//! asked to stand still again) until one is accepted; meanwhile the status
+//! has `fault::DEVICE_FAULT` and the first refusal is one line on stderr.
 use std::time::Duration;
 
 use tandem_contract::codes::fault;
@@ -186,6 +188,8 @@ pub struct Ingest {
     imu: StandingCalibration,
     need: usize,
     cycles: u64,
+    /// Calibrations refused so far.
+    refusals: u64,
 }
 
 impl Ingest {
@@ -196,6 +200,7 @@ impl Ingest {
             imu: StandingCalibration::new(samples, max_spread_rad),
             need: samples.max(1),
             cycles: 0,
+            refusals: 0,
         }
     }
 
@@ -207,24 +212,32 @@ impl Ingest {
         self.imu.converter()
     }
 
+    /// Calibrations refused so far.
+    pub fn refusals(&self) -> u64 {
+        self.refusals
+    }
+
     /// One IMU sample → teacher angles (header stamped by the caller).
-    /// Returns the refusal the first time the calibration is refused.
+    /// Returns the refusal when a collection is refused.
     pub fn step(&mut self, s: &ImuSample) -> (TeacherAngles, Option<CalibrationError>) {
         self.cycles += 1;
         let mut refused = None;
         let collecting = self.imu.collecting();
+        // The sample that completes a calibration was converted before it.
+        let calibrated = self.imu.state() == &CalibrationState::Done;
         // The teacher is asked to stand still until the calibration is done.
         let (theta, valid) = self.imu.step(&s.quat, s.present, true);
         if collecting && self.imu.collected() >= self.need {
             refused = self.imu.finish().err();
+            self.refusals += refused.is_some() as u64;
         }
         let t = TeacherAngles {
             header: s.header,
             theta_rad: theta,
             sample_ns: s.stamp_ns,
             seq: s.seq,
-            // Angles are not meaningful before the calibration ends.
-            valid: if collecting { 0 } else { valid },
+            // Angles are not meaningful before a calibration is accepted.
+            valid: if calibrated { valid } else { 0 },
             imu_present: s.present,
             reserved: [0; 6],
         };
@@ -262,7 +275,8 @@ impl Ingest {
         s.samples = self.cycles;
         s.rejected_inputs = self.imu.converter().rejected_segments();
         s.faults = match self.imu.state() {
-            CalibrationState::Refused(_) => fault::DEVICE_FAULT,
+            CalibrationState::Done => 0,
+            _ if self.refusals > 0 => fault::DEVICE_FAULT,
             _ => 0,
         };
     }
@@ -337,9 +351,13 @@ impl Service for ImuIngest {
                 .run_once(self.source.as_mut(), &self.out, monotonic_ns, |ns| {
                     latency.record_ns(ns)
                 });
-        if let Some(e) = refused {
-            // Once, during the start-up calibration.
-            eprintln!("imu-ingest: standing calibration refused, running uncalibrated: {e}");
+        if let Some(e) = refused
+            && self.ingest.refusals() == 1
+        {
+            // Once: the status carries it from then on.
+            eprintln!(
+                "imu-ingest: standing calibration refused: {e}; the teacher stays invalid (the exoskeleton transparent) until one is accepted: ask the teacher to stand still"
+            );
         }
         active_if(n)
     }

@@ -58,9 +58,10 @@ fn the_sample_body_allocates_nothing_after_warm_up() {
 }
 
 #[test]
-fn a_teacher_who_moves_is_refused_once_and_the_service_runs_on() {
+fn a_teacher_who_moves_stays_invalid_until_a_standing_calibration_is_accepted() {
     let mut ingest = Ingest::new(10, 0.01);
     let mut refusals = 0;
+    let mut status = tandem_contract::sample::Status::empty(2, 0);
     for k in 0..50u64 {
         let mut s = sample(k, 0x3f);
         // Thigh swinging ±0.2 rad about the sagittal axis.
@@ -69,12 +70,29 @@ fn a_teacher_who_moves_is_refused_once_and_the_service_runs_on() {
         let (t, r) = ingest.step(&s);
         refusals += r.is_some() as u32;
         assert!(t.theta_rad.iter().all(|v| v.is_finite()));
-        if k > 10 {
-            assert_ne!(t.valid, 0, "uncalibrated but running");
-        }
+        assert_eq!(
+            t.valid, 0,
+            "never uncalibrated angles marked valid (sample {k})"
+        );
     }
-    assert_eq!(refusals, 1);
-    assert!(matches!(ingest.calibration(), CalibrationState::Refused(_)));
+    assert!(
+        refusals >= 4,
+        "each collection of 10 is refused: {refusals}"
+    );
+    ingest.fill_status(&mut status);
+    assert_ne!(
+        status.faults & tandem_contract::codes::fault::DEVICE_FAULT,
+        0
+    );
+    // The teacher stands still: the next collection is accepted.
+    let mut last = None;
+    for k in 50..80u64 {
+        last = Some(ingest.step(&sample(k, 0x3f)).0);
+    }
+    assert_eq!(ingest.calibration(), &CalibrationState::Done);
+    assert_eq!(last.unwrap().valid, 0x3f);
+    ingest.fill_status(&mut status);
+    assert_eq!(status.faults, 0);
 }
 
 #[test]

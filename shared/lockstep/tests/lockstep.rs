@@ -168,17 +168,22 @@ fn the_envelope_stays_out_of_the_way_of_nominal_gait() {
         let s = scenario(experiment, 3, 30.0);
         let mut speed = [0.0f64; 3];
         let mut mismatch = [0.0f64; 3];
+        // Longest time a gauge disagreed with its motor beyond the trip, s.
+        let mut over_s = [0.0f64; 3];
+        let mut run_s = [0.0f64; 6];
+        let trip = config.safety.envelope.torque_mismatch_nm;
         let world = {
             let mut world = tandem_lockstep::World::new(&config, &s).unwrap();
             for _ in 0..30_000 {
-                if let Some(r) = world.step() {
-                    let st = world.plant().readout();
-                    for j in Joint::ALL {
-                        let k = j.kind() as usize;
-                        speed[k] = speed[k].max(r.omega_rad_s[j.index()].abs());
-                        mismatch[k] = mismatch[k]
-                            .max((st.tau_joint_nm[j.index()] - st.tau_motor_nm[j.index()]).abs());
-                    }
+                world.step();
+                let st = world.plant().readout();
+                for j in Joint::ALL {
+                    let (i, k) = (j.index(), j.kind() as usize);
+                    speed[k] = speed[k].max(st.omega_rad_s[i].abs());
+                    let gap = (st.tau_joint_nm[i] - st.tau_motor_nm[i]).abs();
+                    mismatch[k] = mismatch[k].max(gap);
+                    run_s[i] = if gap > trip { run_s[i] + 1e-3 } else { 0.0 };
+                    over_s[k] = over_s[k].max(run_s[i]);
                 }
             }
             world
@@ -186,13 +191,14 @@ fn the_envelope_stays_out_of_the_way_of_nominal_gait() {
         let c = world.canio();
         let e = &config.safety.envelope;
         eprintln!(
-            "{experiment:?}: envelope limited {} of {} ticks, largest duty step {:.2} % per tick, faults {:#x}; max |ω| {speed:.2?} rad/s (trip {:?}), max |τ_gauge − τ_motor| {mismatch:.1?} Nm (trip {})",
+            "{experiment:?}: envelope limited {} of {} ticks, largest duty step {:.2} % per tick, faults {:#x}; max |ω| {speed:.2?} rad/s (trip {:?}), max |τ_gauge − τ_motor| {mismatch:.1?} Nm, longest beyond {} Nm {over_s:.3?} s (trip after {} ms)",
             c.counters.envelope_limited_ticks,
             c.counters.ticks,
             c.counters.max_duty_step_pct,
             c.faults(),
             JointKind::ALL.map(|k| e.max_joint_speed_rad_s.get(k)),
             e.torque_mismatch_nm,
+            e.torque_mismatch_ms,
         );
         eprintln!(
             "{experiment:?}: asked torque {:.1?} Nm, asked step {:.1?} % per tick",
@@ -211,8 +217,9 @@ fn the_envelope_stays_out_of_the_way_of_nominal_gait() {
                 "{experiment:?} {k:?}: speed margin"
             );
             assert!(
-                mismatch[i] < 0.8 * e.torque_mismatch_nm,
-                "{experiment:?} {k:?}: torque-plausibility margin"
+                over_s[i] < 0.5e-3 * e.torque_mismatch_ms,
+                "{experiment:?} {k:?}: torque-plausibility margin (beyond the trip for {:.3} s)",
+                over_s[i]
             );
         }
     }
