@@ -308,7 +308,8 @@ pub fn verdict(
 #[derive(Debug, Clone, PartialEq)]
 pub struct HotLoop {
     pub service: String,
-    /// The counters from the warm mark (1 s after the loop's first pass),
+    /// The counters from the warm mark (1 s after the service first
+    /// reported active),
     /// else from the loop's first pass; None when the file was unreadable.
     pub counts: Option<LoopCounts>,
     /// "warm" or "loop": which mark `counts` starts at.
@@ -356,7 +357,7 @@ pub fn hot_loop_verdict(loops: &[HotLoop]) -> Option<(bool, Vec<String>)> {
             bad.push(format!(
                 "{}: {allocs} system allocations on the loop thread and {major} major page faults since the {} mark",
                 l.service,
-                if l.since == "warm" { "warm (loop start + 1 s)" } else { "loop-start" }
+                if l.since == "warm" { "warm (first active + 1 s)" } else { "loop-start" }
             ));
         }
     }
@@ -1248,7 +1249,7 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
             d.p50, d.p99, d.p999, d.p9999, d.max, d.count
         ));
     }
-    s.push_str("\n## Hot loops: system allocations and page faults\n\nCounted from the loop's first pass (`loop`) and from 1 s later (`warm`, what the verdict uses: the pool allocator's free list fills in the first cycles). Allocations: calls that reached the system allocator, on the loop's thread (process-wide in brackets); page faults: the whole process (getrusage).\n\n| service | loop allocations | loop major / minor faults | warm allocations | warm major / minor faults | warm span (s) |\n|---|---|---|---|---|---|\n");
+    s.push_str("\n## Hot loops: system allocations and page faults\n\nCounted from the loop's first pass (`loop`) and from 1 s after the service first reported active (`warm`, what the verdict uses: by then the pipeline's ports are connected — iceoryx2 allocates when a port connects — and the pool allocator's free list has filled). Allocations: calls that reached the system allocator, on the loop's thread (process-wide in brackets); page faults: the whole process (getrusage).\n\n| service | loop allocations | loop major / minor faults | warm allocations | warm major / minor faults | warm span (s) |\n|---|---|---|---|---|---|\n");
     for (k, d) in &summary.hot_loops {
         let cell = |c: Option<LoopCounts>| match c {
             Some(c) => (

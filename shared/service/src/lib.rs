@@ -38,10 +38,15 @@ use tandem_rt::setup::{RtPlan, RtReport, page_faults};
 /// into at exit, when set (`tandem audit` sets it).
 pub const HGRM_DIR_ENV: &str = "TANDEM_HGRM_DIR";
 
-/// How long after the loop's first pass the "warm" mark is taken, ns: the
-/// pool allocator's free list fills during the first cycles, so the
-/// allocations a loop makes once warm are counted from here.
+/// How long after the service first reported active the "warm" mark is
+/// taken, ns: by then the pipeline's ports are connected (iceoryx2
+/// allocates when a port connects) and the pool allocator's free list has
+/// filled, so the allocations a loop makes once warm are counted from here.
 pub const WARMUP_NS: u64 = 1_000_000_000;
+
+/// A service that has not reported active this long after its loop started
+/// gets its warm mark anyway, ns.
+pub const WARM_AT_LATEST_NS: u64 = 10_000_000_000;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -180,8 +185,14 @@ pub struct Shell {
     pub stage_latency: LatencyHistogram,
     /// Taken at the loop's first [`Shell::poll_commands`].
     loop_mark: Option<LoopMark>,
-    /// Taken at the first [`Shell::poll_commands`] [`WARMUP_NS`] after that.
+    /// Taken at the first [`Shell::poll_commands`] [`WARMUP_NS`] after
+    /// the service first reported active (at the latest
+    /// [`WARM_AT_LATEST_NS`] after the loop started).
     warm_mark: Option<LoopMark>,
+    /// When the service first reported [`ServiceState::Active`].
+    first_active_ns: Option<u64>,
+    /// The loop's counters as of [`Shell::end_loop`].
+    loop_end: Option<(Option<LoopCounts>, Option<LoopCounts>)>,
 }
 
 /// Counters at a point of the loop thread's life.
@@ -300,6 +311,8 @@ impl Shell {
             stage_latency: LatencyHistogram::new(),
             loop_mark: None,
             warm_mark: None,
+            first_active_ns: None,
+            loop_end: None,
         };
         Ok((shell, extra_values))
     }
@@ -345,9 +358,21 @@ impl Shell {
         let now = monotonic_ns();
         match &self.loop_mark {
             None => self.loop_mark = Some(LoopMark::now(now)),
-            Some(m) if now >= m.at_ns + WARMUP_NS => self.warm_mark = Some(LoopMark::now(now)),
-            Some(_) => {}
+            Some(m) => {
+                let due = self
+                    .first_active_ns
+                    .map_or(m.at_ns + WARM_AT_LATEST_NS, |t| t + WARMUP_NS);
+                if now >= due {
+                    self.warm_mark = Some(LoopMark::now(now));
+                }
+            }
         }
+    }
+
+    /// The loop is over: its counters are read now, and [`Shell::finish`]
+    /// writes these rather than counting the service's own exit work.
+    pub fn end_loop(&mut self) {
+        self.loop_end = Some(self.loop_counts());
     }
 
     /// The counters since the loop started and since it was warm, as of now
@@ -383,6 +408,9 @@ impl Shell {
     }
 
     pub fn set_state(&mut self, state: ServiceState, now_ns: u64) {
+        if state == ServiceState::Active && self.first_active_ns.is_none() {
+            self.first_active_ns = Some(now_ns);
+        }
         if self.status.state != state.code() {
             self.status.state = state.code();
             self.publish_status_now(now_ns);
@@ -393,15 +421,25 @@ impl Shell {
     /// `TANDEM_HGRM_DIR` set, also the stage's percentile file and counters
     /// (see the crate's doc).
     pub fn finish(&mut self) {
-        // Read before this function's own allocations (status, text).
-        let (loop_counts, warm) = self.loop_counts();
+        // Read before this function's own allocations (status, text), or
+        // where the loop ended when the service said so.
+        let (loop_counts, warm) = self.loop_end.unwrap_or_else(|| self.loop_counts());
         let now = monotonic_ns();
         self.status.state = ServiceState::Stopping.code();
         self.publish_status_now(now);
         let p = self.stage_latency.percentiles();
+        // The counter this kind of service runs on (cycles, ticks or samples).
+        let st = &self.status;
+        let (n, what) = if st.cycles > 0 {
+            (st.cycles, "cycles")
+        } else if st.ticks > 0 {
+            (st.ticks, "ticks")
+        } else {
+            (st.samples, "samples")
+        };
         eprintln!(
-            "{}: stopped after {} cycles; stage latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
-            self.name, self.status.cycles, p.p50_us, p.p99_us, p.p999_us, p.max_us
+            "{}: stopped after {n} {what}; stage latency p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+            self.name, p.p50_us, p.p99_us, p.p999_us, p.max_us
         );
         if let Ok(dir) = std::env::var(HGRM_DIR_ENV) {
             let dir = std::path::Path::new(&dir);

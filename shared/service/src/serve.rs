@@ -193,6 +193,9 @@ fn run<S: Service>() -> Result<(), String> {
         }
         shell.maybe_publish_status(now);
     }
+    // The loop's counters end here: what `stop` and the exit do (summaries,
+    // files) is not the loop's.
+    shell.end_loop();
     drop(notifier);
     let stopped = service.stop(&mut shell);
     service.fill_status(shell.status_mut());
