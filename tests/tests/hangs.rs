@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{ServiceId, ServiceState, fault};
 use tandem_contract::sample::Status;
-use tandem_e2e::{Fixture, Observer, Proc};
+use tandem_e2e::{Fixture, Observer, Proc, monotonic_ns};
 
 const UP: Duration = Duration::from_secs(20);
 /// The default `[supervisor] hang_timeout_ms` (deploy/config/tandem.toml).
@@ -74,17 +74,6 @@ fn assert_detected_in_time(what: &str, detected: Duration, run: &Proc) {
         detected.as_millis(),
         run.output()
     );
-}
-
-/// CLOCK_MONOTONIC, ns: the clock of every sample's header.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 fn wait_new_pid(fx: &Fixture, name: &str, old: i32) -> i32 {
@@ -171,9 +160,9 @@ fn a_stopped_wecc_is_reported_hung_and_the_motors_stay_held_until_resume() {
         "{hung}"
     );
     assert!(!out.contains(&format!("wecc (pid {pid}) died")), "{out}");
-    // can-io safe, latched by the supervisor's safe-stop; the device undriven.
+    // can-io safe, latched as hung by the supervisor's safe-stop; the device undriven.
     let safe = obs.wait_status(ServiceId::CanIo, UP, |s| {
-        s.state == ServiceState::Safe.code() && s.faults & fault::SERVICE_DIED != 0
+        s.state == ServiceState::Safe.code() && s.faults & fault::SERVICE_HUNG != 0
     });
     assert!(safe.is_some(), "can-io not safe:\n{}", run.output());
     assert!(
@@ -214,16 +203,19 @@ fn a_stopped_can_io_is_killed_restarted_and_holds_the_motors_until_resume() {
     let new = wait_new_pid(&fx, "tandem-can-io", pid);
     let restarted = Instant::now();
     let restarted_ns = monotonic_ns();
-    // The restarted can-io: latched safe by the supervisor once it is up.
-    // Whether it was active before that latch is reported, not asserted:
-    // a can-io that starts latched by itself never is.
+    // The restarted can-io starts latched (not armed) by itself, and the
+    // supervisor's safe-stop latches it again once it is up: it is never
+    // active before the operator resumes.
     let until = Instant::now() + UP;
     let mut active_before_latch = 0;
     loop {
         if let Some(s) = obs.wait_status(ServiceId::CanIo, Duration::from_millis(5), |_| true)
             && s.header.cycle_start_ns >= restarted_ns
         {
-            if s.state == ServiceState::Safe.code() && s.faults & fault::SERVICE_DIED != 0 {
+            if s.state == ServiceState::Safe.code()
+                && s.faults & fault::NOT_ARMED != 0
+                && s.faults & fault::SERVICE_DIED != 0
+            {
                 break;
             }
             active_before_latch += usize::from(active(&s));
@@ -244,6 +236,14 @@ fn a_stopped_can_io_is_killed_restarted_and_holds_the_motors_until_resume() {
         "can-io restarted (pid {new}): latched safe {} ms after it was seen running; {} active status(es) before the latch",
         restarted.elapsed().as_millis(),
         active_before_latch
+    );
+    assert_eq!(
+        active_before_latch, 0,
+        "the restarted can-io was active before any resume"
+    );
+    assert_eq!(
+        active_before_latch, 0,
+        "the restarted can-io was active before any resume"
     );
     assert_held(&mut obs, &run);
     resume_and_stop(&fx, run, &mut obs);

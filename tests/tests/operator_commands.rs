@@ -161,7 +161,11 @@ fn a_hostile_max_sequence_does_not_stop_a_later_estop_or_resume() {
     let me = sender_id();
     let c = OperatorCommand {
         sender: me,
-        ..OperatorCommand::empty(CommandKind::Resume.code(), u64::MAX, 1)
+        ..OperatorCommand::empty(
+            CommandKind::Resume.code(),
+            u64::MAX,
+            tandem_e2e::monotonic_ns(),
+        )
     };
     publ.publish(c).unwrap();
     let seen = obs.wait_status(ServiceId::CanIo, UP, |s| {

@@ -230,6 +230,9 @@ impl CanIoLoop {
     pub fn on_operator(&mut self, c: &OperatorCommand) -> Reply {
         match CommandKind::from_u8(c.kind) {
             Some(CommandKind::EStop) => self.canio.estop(),
+            Some(CommandKind::SafeStop) if c.mode == tandem_contract::codes::SAFE_STOP_HUNG => {
+                self.canio.safe_stop_hung()
+            }
             Some(CommandKind::SafeStop) => self.canio.safe_stop(),
             Some(CommandKind::Resume) => {
                 if let Err(faults) = self.canio.resume() {

@@ -84,10 +84,12 @@ fn arm(commands: &Pub<OperatorCommand>, status: &Sub<Status>, seq: u64) {
     panic!("can-io never took the resume");
 }
 
+/// A command stamped now (a service ignores commands sent before it started).
 fn operator(kind: CommandKind, seq: u64) -> OperatorCommand {
     OperatorCommand {
         seq,
         kind: kind.code(),
+        header: tandem_contract::sample::Header::new(0, tandem_rt::clock::monotonic_ns()),
         ..zero_command()
     }
 }

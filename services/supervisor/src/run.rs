@@ -769,7 +769,10 @@ impl Running {
                 "no frame reaches the Exo-H3 until a restarted can-io sends one; the device keeps its last control type meanwhile (docs/architecture.md, \"When commands stop\")".to_string()
             }
         } else {
-            let c = command(CommandKind::SafeStop, monotonic_ns());
+            let mut c = command(CommandKind::SafeStop, monotonic_ns());
+            if hang.is_some() {
+                c.mode = tandem_contract::codes::SAFE_STOP_HUNG;
+            }
             match self.ports.cmd_pub.publish(c) {
                 Ok(()) => "sent safe-stop: can-io holds the motors until `tandem resume`".into(),
                 Err(e) => format!("could not send safe-stop: {e}"),

@@ -124,7 +124,7 @@ impl Rig {
 
     fn send(&mut self, kind: CommandKind, f: impl FnOnce(&mut OperatorCommand)) -> u64 {
         self.seq += 1;
-        let mut c = OperatorCommand::empty(kind.code(), self.seq, 0);
+        let mut c = OperatorCommand::empty(kind.code(), self.seq, tandem_rt::clock::monotonic_ns());
         for z in &mut c.impedance {
             z.f_cut_hz = 1.0;
         }

@@ -350,6 +350,12 @@ impl CanIo {
         self.latched |= fault::SERVICE_DIED;
     }
 
+    /// The supervisor saw a service of the pipeline stop beating (hung):
+    /// safe state now, latched until [`CanIo::resume`].
+    pub fn safe_stop_hung(&mut self) {
+        self.latched |= fault::SERVICE_HUNG;
+    }
+
     /// Clears latched faults (not armed, e-stop, ROM exceeded, …). Refused,
     /// returning the faults in the way, while a transient fault is active
     /// or a measured angle is still outside the ROM: a resume is never

@@ -128,6 +128,13 @@ wire_enum! {
     }
 }
 
+/// `OperatorCommand.mode` of a `SafeStop`: a service of the pipeline died
+/// (can-io latches [`fault::SERVICE_DIED`]).
+pub const SAFE_STOP_DIED: u8 = 0;
+/// `OperatorCommand.mode` of a `SafeStop`: a service stopped beating
+/// (can-io latches [`fault::SERVICE_HUNG`]).
+pub const SAFE_STOP_HUNG: u8 = 1;
+
 wire_enum! {
     /// A service's answer to an operator command ([`crate::sample::CommandAck`]).
     CommandResult {

@@ -295,7 +295,9 @@ pub struct OperatorCommand {
     pub sender: u64,
     /// What to do ([`crate::codes::CommandKind`]).
     pub kind: u8,
-    /// Source for `SetMode` ([`crate::codes::ReferenceSource`]).
+    /// Source for `SetMode` ([`crate::codes::ReferenceSource`]); for
+    /// `SafeStop` why: [`crate::codes::SAFE_STOP_DIED`] or
+    /// [`crate::codes::SAFE_STOP_HUNG`].
     pub mode: u8,
     /// Joints `SetImpedance` applies to.
     pub joints: JointMask,

@@ -193,6 +193,9 @@ pub struct Shell {
     first_active_ns: Option<u64>,
     /// The loop's counters as of [`Shell::end_loop`].
     loop_end: Option<(Option<LoopCounts>, Option<LoopCounts>)>,
+    /// CLOCK_MONOTONIC when the shell started: commands stamped earlier
+    /// are the history of an earlier run.
+    started_ns: u64,
 }
 
 /// Counters at a point of the loop thread's life.
@@ -275,6 +278,7 @@ impl Shell {
         extra: &[&str],
         realtime: bool,
     ) -> Result<(Shell, ExtraArgs), String> {
+        let started_ns = monotonic_ns();
         install_signal_handlers();
         let (config, extra_values) = config_and_extra_args(name, extra)?;
         let rt = if realtime {
@@ -313,6 +317,7 @@ impl Shell {
             warm_mark: None,
             first_active_ns: None,
             loop_end: None,
+            started_ns,
         };
         Ok((shell, extra_values))
     }
@@ -332,6 +337,13 @@ impl Shell {
         self.mark_loop();
         let mut n = 0;
         while let Some(c) = self.commands.next() {
+            // Sent before this process started: the topic's history, meant
+            // for an earlier run (iceoryx2 may deliver it only once the
+            // loop runs). Acting on it would let a restart replay a resume.
+            if c.header.cycle_start_ns < self.started_ns {
+                self.ledger.skip(&c);
+                continue;
+            }
             if !self.ledger.admit(&c) {
                 continue;
             }
