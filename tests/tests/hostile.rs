@@ -7,8 +7,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use tandem_contract::codes::encode_name;
 use tandem_contract::codes::{ControlType, ServiceId, ServiceState};
-use tandem_contract::sample::{CanBatch, DriveCommand, Header, JointState};
+use tandem_contract::sample::{
+    CanBatch, DriveCommand, Header, InteractionTorque, JointState, Reference,
+};
 use tandem_contract::topic;
 use tandem_e2e::Fixture;
 
@@ -100,6 +103,52 @@ fn a_hostile_drive_publisher_cannot_leave_the_envelope_and_estop_still_works() {
             .is_err(),
         "a JointState publisher on the drive-command topic is refused"
     );
+
+    // A second "impedance" controller: every reference answered with huge,
+    // non-finite and alternating torques under the selected controller's
+    // name. wecc bounds them; can-io's envelope holds regardless.
+    let torque = hostile
+        .publisher::<InteractionTorque>(&topic::INTERACTION_TORQUE)
+        .expect("a free interaction-torque slot (a plug-in's)");
+    let references = hostile
+        .subscriber::<Reference>(&topic::REFERENCE)
+        .expect("a reference subscriber");
+    let name = encode_name::<16>("impedance").unwrap();
+    let mut forged = 0u64;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        while let Some(r) = references.next() {
+            let sign = if r.header.cycle % 2 == 0 { 1.0 } else { -1.0 };
+            for tau in [
+                [sign * 1e6; 6],
+                [f64::NAN, f64::INFINITY, -1e300, 1e300, f64::NAN, 0.0],
+            ] {
+                let _ = torque.publish(InteractionTorque {
+                    header: r.header,
+                    tau_des_nm: tau,
+                    theta_e_rad: [0.0; 6],
+                    controller: name,
+                });
+                forged += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let after_torques = {
+        let s = seen.lock().unwrap();
+        (s.frames, s.max_abs)
+    };
+    eprintln!(
+        "hostile: {forged} forged torques; at the device: {} duty frames, largest |duty| {:.2} %",
+        after_torques.0, after_torques.1
+    );
+    assert!(forged > 100, "the hostile controller published");
+    assert!(after_torques.0 > 0, "the device was driven meanwhile");
+    assert!(
+        after_torques.1 <= MAX_DUTY_PCT + 0.05,
+        "duty within the cap"
+    );
+    drop(torque);
 
     // wecc dies; the hostile takes the DriveCommand slot while it is free.
     let wecc = fx.pid_of("tandem-wecc").expect("wecc runs");

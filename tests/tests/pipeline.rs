@@ -174,9 +174,23 @@ fn kill_9_of_a_chain_service_holds_the_motors_and_it_is_restarted() {
             fx.pid_of(name).is_some_and(|p| p != pid),
             "{name} not restarted:\n{out}"
         );
-        // Latched: motors stay held until the operator resumes.
-        let r = tandem_cli(&fx, &["resume"]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        // Latched: motors stay held until the operator resumes. A resume is
+        // refused while a transient fault is still active (the restarted
+        // sim's telemetry, the restarted wecc's commands): the operator
+        // sends it again once the fault clears.
+        let until = Instant::now() + UP;
+        loop {
+            let r = tandem_cli(&fx, &["resume"]);
+            if r.status.success() {
+                break;
+            }
+            let err = String::from_utf8_lossy(&r.stderr);
+            assert!(
+                err.contains("faults active") && Instant::now() < until,
+                "{name}: resume: {err}"
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
         assert!(
             obs.wait_status(ServiceId::CanIo, UP, |s| is_state(s, ServiceState::Active))
                 .is_some()
