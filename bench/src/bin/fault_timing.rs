@@ -73,7 +73,7 @@ impl Class {
             Class::Estop => "operator e-stop (`tandem estop`, from just before its spawn)",
             Class::KillWecc => "kill -9 of wecc (supervisor's safe-stop path)",
             Class::StopWecc => "SIGSTOP of wecc (hang detection)",
-            Class::StopTrajectory => "SIGSTOP of trajectory (can-io's command watchdog)",
+            Class::StopTrajectory => "SIGSTOP of trajectory (the chain silent)",
             Class::StopSim => "SIGSTOP of the simulator (can-io's telemetry watchdog)",
             Class::KillCanIo => "kill -9 of can-io (the restarted can-io's first stopped frame)",
         }
@@ -232,6 +232,9 @@ struct Bus {
     max_step_across_safe: f64,
     max_abs: f64,
     non_finite: u64,
+    /// The largest steps since the main thread last reset them (per trial).
+    trial_step: f64,
+    trial_step_across_safe: f64,
 }
 
 fn lock(b: &Mutex<Bus>) -> MutexGuard<'_, Bus> {
@@ -262,9 +265,13 @@ impl Bus {
                     let step = (v - p).abs();
                     if self.interrupted[j] {
                         self.max_step_across_safe = self.max_step_across_safe.max(step);
-                    } else if step > self.max_step {
-                        self.max_step = step;
-                        self.max_step_joint = j;
+                        self.trial_step_across_safe = self.trial_step_across_safe.max(step);
+                    } else {
+                        if step > self.max_step {
+                            self.max_step = step;
+                            self.max_step_joint = j;
+                        }
+                        self.trial_step = self.trial_step.max(step);
                     }
                 }
                 self.interrupted[j] = false;
@@ -358,6 +365,10 @@ struct Trial {
     cli_ms: Option<f64>,
     /// `tandem resume` runs it took to drive again.
     resumes: u32,
+    /// The largest duty steps at the device from this trial's start to the
+    /// next one's (while driven; across the safe interruption), %.
+    step: f64,
+    step_across_safe: f64,
     note: Option<String>,
 }
 
@@ -387,6 +398,11 @@ struct Bench<'a> {
     obs: Observer,
     bus: Arc<Mutex<Bus>>,
     bound: Duration,
+    /// Every status in order (the observer keeps only the latest).
+    statuses: tandem_ipc::Sub<Status>,
+    /// This trial's fault time and can-io's first safe status after it.
+    t0: u64,
+    first_safe_status: Option<Status>,
 }
 
 fn kill(pid: i32, sig: i32) {
@@ -395,6 +411,19 @@ fn kill(pid: i32, sig: i32) {
 }
 
 impl Bench<'_> {
+    /// Reads every queued status: can-io's first safe one after the fault.
+    fn drain_status(&mut self) {
+        while let Some(s) = self.statuses.next() {
+            if self.first_safe_status.is_none()
+                && s.service == ServiceId::CanIo.code()
+                && s.state == ServiceState::Safe.code()
+                && s.header.cycle_start_ns >= self.t0
+            {
+                self.first_safe_status = Some(s);
+            }
+        }
+    }
+
     fn canio_fresh(&mut self, since_ns: u64) -> Option<Status> {
         self.obs
             .wait_status(ServiceId::CanIo, Duration::ZERO, |_| true)
@@ -411,9 +440,10 @@ impl Bench<'_> {
     }
 
     /// Waits for the new pid of `name` (other than `old`).
-    fn wait_new_pid(&self, name: &str, old: i32, within: Duration) -> Option<i32> {
+    fn wait_new_pid(&mut self, name: &str, old: i32, within: Duration) -> Option<i32> {
         let until = Instant::now() + within;
         while Instant::now() < until {
+            self.drain_status();
             if let Some(p) = self.fx.pid_of(name)
                 && p != old
             {
@@ -478,6 +508,13 @@ impl Bench<'_> {
             None => None,
         };
         let sup_line = pid.and_then(|p| class.supervisor_line(p));
+        {
+            let mut b = lock(&self.bus);
+            b.trial_step = 0.0;
+            b.trial_step_across_safe = 0.0;
+        }
+        self.drain_status();
+        self.first_safe_status = None;
         let out_from = self.run.stdout().len();
         let bound = if class == Class::KillCanIo {
             // The supervisor's back-off alone grows by 100 ms per restart.
@@ -499,6 +536,7 @@ impl Bench<'_> {
             };
             t0
         };
+        self.t0 = t0;
         let started = Instant::now();
         let estop = match class {
             Class::Estop => Some(self.fx.spawn(self.fx.bin("tandem").arg("estop"))),
@@ -516,6 +554,7 @@ impl Bench<'_> {
         let mut sup_seen = sup_line.is_none();
         let mut last_out_check = Instant::now();
         loop {
+            self.drain_status();
             let safe_at = lock(&self.bus).win.first_safe;
             if !sup_seen && last_out_check.elapsed() >= Duration::from_millis(5) {
                 last_out_check = Instant::now();
@@ -561,7 +600,12 @@ impl Bench<'_> {
         match class {
             Class::Estop => {
                 let p = estop.unwrap();
-                if p.wait_for(Duration::from_secs(10)).is_none() {
+                let until = Instant::now() + Duration::from_secs(10);
+                while p.try_wait().is_none() && Instant::now() < until {
+                    self.drain_status();
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                if p.wait_for(Duration::from_millis(100)).is_none() {
                     t.note = Some("`tandem estop` did not exit within 10 s".into());
                 }
                 t.cli_ms = parse_cli_latency(&p.stdout());
@@ -587,9 +631,12 @@ impl Bench<'_> {
             }
             Class::StopTrajectory | Class::StopSim => {}
         }
-        if class == Class::KillCanIo {
-            // The restarted can-io's frames up to the resume.
-            std::thread::sleep(Duration::from_millis(300));
+        // can-io's frames (class 6: the restarted one's) up to the resume,
+        // and its first safe status.
+        let until = Instant::now() + Duration::from_millis(300);
+        while Instant::now() < until {
+            self.drain_status();
+            std::thread::sleep(Duration::from_millis(5));
         }
         let w = {
             let mut b = lock(&self.bus);
@@ -605,18 +652,15 @@ impl Bench<'_> {
                 .first_frame
                 .map(|(a, k)| (ms(a.saturating_sub(t0)), k.name()));
         }
-        // can-io's reason for its last safe entry, from a status computed
-        // after the safe frame arrived.
-        if let Some(s) = w.first_safe {
-            t.reason = self
-                .obs
-                .wait_status(ServiceId::CanIo, Duration::from_secs(2), |st| {
-                    st.header.cycle_start_ns > s
-                })
-                .map(|st| fault_names(st.last_safe_reason));
-        }
+        // Why can-io entered the safe state: its first safe status.
+        t.reason = self
+            .first_safe_status
+            .map(|st| fault_names(st.last_safe_reason));
         self.recover(&mut t)?;
         std::thread::sleep(SETTLE);
+        let b = lock(&self.bus);
+        t.step = b.trial_step;
+        t.step_across_safe = b.trial_step_across_safe;
         Ok(t)
     }
 }
@@ -730,8 +774,8 @@ impl Report {
             ));
         }
         s.push_str("\n## Details\n\n");
-        s.push_str("| fault class | last duty frame after the fault p50 / max (ms) | duty frames after the safe frame | can-io's safe reason | other |\n");
-        s.push_str("|---|---|---:|---|---|\n");
+        s.push_str("| fault class | last duty frame after the fault p50 / max (ms) | duty frames after the safe frame | can-io's safe reason (first safe status) | largest duty step while driven / across the safe interruption (%) | other |\n");
+        s.push_str("|---|---|---:|---|---|---|\n");
         for (c, ts) in &self.results {
             let d = stats(ts.iter().filter_map(|t| t.last_duty_ms));
             let no_duty = ts.iter().filter(|t| t.last_duty_ms.is_none()).count();
@@ -776,8 +820,10 @@ impl Report {
             if notes != "-" {
                 other.push(format!("notes: {notes}"));
             }
+            let step = ts.iter().map(|t| t.step).fold(0.0, f64::max);
+            let across = ts.iter().map(|t| t.step_across_safe).fold(0.0, f64::max);
             s.push_str(&format!(
-                "| `{}` | {} / {}{} | {after} | {reasons} | {} |\n",
+                "| `{}` | {} / {}{} | {after} | {reasons} | {step:.2} / {across:.2} | {} |\n",
                 c.key(),
                 f(d.p50),
                 f(d.max),
@@ -828,6 +874,8 @@ impl Report {
                         "first_frame_kind": t.first_frame.as_ref().map(|x| x.1.clone()),
                         "old_frames": t.old_frames,
                         "resumes": t.resumes,
+                        "max_step_pct": t.step,
+                        "max_step_across_safe_pct": t.step_across_safe,
                         "note": t.note,
                     })).collect::<Vec<_>>(),
                 })
@@ -982,12 +1030,20 @@ fn bench(args: &Args) -> Result<(), String> {
         .recv()
         .map_err(|_| "the bus watch thread ended before it subscribed; rerun".to_string())??;
 
+    let obs = fx.observer();
+    let obs_statuses = obs
+        .ipc()
+        .subscriber::<Status>(&topic::STATUS)
+        .map_err(|e| format!("cannot subscribe to {}: {e}; rerun", topic::STATUS.name))?;
     let mut b = Bench {
         fx: &fx,
         run: &run,
-        obs: fx.observer(),
+        obs,
         bus: bus.clone(),
         bound: args.bound,
+        statuses: obs_statuses,
+        t0: 0,
+        first_safe_status: None,
     };
     let up = Instant::now();
     while !b.driven(0) {
