@@ -501,9 +501,10 @@ impl Bench<'_> {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
+        // A service the supervisor restarts may still be in its back-off.
         let pid = match class.target() {
-            Some(name) => Some(self.fx.pid_of(name).ok_or_else(|| {
-                format!("{name} is not running under the bench's run; check that `tandem run --sim` starts it")
+            Some(name) => Some(self.wait_new_pid(name, 0, UP).ok_or_else(|| {
+                format!("{name} is not running under the bench's run {} s after the last trial; check that `tandem run --sim` starts it and that max_restarts is not used up", UP.as_secs())
             })?),
             None => None,
         };
