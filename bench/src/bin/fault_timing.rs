@@ -90,6 +90,17 @@ impl Class {
         }
     }
 
+    /// The service the fault is applied to.
+    fn service(self) -> Option<ServiceId> {
+        match self {
+            Class::Estop => None,
+            Class::KillWecc | Class::StopWecc => Some(ServiceId::Wecc),
+            Class::StopTrajectory => Some(ServiceId::Trajectory),
+            Class::StopSim => Some(ServiceId::Sim),
+            Class::KillCanIo => Some(ServiceId::CanIo),
+        }
+    }
+
     /// The supervisor's line about the target, if it reports this fault.
     fn supervisor_line(self, pid: i32) -> Option<String> {
         match self {
@@ -508,6 +519,24 @@ impl Bench<'_> {
             })?),
             None => None,
         };
+        // A restarted target is faulted only once it reports: one stopped
+        // before its first status is caught by the supervisor's longer
+        // first-status timeout instead of hang_timeout_ms.
+        if let Some(id) = class.service() {
+            let found = monotonic_ns();
+            if self
+                .obs
+                .wait_status(id, UP, |s| s.header.cycle_start_ns >= found)
+                .is_none()
+            {
+                return Err(format!(
+                    "{} published no status for {} s before a {} trial; check the run's output",
+                    class.target().unwrap_or("-"),
+                    UP.as_secs(),
+                    class.key()
+                ));
+            }
+        }
         let sup_line = pid.and_then(|p| class.supervisor_line(p));
         {
             let mut b = lock(&self.bus);
