@@ -12,6 +12,9 @@
 //! reports it; angular velocity rad/s and linear acceleration m/s² in the
 //! sensor frame (ROS REP 103/145). Times are ns.
 
+pub mod intake;
+pub mod udp;
+
 /// One sensor's message as a transport received it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImuMessage {
