@@ -92,8 +92,8 @@ def sample_layouts():
         (ctypes.sizeof(InteractionTorque), ctypes.alignment(InteractionTorque)),
         (h + 4 * j + 3 + 5, 8),  # DriveCommand
         (h + 8 + 8 + 3 + 5 + 6 * 24 + 32, 8),  # OperatorCommand
-        (h + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 24 + 4 * 8 + 184, 8),  # Status
-        (3 + 5 + 16 + 16 + 6 * 24, 8),  # StatusDetail
+        (h + 2 + 6 + 4 + 4 + 9 * 8 + 4 * 24 + 4 * 8 + 192, 8),  # Status
+        (3 + 5 + 16 + 16 + 6 * 24 + 4 + 4, 8),  # StatusDetail
         (8 + 8 + 4 + 1 + 1 + 2, 8),  # CommandAck
         (2 + 1 + 1 + 8, 2),  # WireCanFrame
         (h + 8 + 4 + 4 + 16 * 12, 8),  # CanBatch

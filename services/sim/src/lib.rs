@@ -233,7 +233,10 @@ pub struct Simulator {
     /// The shared device step (also what the lockstep experiments run).
     pub device: Device,
     bus: Box<dyn DeviceBus>,
-    imu: Pub<ImuSample>,
+    /// The simulated suit's topic; None when the config takes the teacher
+    /// from elsewhere (`imu.source` replay or the network): the simulated
+    /// device then runs without its simulated teacher on the topic.
+    imu: Option<Pub<ImuSample>>,
     start_ns: u64,
     /// The plant's own time, ticks since start.
     plant_ticks: u64,
@@ -269,9 +272,13 @@ impl Simulator {
         Ok(Simulator {
             device,
             bus,
-            imu: ipc
-                .publisher::<ImuSample>(&topic::IMU_RAW)
-                .map_err(ipc_err)?,
+            imu: match config.imu.source {
+                tandem_config::ImuSourceKind::Sim => Some(
+                    ipc.publisher::<ImuSample>(&topic::IMU_RAW)
+                        .map_err(ipc_err)?,
+                ),
+                _ => None,
+            },
             start_ns,
             plant_ticks: 0,
             command_timeout: false,
@@ -319,9 +326,10 @@ impl Simulator {
                 gyro_rad_s: frame.gyro_rad_s,
                 accel_m_s2: frame.accel_m_s2,
             };
-            match self.imu.publish(sample) {
-                Ok(()) => self.counters.samples_published += 1,
-                Err(_) => self.counters.publish_failures += 1,
+            match self.imu.as_ref().map(|p| p.publish(sample)) {
+                Some(Ok(())) => self.counters.samples_published += 1,
+                Some(Err(_)) => self.counters.publish_failures += 1,
+                None => {}
             }
         }
     }

@@ -331,6 +331,10 @@ pub fn status_detail(s: &Status) -> Option<String> {
         }
         ServiceId::Controller => name(&d.controller).map(|n| format!("publishes as {n}")),
         ServiceId::Sim => Some(format!("duty drives {}", joint_names(d.duty_joints))),
+        ServiceId::ImuBridge => Some(format!(
+            "suit at {:.0} Hz, last sample {:.0} ms ago; transport latency in latency_us",
+            d.rate_hz, d.age_ms
+        )),
         _ => None,
     }
 }

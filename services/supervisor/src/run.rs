@@ -34,9 +34,11 @@ pub const SIM_SPEED_ENV: &str = "TANDEM_SIM_SPEED_KMH";
 pub const SIM_TEACHER_ENV: &str = "TANDEM_SIM_TEACHER";
 
 /// Start order: the bus first, then the chain from its input to its output.
-pub const START_ORDER: [ServiceId; 6] = [
+/// The IMU bridge runs only when the suit comes from the network.
+pub const START_ORDER: [ServiceId; 7] = [
     ServiceId::Sim,
     ServiceId::CanIo,
+    ServiceId::ImuBridge,
     ServiceId::ImuIngest,
     ServiceId::Trajectory,
     ServiceId::Impedance,
@@ -44,12 +46,13 @@ pub const START_ORDER: [ServiceId; 6] = [
 ];
 /// Stop order: can-io first (it sends the safe control type before it
 /// exits), then the chain from its output back, the simulated device last.
-pub const STOP_ORDER: [ServiceId; 6] = [
+pub const STOP_ORDER: [ServiceId; 7] = [
     ServiceId::CanIo,
     ServiceId::Wecc,
     ServiceId::Impedance,
     ServiceId::Trajectory,
     ServiceId::ImuIngest,
+    ServiceId::ImuBridge,
     ServiceId::Sim,
 ];
 /// How long a service may take to stop after SIGTERM before it is killed.
@@ -420,6 +423,7 @@ impl RunPlan {
             services: START_ORDER
                 .into_iter()
                 .filter(|&id| id != ServiceId::Sim || a.sim)
+                .filter(|&id| id != ServiceId::ImuBridge)
                 .collect(),
             sim_env,
             config_path: config_path.map(Path::to_path_buf),
@@ -865,7 +869,16 @@ impl Running {
 
 /// `tandem run`: plan → preflight → spawn → watch → stop in the safe order.
 pub fn run(config_path: Option<&Path>, config: &Config, a: &RunArgs) -> Result<(), String> {
-    let plan = RunPlan::new(config_path, a)?;
+    let mut plan = RunPlan::new(config_path, a)?;
+    if config.imu.source.is_network() {
+        // The suit from the lab's network: the bridge before imu-ingest.
+        let at = plan
+            .services
+            .iter()
+            .position(|&id| id == ServiceId::ImuIngest)
+            .unwrap_or(0);
+        plan.services.insert(at, ServiceId::ImuBridge);
+    }
     let ready = preflight(config, &plan)?;
     // The operator relay's port opens before any service (crate::relay).
     let relay = crate::relay::Relay::start(&ready.prefix)?;
@@ -1038,7 +1051,7 @@ mod tests {
     #[test]
     fn stop_order_puts_can_io_first_and_covers_every_started_service() {
         assert_eq!(STOP_ORDER[0], ServiceId::CanIo);
-        assert_eq!(STOP_ORDER[5], ServiceId::Sim);
+        assert_eq!(STOP_ORDER[6], ServiceId::Sim);
         let mut a = START_ORDER.map(|s| s.code());
         let mut b = STOP_ORDER.map(|s| s.code());
         a.sort();

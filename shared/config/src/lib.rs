@@ -272,6 +272,25 @@ pub struct Imu {
     pub rate_hz: f64,
     pub calibration_samples: u32,
     pub calibration_max_spread_deg: f64,
+    /// `[imu.udp]`: the suit's datagrams (with `source = "udp"`).
+    #[serde(default)]
+    pub udp: ImuUdp,
+}
+
+/// `[imu.udp]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuUdp {
+    /// Where the datagrams arrive, `ip:port`.
+    pub address: String,
+}
+
+impl Default for ImuUdp {
+    fn default() -> Self {
+        ImuUdp {
+            address: "0.0.0.0:9870".into(),
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -388,6 +407,7 @@ pub const SERVICE_NAMES: &[&str] = &[
     "recorder",
     "supervisor",
     "controller",
+    "imu-bridge",
 ];
 
 impl Config {

@@ -96,12 +96,23 @@ pub enum ImuSourceKind {
     Sim,
     /// The recorded CSV `imu.replay_file`, played at its own times.
     Replay,
+    /// The suit's UDP datagrams on `[imu.udp] address`, taken by
+    /// `tandem-imu-bridge` onto the suit topic (docs/imu-network.md).
+    Udp,
 }
 
 named!(ImuSourceKind {
     Sim => "sim",
     Replay => "replay",
+    Udp => "udp",
 });
+
+impl ImuSourceKind {
+    /// Whether the suit comes from the lab's network through `tandem-imu-bridge`.
+    pub fn is_network(self) -> bool {
+        matches!(self, ImuSourceKind::Udp)
+    }
+}
 
 impl FromStr for ImuSourceKind {
     type Err = String;

@@ -491,6 +491,15 @@ impl Imu {
             ));
         }
         within_open("imu.rate_hz", imu.rate_hz, 0.0, 1000.0, "Hz")?;
+        if imu.udp.address.parse::<std::net::SocketAddr>().is_err() {
+            return Err((
+                "imu.udp.address".into(),
+                format!(
+                    "`{}` is not ip:port; give the address the suit's datagrams arrive at, e.g. \"0.0.0.0:9870\"",
+                    imu.udp.address
+                ),
+            ));
+        }
         within_u(
             "imu.calibration_samples",
             imu.calibration_samples as u64,

@@ -166,6 +166,8 @@ wire_enum! {
         Recorder = 7 => "recorder",
         Supervisor = 8 => "supervisor",
         Controller = 9 => "controller",
+        /// The teacher's suit from the lab's network onto `tandem/imu_raw`.
+        ImuBridge = 10 => "imu-bridge",
     }
 }
 

@@ -352,6 +352,8 @@ pub fn samples() -> Vec<SampleLayout> {
             controller: [u8; 16],
             profile: [u8; 16],
             impedance: [ImpedanceWire; 6],
+            rate_hz: f32,
+            age_ms: f32,
         }),
         sample_layout!(Status {
             header: Header,

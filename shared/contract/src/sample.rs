@@ -455,6 +455,10 @@ pub struct StatusDetail {
     pub profile: [u8; 16],
     /// impedance: the parameters each joint is at or ramping to.
     pub impedance: [ImpedanceWire; N_JOINTS],
+    /// imu-bridge: the suit's sample rate as received, Hz (0 before two samples).
+    pub rate_hz: f32,
+    /// imu-bridge: time since the last sample was received, ms.
+    pub age_ms: f32,
 }
 
 impl StatusDetail {
@@ -472,6 +476,8 @@ impl StatusDetail {
                 k_high_nm_per_rad: 0.0,
                 f_cut_hz: 0.0,
             }; N_JOINTS],
+            rate_hz: 0.0,
+            age_ms: 0.0,
         }
     }
 }
@@ -640,7 +646,7 @@ mod tests {
             H + 8 + 8 + 3 + 5 + 6 * 24 + 32
         );
         assert_eq!(size_of::<CommandAck>(), 8 + 8 + 4 + 1 + 1 + 2);
-        assert_eq!(size_of::<StatusDetail>(), 3 + 5 + 16 + 16 + 6 * 24);
+        assert_eq!(size_of::<StatusDetail>(), 3 + 5 + 16 + 16 + 6 * 24 + 4 + 4);
         assert_eq!(
             size_of::<Status>(),
             H + 2 + 6 + 4 + 4 + 9 * 8 + ACKS * 24 + 4 * 8 + size_of::<StatusDetail>()

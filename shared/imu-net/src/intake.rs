@@ -184,11 +184,17 @@ mod tests {
         }
         assert_eq!(seqs, vec![0, 1, 3, 4]);
         let c = i.counters;
-        assert_eq!((c.duplicates, c.reordered, c.lost), (1, 3, 1), "12, 3 and 4 are late");
+        assert_eq!(
+            (c.duplicates, c.reordered, c.lost),
+            (1, 3, 1),
+            "12, 3 and 4 are late"
+        );
         assert_eq!(c.restarts, 0, "3 after 14 is late, not a restart");
         let mut j = Intake::new();
         j.on_sample(&d(5000), 0);
-        let out = j.on_sample(&d(1), 5_000_000).expect("a restarted hub is taken");
+        let out = j
+            .on_sample(&d(1), 5_000_000)
+            .expect("a restarted hub is taken");
         assert_eq!((out.seq, j.counters.restarts), (1, 1));
     }
 
@@ -216,6 +222,10 @@ mod tests {
         for k in 200..600u64 {
             r.on_sample(200 * 5_000_000 + (k - 200) * 7_000_000);
         }
-        assert!(r.off(200.0), "143 Hz is off 200 Hz by more than 10 %: {}", r.hz());
+        assert!(
+            r.off(200.0),
+            "143 Hz is off 200 Hz by more than 10 %: {}",
+            r.hz()
+        );
     }
 }

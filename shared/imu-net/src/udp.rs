@@ -50,12 +50,18 @@ impl core::fmt::Display for DatagramError {
                 f,
                 "a datagram of {n} bytes: a suit datagram is {LEN} bytes (docs/imu-network.md)"
             ),
-            DatagramError::Magic => write!(f, "not a suit datagram (magic is not TDMI): check what sends to imu.udp.address"),
+            DatagramError::Magic => write!(
+                f,
+                "not a suit datagram (magic is not TDMI): check what sends to imu.udp.address"
+            ),
             DatagramError::Version(v) => write!(
                 f,
                 "suit datagram version {v}: this build reads version {VERSION}; update the sender or tandem"
             ),
-            DatagramError::Reserved => write!(f, "suit datagram with a non-zero reserved byte: the sender writes another layout"),
+            DatagramError::Reserved => write!(
+                f,
+                "suit datagram with a non-zero reserved byte: the sender writes another layout"
+            ),
         }
     }
 }
@@ -132,7 +138,10 @@ mod tests {
         assert_eq!(parse(&b), Ok(d));
         // The documented offsets.
         assert_eq!(u64::from_le_bytes(b[8..16].try_into().unwrap()), 7);
-        assert_eq!(f64::from_le_bytes(b[24 + 12 * 8..24 + 13 * 8].try_into().unwrap()), 0.5);
+        assert_eq!(
+            f64::from_le_bytes(b[24 + 12 * 8..24 + 13 * 8].try_into().unwrap()),
+            0.5
+        );
     }
 
     #[test]
