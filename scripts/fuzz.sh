@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Bounded fuzzing of the Exo-H3 codec (fuzz/): builds the cargo-fuzz targets
+# Bounded fuzzing of the Exo-H3 codec and the suit's UDP datagram (fuzz/): builds the cargo-fuzz targets
 # on the stable toolchain and runs each over its corpus in fuzz/corpus/.
 #
 #   scripts/fuzz.sh                    every target, FUZZ_SECONDS in total (CI)
@@ -37,7 +37,7 @@ for arg in "$@"; do
         *) targets+=("$arg") ;;
     esac
 done
-all_targets=(decode_frame encode_command)
+all_targets=(decode_frame encode_command udp_datagram)
 [ ${#targets[@]} -eq 0 ] && targets=("${all_targets[@]}")
 for t in "${targets[@]}"; do
     if [ ! -f "fuzz/fuzz_targets/$t.rs" ]; then

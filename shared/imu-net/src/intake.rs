@@ -9,7 +9,8 @@ use crate::udp::{self, Datagram, DatagramError};
 
 /// A quaternion whose norm is further than this from 1 is refused.
 pub const UNIT_TOLERANCE: f64 = 0.01;
-/// A sequence this far below the last one is a hub restart, not a late sample.
+/// A sequence this far below (or above) the last one is a hub restart, not a
+/// late sample (or that many lost ones).
 pub const RESTART_GAP: u64 = 1000;
 
 /// What the intake saw, cumulative.
@@ -121,12 +122,18 @@ impl Intake {
             }
             Some(last) if d.seq < last => {
                 self.counters.restarts += 1;
-                self.out_seq += 1;
+                self.out_seq = self.out_seq.wrapping_add(1);
+            }
+            Some(last) if d.seq - last > RESTART_GAP => {
+                // A jump far ahead is a hub that restarted elsewhere in its
+                // numbering (or garbage), not that many lost samples.
+                self.counters.restarts += 1;
+                self.out_seq = self.out_seq.wrapping_add(1);
             }
             Some(last) => {
                 let gap = d.seq - last - 1;
                 self.counters.lost += gap;
-                self.out_seq += 1 + gap;
+                self.out_seq = self.out_seq.wrapping_add(1 + gap);
             }
             None => {}
         }
@@ -168,7 +175,7 @@ mod tests {
         Datagram {
             present: 0x3f,
             seq,
-            hub_time_ns: seq * 5_000_000,
+            hub_time_ns: seq.wrapping_mul(5_000_000),
             quat: [[1.0, 0.0, 0.0, 0.0]; 6],
         }
     }
@@ -196,6 +203,9 @@ mod tests {
             .on_sample(&d(1), 5_000_000)
             .expect("a restarted hub is taken");
         assert_eq!((out.seq, j.counters.restarts), (1, 1));
+        // Far ahead: a restart too, not millions of lost samples.
+        let out = j.on_sample(&d(u64::MAX), 10_000_000).unwrap();
+        assert_eq!((out.seq, j.counters.restarts, j.counters.lost), (2, 2, 0));
     }
 
     #[test]
