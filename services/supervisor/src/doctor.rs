@@ -45,6 +45,25 @@ fn check(name: &str, level: Level, detail: impl Into<String>, fix: impl Into<Str
     }
 }
 
+/// With `imu.source = "udp"`: the suit's address must be free to bind (the
+/// bridge binds it) — `bind` is what binding it now gave.
+pub fn check_udp_source(address: &str, bind: Result<(), std::io::Error>) -> Check {
+    match bind {
+        Ok(()) => check(
+            "imu udp",
+            Level::Pass,
+            format!("{address} is free for the suit's datagrams"),
+            "",
+        ),
+        Err(e) => check(
+            "imu udp",
+            Level::Fail,
+            format!("cannot bind {address}: {e}"),
+            "stop what holds the port (`ss -ulpn`) or set [imu.udp] address to a free one",
+        ),
+    }
+}
+
 /// `soft` rlimit value meaning "unlimited".
 pub const UNLIMITED: u64 = u64::MAX;
 
@@ -540,6 +559,11 @@ pub fn run(config: &Config) -> Result<(), String> {
         };
         checks.push(check_can(&bus.name, config.can.bitrate, &r));
     }
+    if config.imu.source.is_network() {
+        let address = &config.imu.udp.address;
+        let bind = std::net::UdpSocket::bind(address).map(drop);
+        checks.push(check_udp_source(address, bind));
+    }
     print!("{}", format_table(&checks));
     let fails = checks.iter().filter(|c| c.level == Level::Fail).count();
     let warns = checks.iter().filter(|c| c.level == Level::Warn).count();
@@ -719,6 +743,18 @@ mod tests {
             check_can("can0", 1_000_000, &read(true, Some("up"), None)).level,
             Level::Warn
         );
+    }
+
+    #[test]
+    fn the_suits_udp_port_must_be_free() {
+        let held = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = held.local_addr().unwrap().to_string();
+        let busy = check_udp_source(&addr, std::net::UdpSocket::bind(&addr).map(drop));
+        assert_eq!(busy.level, Level::Fail);
+        assert!(busy.fix.contains("[imu.udp] address"), "{busy:?}");
+        drop(held);
+        let free = check_udp_source(&addr, std::net::UdpSocket::bind(&addr).map(drop));
+        assert_eq!(free.level, Level::Pass, "{free:?}");
     }
 
     #[test]
