@@ -27,6 +27,9 @@ const NOT_IN_REALTIME: &[&str] = &[
     "tandem-record",
     "plotters",
     "mcap",
+    // The network stays off the realtime cores: the suit's bridge is its
+    // own process.
+    "tandem-imu-bridge",
 ];
 
 /// A dependency graph by crate: each crate's normal dependencies.
