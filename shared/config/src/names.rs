@@ -193,8 +193,10 @@ mod tests {
         assert_eq!("hub".parse::<ImuSourceKind>().ok(), None);
         assert_eq!(
             ImuSourceKind::list(", "),
-            "sim, replay",
-            "imu-ingest has a reader for each"
+            "sim, replay, udp",
+            "imu-ingest or the bridge has a reader for each"
         );
+        assert!(ImuSourceKind::Udp.is_network());
+        assert!(!ImuSourceKind::Sim.is_network() && !ImuSourceKind::Replay.is_network());
     }
 }

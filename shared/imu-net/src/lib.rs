@@ -12,6 +12,7 @@
 //! reports it; angular velocity rad/s and linear acceleration m/s² in the
 //! sensor frame (ROS REP 103/145). Times are ns.
 
+pub mod assemble;
 pub mod intake;
 pub mod udp;
 
