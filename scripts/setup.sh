@@ -3,12 +3,14 @@
 # when everything is present. Sourced by main.sh and test-all.sh.
 set -euo pipefail
 
-# Debian packages: fontconfig/freetype for the plots' text.
-TANDEM_APT_PACKAGES=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core rt-tests stress-ng)
-# The audit's ROS 1 baseline (Debian bookworm's own ROS 1: roscore and rospy;
+# Debian packages: fontconfig/freetype for the plots' text; libssl-dev for
+# the HTTP client of the ROS 1 subscriber (shared/ros1-imu).
+TANDEM_APT_PACKAGES=(pkg-config libssl-dev libfontconfig1-dev libfreetype-dev fonts-dejavu-core rt-tests stress-ng)
+# The audit's ROS 1 baseline and the tests of shared/ros1-imu (Debian
+# bookworm's own ROS 1: roscore, rospy, sensor_msgs;
 # about 25 s to install without recommends). Optional: the audit says when
 # it is missing.
-TANDEM_ROS1_PACKAGES=(ros-core python3-rospy python3-std-msgs)
+TANDEM_ROS1_PACKAGES=(ros-core python3-rospy python3-std-msgs python3-sensor-msgs)
 
 tandem_missing_apt() {
     local missing=()
