@@ -22,6 +22,8 @@
 //! ([`Ros1Subscription::last_error`]); the subscription goes on. A state
 //! (master unreachable, wrong type) counts once when it starts, not on every
 //! check. Publishers that stop and come back are reconnected on their own.
+//! A panic of the callback ends the subscription's thread (dropping the
+//! [`Ros1Subscription`] still returns).
 
 mod msg;
 

@@ -7,6 +7,7 @@
 //! set: then they fail.
 
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -38,7 +39,11 @@ fn ros1_here(test: &str) -> bool {
     if std::env::var_os("TANDEM_REQUIRE_ROS1").is_some() {
         panic!("{missing} (TANDEM_REQUIRE_ROS1 is set)");
     }
-    eprintln!("skipping {test}: {missing}, or set TANDEM_REQUIRE_ROS1 to make this a failure");
+    // Straight to stderr, past the test harness's capture: a skip is seen.
+    let _ = writeln!(
+        std::io::stderr(),
+        "skipping {test}: {missing} (set TANDEM_REQUIRE_ROS1 to make this a failure)"
+    );
     false
 }
 
