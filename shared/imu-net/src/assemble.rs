@@ -80,7 +80,7 @@ impl Assembler {
         self.counters.messages += 1;
         let Some(s) = self.frame_ids.iter().position(|f| *f == m.frame_id) else {
             self.counters.unmapped += 1;
-            if !self.named.iter().any(|n| *n == m.frame_id) && self.named.len() < 16 {
+            if !self.named.contains(&m.frame_id) && self.named.len() < 16 {
                 self.named.push(m.frame_id.clone());
                 return Assembled::Unmapped(m.frame_id.clone());
             }
