@@ -35,6 +35,7 @@ mod watchdog;
 
 pub use fixture::{DEFAULT_DEADLINE, Fixture, GRACE, Proc};
 pub use observer::Observer;
+pub mod ros1;
 
 /// CLOCK_MONOTONIC, ns: the clock of every sample's header (an operator
 /// command must be stamped with it: a service ignores commands sent

@@ -2,7 +2,8 @@
 //!
 //! A process of its own, off the realtime cores (`REALTIME = false`): the
 //! network never touches the realtime core. It receives the suit's UDP
-//! datagrams, checks each ([`tandem_imu_net::intake`]: refused, duplicate,
+//! datagrams, or its ROS 1 `sensor_msgs/Imu` per sensor (assembled by hub
+//! time, [`tandem_imu_net::assemble`]), checks each sample ([`tandem_imu_net::intake`]: refused, duplicate,
 //! late, lost, hub restart, bad quaternion — counted; a bad sensor marked
 //! absent), and publishes each six-IMU sample on `tandem/imu_raw`, the path
 //! the simulated suit takes: imu-ingest, the calibration and the
@@ -19,11 +20,16 @@
 //! stderr when it starts and when it ends.
 use std::net::UdpSocket;
 use std::os::fd::AsRawFd;
+use std::sync::mpsc::Receiver;
 
+use tandem_config::ImuSourceKind;
 use tandem_contract::codes::{ServiceId, ServiceState, fault};
 use tandem_contract::sample::{ImuSample, Status};
 use tandem_contract::topic;
+use tandem_imu_net::ImuMessage;
+use tandem_imu_net::assemble::{Assembled, Assembler};
 use tandem_imu_net::intake::Intake;
+use tandem_imu_net::udp::Datagram;
 use tandem_ipc::Pub;
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
@@ -37,8 +43,25 @@ pub const STALE_AFTER_NS: u64 = 100_000_000;
 /// transport latency is computed from them.
 const EPOCH_2001_NS: u64 = 978_307_200 * 1_000_000_000;
 
+/// How long `wait` blocks for per-sensor messages at most, so an open
+/// sample's bounded wait is judged in time.
+const MESSAGE_WAIT: std::time::Duration = std::time::Duration::from_millis(2);
+
+/// Where the samples come from.
+enum Input {
+    Udp(UdpSocket),
+    /// Per-sensor messages from the transport's own thread.
+    Ros1 {
+        _sub: tandem_ros1_imu::Ros1Subscription,
+        rx: Receiver<ImuMessage>,
+        /// A message taken by `wait`, for the next step.
+        waiting: Option<ImuMessage>,
+        assembler: Box<Assembler>,
+    },
+}
+
 pub struct Bridge {
-    socket: UdpSocket,
+    input: Input,
     out: Pub<ImuSample>,
     intake: Intake,
     nominal_hz: f64,
@@ -54,28 +77,119 @@ fn realtime_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+fn open_input(imu: &tandem_config::Imu) -> Result<Input, String> {
+    match imu.source {
+        ImuSourceKind::Ros1 => {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<ImuMessage>(4096);
+            let cfg = tandem_ros1_imu::Ros1Config {
+                master_uri: imu.ros1.master_uri.clone(),
+                topic: imu.ros1.topic.clone(),
+                ..tandem_ros1_imu::Ros1Config::default()
+            };
+            let sub = tandem_ros1_imu::subscribe(&cfg, move |m| {
+                // A full queue means the bridge is behind: the message is dropped.
+                let _ = tx.try_send(m);
+            })
+            .map_err(|e| format!("imu-bridge: {e}"))?;
+            eprintln!(
+                "imu-bridge: taking the suit's sensor_msgs/Imu on ROS 1 topic {}",
+                cfg.topic
+            );
+            Ok(Input::Ros1 {
+                _sub: sub,
+                rx,
+                waiting: None,
+                assembler: Box::new(Assembler::new(
+                    imu.segments.frame_ids.clone(),
+                    imu.rate_hz,
+                    (imu.segments.max_wait_ms * 1e6) as u64,
+                )),
+            })
+        }
+        _ => {
+            let address = &imu.udp.address;
+            let socket = UdpSocket::bind(address).map_err(|e| {
+                format!(
+                    "imu-bridge: cannot listen on {address}: {e}; free the port or set [imu.udp] address"
+                )
+            })?;
+            socket
+                .set_nonblocking(true)
+                .map_err(|e| format!("imu-bridge: {e}"))?;
+            eprintln!("imu-bridge: taking the suit's datagrams on {address}");
+            Ok(Input::Udp(socket))
+        }
+    }
+}
+
+impl Bridge {
+    /// What arrived since the last step, as six-sensor samples with their
+    /// receive times.
+    fn take_samples(&mut self) -> Vec<(Datagram, u64)> {
+        let mut samples = Vec::new();
+        match &mut self.input {
+            Input::Udp(socket) => {
+                let mut buf = [0u8; 1024];
+                while let Ok(n) = socket.recv(&mut buf) {
+                    let recv_ns = monotonic_ns();
+                    match tandem_imu_net::udp::parse(&buf[..n]) {
+                        Ok(d) => samples.push((d, recv_ns)),
+                        Err(e) => {
+                            self.intake.counters.refused += 1;
+                            if !self.refusal_said {
+                                self.refusal_said = true;
+                                eprintln!(
+                                    "imu-bridge: dropped a datagram: {e} (further ones are counted in rejected_inputs)"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+            Input::Ros1 {
+                rx,
+                waiting,
+                assembler,
+                ..
+            } => {
+                let take = |a: Assembled, samples: &mut Vec<(Datagram, u64)>| match a {
+                    Assembled::Sample(d, recv_ns) => samples.push((d, recv_ns)),
+                    Assembled::Unmapped(id) => eprintln!(
+                        "imu-bridge: a sensor_msgs/Imu of frame_id `{id}` is not in [imu.segments] frame_ids: counted and dropped, never guessed"
+                    ),
+                    Assembled::Pending => {}
+                };
+                let first = waiting.take();
+                for m in first
+                    .into_iter()
+                    .chain(std::iter::from_fn(|| rx.try_recv().ok()))
+                {
+                    take(assembler.push(&m), &mut samples);
+                }
+                take(assembler.poll(monotonic_ns()), &mut samples);
+            }
+        }
+        samples
+    }
+}
+
 impl Service for Bridge {
     const NAME: &'static str = "imu-bridge";
     const ID: ServiceId = ServiceId::ImuBridge;
     const REALTIME: bool = false;
 
     fn create(shell: &Shell, _options: &ExtraArgs) -> Result<Bridge, String> {
-        let address = &shell.config.imu.udp.address;
-        let socket = UdpSocket::bind(address).map_err(|e| {
-            format!("imu-bridge: cannot listen on {address}: {e}; free the port or set [imu.udp] address")
-        })?;
-        socket
-            .set_nonblocking(true)
-            .map_err(|e| format!("imu-bridge: {e}"))?;
+        let input = open_input(&shell.config.imu)?;
         let out = shell
             .ipc
             .publisher::<ImuSample>(&topic::IMU_RAW)
             .map_err(|e| {
-                format!("imu-bridge: {e}; is the simulated suit publishing? with imu.source = \"udp\" it must not")
+                format!(
+                    "imu-bridge: {e}; is the simulated suit publishing? with a network imu.source it must not"
+                )
             })?;
-        eprintln!("imu-bridge: taking the suit's datagrams on {address}");
         Ok(Bridge {
-            socket,
+            input,
             out,
             intake: Intake::new(),
             nominal_hz: shell.config.imu.rate_hz,
@@ -86,48 +200,40 @@ impl Service for Bridge {
         })
     }
 
-    /// Until a datagram arrives, at most [`IDLE_WAIT`].
+    /// Until input arrives, at most [`IDLE_WAIT`] (per-sensor messages:
+    /// [`MESSAGE_WAIT`], so an open sample's bounded wait ends in time).
     fn wait(&mut self) {
-        let mut fds = libc::pollfd {
-            fd: self.socket.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        // SAFETY: one pollfd we own, for the call's duration.
-        unsafe { libc::poll(&mut fds, 1, IDLE_WAIT.as_millis() as libc::c_int) };
+        match &mut self.input {
+            Input::Udp(socket) => {
+                let mut fds = libc::pollfd {
+                    fd: socket.as_raw_fd(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                // SAFETY: one pollfd we own, for the call's duration.
+                unsafe { libc::poll(&mut fds, 1, IDLE_WAIT.as_millis() as libc::c_int) };
+            }
+            Input::Ros1 { rx, waiting, .. } => {
+                if waiting.is_none() {
+                    *waiting = rx.recv_timeout(MESSAGE_WAIT).ok();
+                }
+            }
+        }
     }
 
     fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {
-        let mut buf = [0u8; 1024];
         let mut published = 0u32;
-        loop {
-            let n = match self.socket.recv(&mut buf) {
-                Ok(n) => n,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                Err(_) => break,
-            };
-            let recv_ns = monotonic_ns();
+        for (d, recv_ns) in self.take_samples() {
             let recv_wall_ns = realtime_ns();
-            match self.intake.on_datagram(&buf[..n], recv_ns) {
-                Ok(Some(sample)) => {
-                    self.last_recv_ns = Some(recv_ns);
-                    let hub = self.intake.last_hub_time_ns;
-                    if hub >= EPOCH_2001_NS && recv_wall_ns >= hub {
-                        latency.record_ns(recv_wall_ns - hub);
-                    }
-                    match self.out.publish(sample) {
-                        Ok(()) => published += 1,
-                        Err(_) => self.publish_failures += 1,
-                    }
+            if let Some(sample) = self.intake.on_sample(&d, recv_ns) {
+                self.last_recv_ns = Some(recv_ns);
+                let hub = d.hub_time_ns;
+                if hub >= EPOCH_2001_NS && recv_wall_ns >= hub {
+                    latency.record_ns(recv_wall_ns - hub);
                 }
-                Ok(None) => {}
-                Err(e) => {
-                    if !self.refusal_said {
-                        self.refusal_said = true;
-                        eprintln!(
-                            "imu-bridge: dropped a datagram: {e} (further ones are counted in rejected_inputs)"
-                        );
-                    }
+                match self.out.publish(sample) {
+                    Ok(()) => published += 1,
+                    Err(_) => self.publish_failures += 1,
                 }
             }
         }
@@ -158,6 +264,10 @@ impl Service for Bridge {
         let c = &self.intake.counters;
         s.samples = c.samples;
         s.rejected_inputs = c.refused + c.duplicates + c.reordered + c.bad_quaternions;
+        if let Input::Ros1 { assembler, .. } = &self.input {
+            let a = &assembler.counters;
+            s.rejected_inputs += a.unmapped + a.duplicates + a.late;
+        }
         s.detail.rate_hz = self.intake.rate.hz() as f32;
         let age = self.last_recv_ns.map_or(f32::INFINITY, |t| {
             monotonic_ns().saturating_sub(t) as f32 * 1e-6
@@ -183,6 +293,13 @@ impl Service for Bridge {
             c.bad_quaternions,
             self.publish_failures
         );
+        if let Input::Ros1 { assembler, .. } = &self.input {
+            let a = &assembler.counters;
+            eprintln!(
+                "imu-bridge: {} sensor messages; {} complete samples, {} with sensors absent; unmapped frame_ids {}, duplicates {}, late {}",
+                a.messages, a.complete, a.partial, a.unmapped, a.duplicates, a.late
+            );
+        }
         Ok(())
     }
 }

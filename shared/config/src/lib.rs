@@ -275,6 +275,52 @@ pub struct Imu {
     /// `[imu.udp]`: the suit's datagrams (with `source = "udp"`).
     #[serde(default)]
     pub udp: ImuUdp,
+    /// `[imu.ros1]`: the suit's ROS 1 topic (with `source = "ros1"`).
+    #[serde(default)]
+    pub ros1: ImuRos1,
+    /// `[imu.segments]`: which sensor message is which segment.
+    #[serde(default)]
+    pub segments: ImuSegments,
+}
+
+/// `[imu.ros1]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuRos1 {
+    /// The ROS master, `http://host:port`; empty: `ROS_MASTER_URI`.
+    pub master_uri: String,
+    /// The `sensor_msgs/Imu` topic of every sensor.
+    pub topic: String,
+}
+
+impl Default for ImuRos1 {
+    fn default() -> Self {
+        ImuRos1 {
+            master_uri: String::new(),
+            topic: "mcs_imu".into(),
+        }
+    }
+}
+
+/// `[imu.segments]`: per-sensor messages (ROS) → segments.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuSegments {
+    /// The `header.frame_id` of each segment's sensor, in segment order:
+    /// right thigh, right shank, right foot, left thigh, left shank, left foot.
+    pub frame_ids: [String; 6],
+    /// A sample waits at most this long for its six messages, ms; then
+    /// the missing sensors are absent.
+    pub max_wait_ms: f64,
+}
+
+impl Default for ImuSegments {
+    fn default() -> Self {
+        ImuSegments {
+            frame_ids: core::array::from_fn(|s| format!("imu_{s}")),
+            max_wait_ms: 10.0,
+        }
+    }
 }
 
 /// `[imu.udp]`.

@@ -99,18 +99,22 @@ pub enum ImuSourceKind {
     /// The suit's UDP datagrams on `[imu.udp] address`, taken by
     /// `tandem-imu-bridge` onto the suit topic (docs/imu-network.md).
     Udp,
+    /// The suit's ROS 1 `sensor_msgs/Imu` per sensor (`[imu.ros1]`,
+    /// `[imu.segments]`), taken by `tandem-imu-bridge`.
+    Ros1,
 }
 
 named!(ImuSourceKind {
     Sim => "sim",
     Replay => "replay",
     Udp => "udp",
+    Ros1 => "ros1",
 });
 
 impl ImuSourceKind {
     /// Whether the suit comes from the lab's network through `tandem-imu-bridge`.
     pub fn is_network(self) -> bool {
-        matches!(self, ImuSourceKind::Udp)
+        matches!(self, ImuSourceKind::Udp | ImuSourceKind::Ros1)
     }
 }
 
@@ -193,10 +197,10 @@ mod tests {
         assert_eq!("hub".parse::<ImuSourceKind>().ok(), None);
         assert_eq!(
             ImuSourceKind::list(", "),
-            "sim, replay, udp",
+            "sim, replay, udp, ros1",
             "imu-ingest or the bridge has a reader for each"
         );
-        assert!(ImuSourceKind::Udp.is_network());
+        assert!(ImuSourceKind::Udp.is_network() && ImuSourceKind::Ros1.is_network());
         assert!(!ImuSourceKind::Sim.is_network() && !ImuSourceKind::Replay.is_network());
     }
 }

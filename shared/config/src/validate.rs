@@ -491,6 +491,24 @@ impl Imu {
             ));
         }
         within_open("imu.rate_hz", imu.rate_hz, 0.0, 1000.0, "Hz")?;
+        within_open(
+            "imu.segments.max_wait_ms",
+            imu.segments.max_wait_ms,
+            0.0,
+            100.0,
+            "ms",
+        )?;
+        let ids = &imu.segments.frame_ids;
+        for (i, id) in ids.iter().enumerate() {
+            if id.is_empty() || ids[..i].contains(id) {
+                return Err((
+                    "imu.segments.frame_ids".into(),
+                    format!(
+                        "has an empty or repeated frame_id `{id}`; name each of the six sensors' frame_id once, in segment order"
+                    ),
+                ));
+            }
+        }
         if imu.udp.address.parse::<std::net::SocketAddr>().is_err() {
             return Err((
                 "imu.udp.address".into(),
