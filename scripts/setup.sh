@@ -49,19 +49,20 @@ if apt-cache show ros-core >/dev/null 2>&1; then
         echo "setup: the ROS 1 baseline of \`tandem audit\` will not run: apt-get install -y --no-install-recommends ${TANDEM_ROS1_PACKAGES[*]} failed" >&2
 fi
 
-# Python packages: the iceoryx2 bindings for the Python plug-in controller
-# and the mcap reader the recording test opens our files with.
+# Python packages: the iceoryx2 bindings for the Python plug-in controller,
+# the mcap reader the recording test opens our files with, and Cyclone DDS,
+# the independent ROS 2 publisher of shared/ros2-imu's tests.
 # Installed for python3 when it accepts packages, else into .venv (Debian's
 # python3 is "externally managed"); TANDEM_PYTHON names the interpreter.
-if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2, mcap' >/dev/null 2>&1; then
+if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2, mcap, cyclonedds' >/dev/null 2>&1; then
     export TANDEM_PYTHON="$PWD/.venv/bin/python"
-elif ! python3 -c 'import iceoryx2, mcap' >/dev/null 2>&1; then
+elif ! python3 -c 'import iceoryx2, mcap, cyclonedds' >/dev/null 2>&1; then
     command -v python3 >/dev/null || tandem_apt_install python3
-    echo "setup: installing Python packages (services/controller-py/requirements.txt)" >&2
-    if ! python3 -m pip install -q -r services/controller-py/requirements.txt 2>/dev/null; then
+    echo "setup: installing Python packages (services/controller-py/requirements.txt, cyclonedds)" >&2
+    if ! python3 -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1 2>/dev/null; then
         tandem_apt_install python3-venv python3-pip
         python3 -m venv .venv
-        .venv/bin/python -m pip install -q -r services/controller-py/requirements.txt
+        .venv/bin/python -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1
         export TANDEM_PYTHON="$PWD/.venv/bin/python"
     fi
 fi

@@ -283,17 +283,17 @@ impl Worker {
     fn run(mut self, mut on_message: impl FnMut(ImuMessage)) {
         let mut events = Events::with_capacity(16);
         while !self.shared.stop.load(Ordering::SeqCst) {
-            if let Err(e) = self
+            let waited = self
                 .poll
-                .poll(&mut events, Some(Duration::from_millis(200)))
+                .poll(&mut events, Some(Duration::from_millis(200)));
+            if let Err(e) = waited
+                && e.kind() != std::io::ErrorKind::Interrupted
             {
-                if e.kind() != std::io::ErrorKind::Interrupted {
-                    self.shared.error(format!(
-                        "ROS 2 reader of {} stopped: waiting for data failed ({e}); restart the subscription",
-                        self.dds_topic
-                    ));
-                    return;
-                }
+                self.shared.error(format!(
+                    "ROS 2 reader of {} stopped: waiting for data failed ({e}); restart the subscription",
+                    self.dds_topic
+                ));
+                return;
             }
             if self.shared.stop.load(Ordering::SeqCst) {
                 return;
@@ -347,9 +347,9 @@ impl Worker {
                 DataReaderStatus::RequestedIncompatibleQos { last_policy_id, .. } => {
                     let fix = match (last_policy_id, self.reliability) {
                         (rustdds::qos::QosPolicyId::Reliability, Reliability::Reliable) => {
-                            "the publisher is best effort: set reliability = BestEffort"
+                            "the publisher is best effort; set reliability = BestEffort"
                         }
-                        _ => "make the reader's QoS match the publisher's (ros2 topic info -v shows it)",
+                        _ => "make the reader's QoS match the publisher's (`ros2 topic info -v` shows it)",
                     };
                     self.shared.error(format!(
                         "a publisher on {} does not match this reader's QoS ({last_policy_id:?}): {fix}",

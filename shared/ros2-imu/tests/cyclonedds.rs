@@ -271,27 +271,60 @@ fn unsubscribing_stops_the_handler() {
 }
 
 #[test]
+fn a_reliable_reader_says_a_best_effort_publisher_does_not_match() {
+    if !have_cyclonedds() {
+        return;
+    }
+    let d = domain(4);
+    let _publisher = Publisher::start(d, "best_effort");
+    let (sub, received) = subscribe_loopback(d, Reliability::Reliable);
+    let t0 = Instant::now();
+    while sub.errors() == 0 && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let e = sub.last_error().expect("the mismatch is reported");
+    eprintln!(
+        "QoS mismatch, domain {d}: reported after {:?}: {e}",
+        t0.elapsed()
+    );
+    assert!(e.contains("reliability = BestEffort"), "{e}");
+    assert!(!e.contains('\n'), "one line: {e}");
+    assert_eq!(
+        count(&received),
+        0,
+        "no message from a mismatched publisher"
+    );
+    assert_eq!(sub.participants_seen(), 1, "discovery still sees it");
+}
+
+#[test]
 fn configuration_errors_name_the_problem_and_the_fix() {
     let bad = |cfg: Ros2Config| subscribe(&cfg, |_| {}).err().expect("refused");
-    let e = bad(Ros2Config {
-        domain_id: 300,
-        ..Ros2Config::default()
-    });
-    assert!(e.contains("300") && e.contains("ROS_DOMAIN_ID"), "{e}");
-    let e = bad(Ros2Config {
-        topic: "mcs imu".into(),
-        ..Ros2Config::default()
-    });
-    assert!(
-        e.contains("\"mcs imu\"") && e.contains("valid ROS name"),
-        "{e}"
-    );
-    let e = bad(Ros2Config {
-        depth: 0,
-        ..Ros2Config::default()
-    });
-    assert!(e.contains("at least 1"), "{e}");
-    for e in [e] {
+    let errors = [
+        (
+            bad(Ros2Config {
+                domain_id: 300,
+                ..Ros2Config::default()
+            }),
+            ["300", "ROS_DOMAIN_ID"],
+        ),
+        (
+            bad(Ros2Config {
+                topic: "mcs imu".into(),
+                ..Ros2Config::default()
+            }),
+            ["\"mcs imu\"", "valid ROS name"],
+        ),
+        (
+            bad(Ros2Config {
+                depth: 0,
+                ..Ros2Config::default()
+            }),
+            ["depth 0", "at least 1"],
+        ),
+    ];
+    for (e, says) in errors {
+        assert!(says.iter().all(|s| e.contains(s)), "{e}");
         assert!(!e.contains('\n'), "one line: {e}");
     }
     let cfg = Ros2Config {
