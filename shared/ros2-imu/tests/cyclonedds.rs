@@ -8,7 +8,7 @@
 //! interpreter (default python3).
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::net::{IpAddr, Ipv4Addr};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -38,7 +38,8 @@ fn have_cyclonedds() -> bool {
         if std::env::var_os("TANDEM_REQUIRE_ROS2").is_some() {
             panic!("{msg} (TANDEM_REQUIRE_ROS2 is set)");
         }
-        eprintln!("skipped: {msg}");
+        // Past the test harness's capture, so that a skip is seen.
+        let _ = writeln!(std::io::stderr(), "skipped: {msg}");
     }
     ok
 }
@@ -52,17 +53,16 @@ struct Publisher(Child);
 
 impl Publisher {
     fn start(domain: u16, reliability: &str) -> Publisher {
+        Self::start_with(domain, &["--reliability", reliability])
+    }
+
+    fn start_with(domain: u16, args: &[&str]) -> Publisher {
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/publish_imu.py");
         let mut child = Command::new(python())
             .arg(script)
             .arg(domain.to_string())
-            .args([
-                "--reliability",
-                reliability,
-                "--loopback",
-                "--seconds",
-                "60",
-            ])
+            .args(args)
+            .args(["--loopback", "--seconds", "60"])
             .stdout(Stdio::piped())
             .spawn()
             .expect("python starts");
@@ -295,6 +295,30 @@ fn a_reliable_reader_says_a_best_effort_publisher_does_not_match() {
         "no message from a mismatched publisher"
     );
     assert_eq!(sub.participants_seen(), 1, "discovery still sees it");
+}
+
+#[test]
+fn samples_that_are_not_an_imu_are_counted_and_skipped() {
+    if !have_cyclonedds() {
+        return;
+    }
+    let d = domain(5);
+    let _publisher = Publisher::start_with(d, &["--truncated"]);
+    let (sub, received) = subscribe_loopback(d, Reliability::BestEffort);
+    let t0 = Instant::now();
+    while sub.errors() < 100 && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let e = sub.last_error().expect("the broken samples are reported");
+    eprintln!(
+        "truncated samples, domain {d}: {} errors in {:?}: {e}",
+        sub.errors(),
+        t0.elapsed()
+    );
+    assert!(sub.errors() >= 100);
+    assert!(e.contains("not a sensor_msgs/msg/Imu"), "{e}");
+    assert!(!e.contains('\n'), "one line: {e}");
+    assert_eq!(count(&received), 0);
 }
 
 #[test]

@@ -10,7 +10,7 @@ every period. Sample n of sensor k carries:
   header.stamp  the Unix time of the tick (one stamp for the six)
 
 usage: publish_imu.py DOMAIN [--reliability best_effort|reliable] [--rate HZ]
-                      [--seconds S] [--topic NAME] [--loopback]
+                      [--seconds S] [--topic NAME] [--loopback] [--truncated]
 Prints "ready" once the writer exists; runs until --seconds or a signal.
 --loopback keeps Cyclone DDS on 127.0.0.1 with unicast discovery (tests).
 """
@@ -43,6 +43,8 @@ def main():
     ap.add_argument("--seconds", type=float, default=0.0, help="0: until a signal")
     ap.add_argument("--topic", default="mcs_imu")
     ap.add_argument("--loopback", action="store_true")
+    ap.add_argument("--truncated", action="store_true",
+                    help="send only the header under the Imu_ type name (a broken driver)")
     args = ap.parse_args()
     if args.loopback:
         # Read when the first participant starts: set before the import.
@@ -94,6 +96,10 @@ def main():
         linear_acceleration: Vector3_
         linear_acceleration_covariance: types.array[types.float64, 9]
 
+    @dataclass
+    class TruncatedImu_(IdlStruct, typename="sensor_msgs::msg::dds_::Imu_"):
+        header: Header_
+
     if args.reliability == "reliable":
         reliability = Policy.Reliability.Reliable(duration(milliseconds=100))
     else:
@@ -106,7 +112,7 @@ def main():
         Policy.DataRepresentation(use_cdrv0_representation=True),
     )
     dp = DomainParticipant(args.domain)
-    topic = Topic(dp, "rt/" + args.topic.lstrip("/"), Imu_, qos=qos)
+    topic = Topic(dp, "rt/" + args.topic.lstrip("/"), TruncatedImu_ if args.truncated else Imu_, qos=qos)
     writer = DataWriter(dp, topic, qos=qos)
 
     stop = []
@@ -123,6 +129,9 @@ def main():
         now_ns = time.time_ns()
         stamp = Time_(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
         for k in range(6):
+            if args.truncated:
+                writer.write(TruncatedImu_(header=Header_(stamp=stamp, frame_id=f"imu_{k}")))
+                continue
             writer.write(Imu_(
                 header=Header_(stamp=stamp, frame_id=f"imu_{k}"),
                 orientation=Quaternion_(x=k + 0.25, y=n / 2, z=-(k + 0.75), w=1 / (k + 3)),
