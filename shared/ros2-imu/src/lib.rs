@@ -14,6 +14,18 @@
 //! [`Reliability::Reliable`] one only reliable publishers (ROS's
 //! `SensorDataQoS` is best effort). All six sensors share one topic, so
 //! `depth` is per topic, not per sensor: keep it well above six.
+//!
+//! What is and is not checked against the publisher:
+//! - The sample encoding is plain CDR (XCDR1, little or big endian), which
+//!   every ROS 2 rmw sends. A DDS writer that offers only XCDR2 does not
+//!   match, and nothing reports it: [`Ros2Subscription::participants_seen`]
+//!   counts it while no message arrives.
+//! - Matching is by DDS topic and type name. ROS 2 Jazzy's type hash (the
+//!   `typehash=RIHS01_…` of a writer's USER_DATA) is neither read nor
+//!   sent; a sample that does not decode as `sensor_msgs/msg/Imu` is
+//!   counted in [`Ros2Subscription::errors`] and skipped.
+//! - The reader is a DDS participant, not a ROS node (no
+//!   `ros_discovery_info`): `ros2 node list` does not show it.
 
 pub mod msg;
 
@@ -260,7 +272,7 @@ pub fn subscribe(
         .name("ros2-imu".to_string())
         .spawn(move || worker.run(on_message))
         .map_err(|e| format!("cannot start the ROS 2 reader thread ({e}): the process is out of threads or memory; raise its limits"))?;
-    // The topic and subscriber live as long as the participant.
+    // The reader holds handles of its own to its topic and subscriber.
     drop((topic, subscriber));
     Ok(Ros2Subscription {
         shared,
