@@ -267,6 +267,7 @@ fn unsubscribing_stops_the_handler() {
     let n = count(&received);
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(count(&received), n, "no message after the drop");
+    eprintln!("unsubscribe, domain {d}: the drop took {dropped:?}");
     assert!(dropped < Duration::from_secs(2), "drop took {dropped:?}");
 }
 
