@@ -6,6 +6,9 @@ cd "$(dirname "$0")/.."
 source scripts/setup.sh
 # The Python packages were installed by setup: a missing one is a failure, not a skip.
 export TANDEM_REQUIRE_PY_MCAP=1
+# ROS 1 (roscore, rospy) and Cyclone DDS were installed by setup too: the
+# teacher-from-the-network tests run on the real transports, never skip.
+export TANDEM_REQUIRE_ROS1=1 TANDEM_REQUIRE_ROS2=1
 
 echo "== cargo fmt"
 cargo fmt --all -- --check

@@ -47,12 +47,20 @@ const EPOCH_2001_NS: u64 = 978_307_200 * 1_000_000_000;
 /// sample's bounded wait is judged in time.
 const MESSAGE_WAIT: std::time::Duration = std::time::Duration::from_millis(2);
 
+/// A ROS subscription, kept for as long as the bridge runs (its threads
+/// stop on drop).
+#[allow(dead_code)]
+enum Subscription {
+    Ros1(tandem_ros1_imu::Ros1Subscription),
+    Ros2(tandem_ros2_imu::Ros2Subscription),
+}
+
 /// Where the samples come from.
 enum Input {
     Udp(UdpSocket),
-    /// Per-sensor messages from the transport's own thread.
-    Ros1 {
-        _sub: tandem_ros1_imu::Ros1Subscription,
+    /// Per-sensor messages from the transport's own thread (ROS 1 or ROS 2).
+    Ros {
+        _sub: Box<Subscription>,
         rx: Receiver<ImuMessage>,
         /// A message taken by `wait`, for the next step.
         waiting: Option<ImuMessage>,
@@ -79,23 +87,51 @@ fn realtime_ns() -> u64 {
 
 fn open_input(imu: &tandem_config::Imu) -> Result<Input, String> {
     match imu.source {
-        ImuSourceKind::Ros1 => {
+        ImuSourceKind::Ros1 | ImuSourceKind::Ros2 => {
             let (tx, rx) = std::sync::mpsc::sync_channel::<ImuMessage>(4096);
-            let cfg = tandem_ros1_imu::Ros1Config {
-                master_uri: imu.ros1.master_uri.clone(),
-                topic: imu.ros1.topic.clone(),
-                ..tandem_ros1_imu::Ros1Config::default()
-            };
-            let sub = tandem_ros1_imu::subscribe(&cfg, move |m| {
-                // A full queue means the bridge is behind: the message is dropped.
+            // A full queue means the bridge is behind: the message is dropped.
+            let send = move |m| {
                 let _ = tx.try_send(m);
-            })
-            .map_err(|e| format!("imu-bridge: {e}"))?;
-            eprintln!(
-                "imu-bridge: taking the suit's sensor_msgs/Imu on ROS 1 topic {}",
-                cfg.topic
-            );
-            Ok(Input::Ros1 {
+            };
+            let sub = if imu.source == ImuSourceKind::Ros1 {
+                let cfg = tandem_ros1_imu::Ros1Config {
+                    master_uri: imu.ros1.master_uri.clone(),
+                    topic: imu.ros1.topic.clone(),
+                    ..tandem_ros1_imu::Ros1Config::default()
+                };
+                let sub = tandem_ros1_imu::subscribe(&cfg, send)
+                    .map_err(|e| format!("imu-bridge: {e}"))?;
+                eprintln!(
+                    "imu-bridge: taking the suit's sensor_msgs/Imu on ROS 1 topic {}",
+                    cfg.topic
+                );
+                Box::new(Subscription::Ros1(sub))
+            } else {
+                let r = &imu.ros2;
+                let cfg = tandem_ros2_imu::Ros2Config {
+                    domain_id: r.domain_id,
+                    topic: r.topic.clone(),
+                    reliability: match r.reliability {
+                        tandem_config::Ros2Reliability::BestEffort => {
+                            tandem_ros2_imu::Reliability::BestEffort
+                        }
+                        tandem_config::Ros2Reliability::Reliable => {
+                            tandem_ros2_imu::Reliability::Reliable
+                        }
+                    },
+                    depth: r.depth,
+                    // Validated by the config.
+                    networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
+                };
+                let sub = tandem_ros2_imu::subscribe(&cfg, send)
+                    .map_err(|e| format!("imu-bridge: {e}"))?;
+                eprintln!(
+                    "imu-bridge: taking the suit's sensor_msgs/msg/Imu on ROS 2 topic {} (domain {})",
+                    cfg.topic, cfg.domain_id
+                );
+                Box::new(Subscription::Ros2(sub))
+            };
+            Ok(Input::Ros {
                 _sub: sub,
                 rx,
                 waiting: None,
@@ -146,7 +182,7 @@ impl Bridge {
                     }
                 }
             }
-            Input::Ros1 {
+            Input::Ros {
                 rx,
                 waiting,
                 assembler,
@@ -213,7 +249,7 @@ impl Service for Bridge {
                 // SAFETY: one pollfd we own, for the call's duration.
                 unsafe { libc::poll(&mut fds, 1, IDLE_WAIT.as_millis() as libc::c_int) };
             }
-            Input::Ros1 { rx, waiting, .. } => {
+            Input::Ros { rx, waiting, .. } => {
                 if waiting.is_none() {
                     *waiting = rx.recv_timeout(MESSAGE_WAIT).ok();
                 }
@@ -264,7 +300,7 @@ impl Service for Bridge {
         let c = &self.intake.counters;
         s.samples = c.samples;
         s.rejected_inputs = c.refused + c.duplicates + c.reordered + c.bad_quaternions;
-        if let Input::Ros1 { assembler, .. } = &self.input {
+        if let Input::Ros { assembler, .. } = &self.input {
             let a = &assembler.counters;
             s.rejected_inputs += a.unmapped + a.duplicates + a.late;
         }
@@ -293,7 +329,7 @@ impl Service for Bridge {
             c.bad_quaternions,
             self.publish_failures
         );
-        if let Input::Ros1 { assembler, .. } = &self.input {
+        if let Input::Ros { assembler, .. } = &self.input {
             let a = &assembler.counters;
             eprintln!(
                 "imu-bridge: {} sensor messages; {} complete samples, {} with sensors absent; unmapped frame_ids {}, duplicates {}, late {}",

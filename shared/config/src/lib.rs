@@ -13,7 +13,7 @@ use tandem_contract::{JointArray, JointKind, N_JOINTS};
 
 mod names;
 mod validate;
-pub use names::{BusBackend, ImuSourceKind, Named, RestartPolicy};
+pub use names::{BusBackend, ImuSourceKind, Named, RestartPolicy, Ros2Reliability};
 
 /// The configuration shipped with tandem, embedded in every binary.
 pub const EMBEDDED_DEFAULT: &str = include_str!("../../../deploy/config/tandem.toml");
@@ -278,6 +278,9 @@ pub struct Imu {
     /// `[imu.ros1]`: the suit's ROS 1 topic (with `source = "ros1"`).
     #[serde(default)]
     pub ros1: ImuRos1,
+    /// `[imu.ros2]`: the suit's ROS 2 topic (with `source = "ros2"`).
+    #[serde(default)]
+    pub ros2: ImuRos2,
     /// `[imu.segments]`: which sensor message is which segment.
     #[serde(default)]
     pub segments: ImuSegments,
@@ -298,6 +301,36 @@ impl Default for ImuRos1 {
         ImuRos1 {
             master_uri: String::new(),
             topic: "mcs_imu".into(),
+        }
+    }
+}
+
+/// `[imu.ros2]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuRos2 {
+    /// The driver's ROS_DOMAIN_ID, 0–232.
+    pub domain_id: u16,
+    /// The ROS topic of every sensor (DDS topic `rt/<topic>`).
+    pub topic: String,
+    /// The reader's reliability QoS; a reliable reader does not match a
+    /// best-effort driver.
+    pub reliability: Ros2Reliability,
+    /// Samples the reader keeps (KEEP_LAST), all six sensors together.
+    pub depth: u32,
+    /// The local addresses DDS may use; empty: every interface.
+    #[serde(default)]
+    pub networks: Vec<String>,
+}
+
+impl Default for ImuRos2 {
+    fn default() -> Self {
+        ImuRos2 {
+            domain_id: 0,
+            topic: "mcs_imu".into(),
+            reliability: Ros2Reliability::BestEffort,
+            depth: 64,
+            networks: Vec::new(),
         }
     }
 }

@@ -102,6 +102,9 @@ pub enum ImuSourceKind {
     /// The suit's ROS 1 `sensor_msgs/Imu` per sensor (`[imu.ros1]`,
     /// `[imu.segments]`), taken by `tandem-imu-bridge`.
     Ros1,
+    /// The suit's ROS 2 `sensor_msgs/msg/Imu` per sensor over DDS
+    /// (`[imu.ros2]`, `[imu.segments]`), taken by `tandem-imu-bridge`.
+    Ros2,
 }
 
 named!(ImuSourceKind {
@@ -109,12 +112,28 @@ named!(ImuSourceKind {
     Replay => "replay",
     Udp => "udp",
     Ros1 => "ros1",
+    Ros2 => "ros2",
+});
+
+/// `[imu.ros2] reliability`: the DDS reader's reliability QoS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ros2Reliability {
+    BestEffort,
+    Reliable,
+}
+
+named!(Ros2Reliability {
+    BestEffort => "best_effort",
+    Reliable => "reliable",
 });
 
 impl ImuSourceKind {
     /// Whether the suit comes from the lab's network through `tandem-imu-bridge`.
     pub fn is_network(self) -> bool {
-        matches!(self, ImuSourceKind::Udp | ImuSourceKind::Ros1)
+        matches!(
+            self,
+            ImuSourceKind::Udp | ImuSourceKind::Ros1 | ImuSourceKind::Ros2
+        )
     }
 }
 
@@ -197,7 +216,7 @@ mod tests {
         assert_eq!("hub".parse::<ImuSourceKind>().ok(), None);
         assert_eq!(
             ImuSourceKind::list(", "),
-            "sim, replay, udp, ros1",
+            "sim, replay, udp, ros1, ros2",
             "imu-ingest or the bridge has a reader for each"
         );
         assert!(ImuSourceKind::Udp.is_network() && ImuSourceKind::Ros1.is_network());

@@ -491,6 +491,21 @@ impl Imu {
             ));
         }
         within_open("imu.rate_hz", imu.rate_hz, 0.0, 1000.0, "Hz")?;
+        within_u("imu.ros2.domain_id", imu.ros2.domain_id as u64, 0, 232)?;
+        within_u("imu.ros2.depth", imu.ros2.depth as u64, 12, 100_000)?;
+        if let Some(bad) = imu
+            .ros2
+            .networks
+            .iter()
+            .find(|a| a.parse::<std::net::IpAddr>().is_err())
+        {
+            return Err((
+                "imu.ros2.networks".into(),
+                format!(
+                    "`{bad}` is not an IP address; list the local addresses DDS may use, e.g. [\"192.168.1.10\"], or [] for every interface"
+                ),
+            ));
+        }
         within_open(
             "imu.segments.max_wait_ms",
             imu.segments.max_wait_ms,

@@ -9,13 +9,19 @@ every period. Sample n of sensor k carries:
   linear_acceleration (0, 0, 9.81)
   header.stamp  the Unix time of the tick (one stamp for the six)
 
+With --suit N it is the teacher instead: orientation the identity for the
+first N ticks (standing still), then sensor k holds a rotation about y by
+0.05·(k+1) rad, (cos(a/2), 0, sin(a/2), 0) — what the end-to-end test of
+the bridge (tests/tests/teacher_ros.rs) checks bit for bit.
 usage: publish_imu.py DOMAIN [--reliability best_effort|reliable] [--rate HZ]
                       [--seconds S] [--topic NAME] [--loopback] [--truncated]
+                      [--suit N]
 Prints "ready" once the writer exists; runs until --seconds or a signal.
 --loopback keeps Cyclone DDS on 127.0.0.1 with unicast discovery (tests).
 """
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -45,6 +51,8 @@ def main():
     ap.add_argument("--loopback", action="store_true")
     ap.add_argument("--truncated", action="store_true",
                     help="send only the header under the Imu_ type name (a broken driver)")
+    ap.add_argument("--suit", type=int, default=-1,
+                    help="the teacher: N ticks standing (identity), then a fixed pose")
     args = ap.parse_args()
     if args.loopback:
         # Read when the first participant starts: set before the import.
@@ -121,6 +129,12 @@ def main():
     print("ready", flush=True)
 
     cov = [0.0] * 9
+
+    def suit_pose(k, n):
+        if n < args.suit:
+            return Quaternion_(x=0.0, y=0.0, z=0.0, w=1.0)
+        a = 0.05 * (k + 1)
+        return Quaternion_(x=0.0, y=math.sin(a / 2.0), z=0.0, w=math.cos(a / 2.0))
     period = 1.0 / args.rate
     start = time.monotonic()
     next_tick = start
@@ -134,7 +148,8 @@ def main():
                 continue
             writer.write(Imu_(
                 header=Header_(stamp=stamp, frame_id=f"imu_{k}"),
-                orientation=Quaternion_(x=k + 0.25, y=n / 2, z=-(k + 0.75), w=1 / (k + 3)),
+                orientation=suit_pose(k, n) if args.suit >= 0 else
+                Quaternion_(x=k + 0.25, y=n / 2, z=-(k + 0.75), w=1 / (k + 3)),
                 orientation_covariance=cov,
                 angular_velocity=Vector3_(x=float(n), y=float(k), z=0.5),
                 angular_velocity_covariance=cov,

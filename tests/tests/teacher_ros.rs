@@ -29,9 +29,35 @@ const POSE: [[f64; 4]; 6] = [
     [0.9887710779360422, 0.0, 0.14943813247359924, 0.0],
 ];
 
-fn driver(core: &Roscore) -> tandem_e2e::ros1::Group {
+fn ros1_driver(core: &Roscore) -> tandem_e2e::ros1::Group {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/ros1_suit_publisher.py");
     core.python(Path::new(script), &["mcs_imu", "400"])
+}
+
+/// The driver's process, killed (SIGKILL) on [`Driver::crash`] and on drop.
+trait Driver {
+    fn crash(&mut self);
+}
+
+impl Driver for tandem_e2e::ros1::Group {
+    fn crash(&mut self) {
+        tandem_e2e::ros1::Group::crash(self);
+    }
+}
+
+struct Child(std::process::Child);
+
+impl Driver for Child {
+    fn crash(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        self.crash();
+    }
 }
 
 #[test]
@@ -40,19 +66,79 @@ fn the_teacher_over_ros1_is_assembled_exactly_and_its_loss_is_handled() {
         return;
     }
     let core = Roscore::start();
-    let fx = Fixture::with_deadline("teacher-ros1", Duration::from_secs(150));
-    let path = fx.dir().join("ros1.toml");
-    let text = include_str!("../../deploy/config/tandem.toml")
+    let config = include_str!("../../deploy/config/tandem.toml")
         .replacen("source = \"sim\"\n", "source = \"ros1\"\n", 1)
         .replacen(
             "master_uri = \"\"",
             &format!("master_uri = \"{}\"", core.uri),
             1,
         );
-    assert!(text.contains("source = \"ros1\"") && text.contains(&core.uri));
-    std::fs::write(&path, text).unwrap();
+    assert!(config.contains(&core.uri));
     // The bridge's node must be reachable by the driver: this host, by address.
-    fx.set_env("ROS_IP", "127.0.0.1");
+    let env = [("ROS_IP", "127.0.0.1")];
+    teacher_from("ros1", &config, &env, || {
+        Box::new(ros1_driver(&core)) as Box<dyn Driver>
+    });
+}
+
+fn python() -> String {
+    std::env::var("TANDEM_PYTHON").unwrap_or_else(|_| "python3".to_string())
+}
+
+#[test]
+fn the_teacher_over_ros2_is_assembled_exactly_and_its_loss_is_handled() {
+    let have = std::process::Command::new(python())
+        .args(["-c", "import cyclonedds.domain"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        let msg = format!(
+            "the Python module cyclonedds is missing for {}: pip install cyclonedds (scripts/setup.sh does) or set TANDEM_PYTHON",
+            python()
+        );
+        assert!(
+            std::env::var_os("TANDEM_REQUIRE_ROS2").is_none(),
+            "{msg} (TANDEM_REQUIRE_ROS2 is set)"
+        );
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "skipped: {msg}");
+        return;
+    }
+    // A DDS domain of this test's own; DDS kept on this host.
+    let domain = (std::process::id() * 11 % 233).to_string();
+    let config = include_str!("../../deploy/config/tandem.toml")
+        .replacen("source = \"sim\"\n", "source = \"ros2\"\n", 1)
+        .replacen("domain_id = 0", &format!("domain_id = {domain}"), 1)
+        .replacen("networks = []", "networks = [\"127.0.0.1\"]", 1);
+    assert!(config.contains(&format!("domain_id = {domain}")));
+    teacher_from("ros2", &config, &[], || {
+        let script = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/ros2-imu/tests/publish_imu.py"
+        );
+        let child = std::process::Command::new(python())
+            .args([script, &domain, "--loopback", "--suit", "400"])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .expect("python runs the Cyclone DDS driver");
+        Box::new(Child(child)) as Box<dyn Driver>
+    });
+}
+
+/// `tandem run --sim` with `config`; `driver()` starts the suit's driver.
+fn teacher_from(
+    tag: &str,
+    config: &str,
+    env: &[(&str, &str)],
+    driver: impl Fn() -> Box<dyn Driver>,
+) {
+    let fx = Fixture::with_deadline(&format!("teacher-{tag}"), Duration::from_secs(150));
+    let path = fx.dir().join(format!("{tag}.toml"));
+    std::fs::write(&path, config).unwrap();
+    for (k, v) in env {
+        fx.set_env(k, v);
+    }
     let run = fx.start(
         "tandem",
         &["run", "--sim", "--config", path.to_str().unwrap()],
@@ -65,10 +151,10 @@ fn the_teacher_over_ros1_is_assembled_exactly_and_its_loss_is_handled() {
         run.output()
     );
     let raw = fx
-        .ipc("teacher-ros1-watch")
+        .ipc("teacher-ros-watch")
         .subscriber::<ImuSample>(&topic::IMU_RAW)
         .expect("a subscriber on the suit topic");
-    let mut publisher = driver(&core);
+    let mut publisher = driver();
 
     let (mut standing, mut posed) = (0, 0);
     let until = Instant::now() + UP;
@@ -134,7 +220,7 @@ fn the_teacher_over_ros1_is_assembled_exactly_and_its_loss_is_handled() {
         "the reference stayed on a silent teacher:\n{}",
         run.output()
     );
-    let _publisher = driver(&core);
+    let _publisher = driver();
     assert!(
         obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active == imu)
             .is_some(),
@@ -148,5 +234,5 @@ fn the_teacher_over_ros1_is_assembled_exactly_and_its_loss_is_handled() {
         "tandem run did not stop cleanly:\n{}",
         run.output()
     );
-    eprintln!("ros1 teacher: {standing} standing and {posed} posed samples checked");
+    eprintln!("{tag} teacher: {standing} standing and {posed} posed samples checked");
 }
