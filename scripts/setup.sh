@@ -6,10 +6,9 @@ set -euo pipefail
 # Debian packages: fontconfig/freetype for the plots' text; libssl-dev for
 # the HTTP client of the ROS 1 subscriber (shared/ros1-imu).
 TANDEM_APT_PACKAGES=(pkg-config libssl-dev libfontconfig1-dev libfreetype-dev fonts-dejavu-core rt-tests stress-ng)
-# The audit's ROS 1 baseline and the tests of shared/ros1-imu (Debian
-# bookworm's own ROS 1: roscore, rospy, sensor_msgs;
-# about 25 s to install without recommends). Optional: the audit says when
-# it is missing.
+# Debian bookworm's own ROS 1 (roscore, rospy, sensor_msgs; about 25 s to
+# install without recommends): the teacher-over-ROS-1 tests need it, and
+# the audit's ROS 1 baseline uses it.
 TANDEM_ROS1_PACKAGES=(ros-core python3-rospy python3-std-msgs python3-sensor-msgs)
 
 tandem_missing_apt() {
@@ -46,10 +45,11 @@ if ! command -v cargo >/dev/null; then
 fi
 
 tandem_apt_install "${TANDEM_APT_PACKAGES[@]}"
-if apt-cache show ros-core >/dev/null 2>&1; then
-    TANDEM_APT_OPTS=--no-install-recommends tandem_apt_install "${TANDEM_ROS1_PACKAGES[@]}" ||
-        echo "setup: the ROS 1 baseline of \`tandem audit\` will not run: apt-get install -y --no-install-recommends ${TANDEM_ROS1_PACKAGES[*]} failed" >&2
-fi
+# (tandem_apt_install refreshes the package lists when an install fails.)
+TANDEM_APT_OPTS=--no-install-recommends tandem_apt_install "${TANDEM_ROS1_PACKAGES[@]}" || {
+    echo "error: cannot install ROS 1 from Debian: run apt-get install -y --no-install-recommends ${TANDEM_ROS1_PACKAGES[*]} as root (Debian bookworm has them)" >&2
+    exit 1
+}
 
 # Python packages: the iceoryx2 bindings for the Python plug-in controller,
 # the mcap reader the recording test opens our files with, and Cyclone DDS,
