@@ -64,6 +64,39 @@ pub fn check_udp_source(address: &str, bind: Result<(), std::io::Error>) -> Chec
     }
 }
 
+/// With `imu.source = "ros1"`: the master's XML-RPC port must accept a
+/// connection; `uri` is the master's URI (empty: none configured nor in
+/// `ROS_MASTER_URI`), `reached` what connecting gave.
+pub fn check_ros1_master(uri: &str, reached: Option<Result<(), String>>) -> Check {
+    match reached {
+        None => check(
+            "imu ros1",
+            Level::Fail,
+            "no ROS master configured",
+            "set [imu.ros1] master_uri or ROS_MASTER_URI, e.g. http://192.168.1.5:11311",
+        ),
+        Some(Ok(())) => check(
+            "imu ros1",
+            Level::Pass,
+            format!("ROS master {uri} reachable"),
+            "",
+        ),
+        Some(Err(e)) => check(
+            "imu ros1",
+            Level::Fail,
+            format!("ROS master {uri} not reachable: {e}"),
+            "start roscore on the suit's network or fix [imu.ros1] master_uri",
+        ),
+    }
+}
+
+/// host:port of an `http://host:port[/]` master URI.
+pub fn master_host_port(uri: &str) -> Option<String> {
+    let rest = uri.strip_prefix("http://")?;
+    let hp = rest.trim_end_matches('/');
+    (hp.contains(':') && !hp.is_empty()).then(|| hp.to_string())
+}
+
 /// `soft` rlimit value meaning "unlimited".
 pub const UNLIMITED: u64 = u64::MAX;
 
@@ -559,7 +592,27 @@ pub fn run(config: &Config) -> Result<(), String> {
         };
         checks.push(check_can(&bus.name, config.can.bitrate, &r));
     }
-    if config.imu.source.is_network() {
+    if config.imu.source == tandem_config::ImuSourceKind::Ros1 {
+        let uri = if config.imu.ros1.master_uri.is_empty() {
+            std::env::var("ROS_MASTER_URI").unwrap_or_default()
+        } else {
+            config.imu.ros1.master_uri.clone()
+        };
+        let reached = (!uri.is_empty()).then(|| {
+            let hp = master_host_port(&uri).ok_or_else(|| "not http://host:port".to_string())?;
+            use std::net::ToSocketAddrs;
+            let addr = hp
+                .to_socket_addrs()
+                .map_err(|e| e.to_string())?
+                .next()
+                .ok_or("no address")?;
+            std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_secs(2))
+                .map(drop)
+                .map_err(|e| e.to_string())
+        });
+        checks.push(check_ros1_master(&uri, reached));
+    }
+    if config.imu.source == tandem_config::ImuSourceKind::Udp {
         let address = &config.imu.udp.address;
         let bind = std::net::UdpSocket::bind(address).map(drop);
         checks.push(check_udp_source(address, bind));
@@ -742,6 +795,25 @@ mod tests {
         assert_eq!(
             check_can("can0", 1_000_000, &read(true, Some("up"), None)).level,
             Level::Warn
+        );
+    }
+
+    #[test]
+    fn the_ros1_master_must_be_configured_and_reachable() {
+        assert_eq!(
+            master_host_port("http://10.0.0.2:11311/").as_deref(),
+            Some("10.0.0.2:11311")
+        );
+        assert_eq!(master_host_port("10.0.0.2:11311"), None);
+        assert_eq!(check_ros1_master("", None).level, Level::Fail);
+        let down = check_ros1_master("http://h:1", Some(Err("refused".into())));
+        assert!(
+            down.level == Level::Fail && down.fix.contains("master_uri"),
+            "{down:?}"
+        );
+        assert_eq!(
+            check_ros1_master("http://h:1", Some(Ok(()))).level,
+            Level::Pass
         );
     }
 
