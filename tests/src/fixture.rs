@@ -597,6 +597,19 @@ impl Proc {
         }
     }
 
+    /// SIGINT, as an operator's Ctrl-C, and asserts that it ends within
+    /// `timeout` with success (its output in the failure message).
+    pub fn stop_cleanly(&self, timeout: Duration) {
+        self.signal(libc::SIGINT);
+        let st = self.wait_for(timeout);
+        assert!(
+            matches!(st, Some(s) if s.success()),
+            "pid {} did not stop cleanly after SIGINT:\n{}",
+            self.pid(),
+            self.output()
+        );
+    }
+
     /// SIGKILL, then its exit status.
     pub fn kill(&self) -> ExitStatus {
         self.signal(libc::SIGKILL);

@@ -36,19 +36,12 @@ mod watchdog;
 pub use fixture::{DEFAULT_DEADLINE, Fixture, GRACE, Proc};
 pub use observer::Observer;
 pub mod ros1;
+pub mod teacher;
 
 /// CLOCK_MONOTONIC, ns: the clock of every sample's header (an operator
 /// command must be stamped with it: a service ignores commands sent
 /// before it started).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use tandem_rt::clock::monotonic_ns;
 
 /// Path of a workspace binary built by `cargo build --workspace --bins`
 /// (the test command does this first), in the same profile as the tests.

@@ -60,3 +60,37 @@ impl Observer {
         self.wait_status(id, Duration::from_millis(0), |_| true)
     }
 }
+
+impl Observer {
+    /// For `hold`: can-io never active and the simulated device never
+    /// driven by duty — the motors held until the operator resumes. `what`
+    /// and `run`'s output name a failure.
+    pub fn assert_held(&mut self, run: &crate::Proc, hold: std::time::Duration, what: &str) {
+        use tandem_contract::codes::{ServiceId, ServiceState};
+        let until = std::time::Instant::now() + hold;
+        let mut seen = 0;
+        while std::time::Instant::now() < until {
+            if let Some(c) = self.wait_status(
+                ServiceId::CanIo,
+                std::time::Duration::from_millis(20),
+                |_| true,
+            ) {
+                assert!(
+                    c.state != ServiceState::Active.code(),
+                    "{what}: can-io active without resume:\n{}",
+                    run.output()
+                );
+                seen += 1;
+            }
+            if let Some(s) = self.status(ServiceId::Sim) {
+                assert_eq!(
+                    s.detail.duty_joints,
+                    0,
+                    "{what}: the device was driven without resume:\n{}",
+                    run.output()
+                );
+            }
+        }
+        assert!(seen > 0, "{what}: no can-io status while holding");
+    }
+}

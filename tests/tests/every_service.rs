@@ -23,28 +23,6 @@ fn safe_for(s: &Status, bits: u32) -> bool {
     s.state == ServiceState::Safe.code() && s.faults & bits != 0
 }
 
-/// For [`HOLD`]: can-io never active, the device never given duty.
-fn assert_held(obs: &mut Observer, run: &Proc, what: &str) {
-    let until = Instant::now() + HOLD;
-    while Instant::now() < until {
-        if let Some(c) = obs.wait_status(ServiceId::CanIo, Duration::from_millis(20), |_| true) {
-            assert!(
-                !active(&c),
-                "{what}: can-io active without resume:\n{}",
-                run.output()
-            );
-        }
-        if let Some(s) = obs.status(ServiceId::Sim) {
-            assert_eq!(
-                s.detail.duty_joints,
-                0,
-                "{what}: the device was driven without resume:\n{}",
-                run.output()
-            );
-        }
-    }
-}
-
 fn new_pid(fx: &Fixture, name: &str, old: i32) -> i32 {
     let until = Instant::now() + UP;
     loop {
@@ -137,7 +115,7 @@ fn every_service_killed_or_hung_holds_the_motors_until_resume() {
         );
         let to_safe = t0.elapsed();
         new_pid(&fx, name, pid);
-        assert_held(&mut obs, &run, &what);
+        obs.assert_held(&run, HOLD, &what);
         resume(&fx, &mut obs, &run, &what);
         report.push(format!(
             "{what}: can-io safe after {} ms",
@@ -145,11 +123,5 @@ fn every_service_killed_or_hung_holds_the_motors_until_resume() {
         ));
     }
     eprintln!("{}", report.join("\n"));
-    run.signal(libc::SIGINT);
-    let st = run.wait_for(UP);
-    assert!(
-        matches!(st, Some(s) if s.success()),
-        "tandem run did not stop cleanly:\n{}",
-        run.output()
-    );
+    run.stop_cleanly(UP);
 }

@@ -89,31 +89,6 @@ fn wait_new_pid(fx: &Fixture, name: &str, old: i32) -> i32 {
     }
 }
 
-/// For [`HOLD`]: can-io never active, the device never given duty.
-fn assert_held(obs: &mut Observer, run: &Proc) {
-    let until = Instant::now() + HOLD;
-    let mut seen = 0;
-    while Instant::now() < until {
-        if let Some(c) = obs.wait_status(ServiceId::CanIo, Duration::from_millis(20), |_| true) {
-            assert!(
-                !active(&c),
-                "can-io active without resume:\n{}",
-                run.output()
-            );
-            seen += 1;
-        }
-        if let Some(s) = obs.status(ServiceId::Sim) {
-            assert_eq!(
-                s.detail.duty_joints,
-                0,
-                "the device was driven without resume:\n{}",
-                run.output()
-            );
-        }
-    }
-    assert!(seen > 0, "no can-io status while holding");
-}
-
 fn resume_and_stop(fx: &Fixture, run: Proc, obs: &mut Observer) {
     let r = fx.run("tandem", &["resume"]);
     assert!(
@@ -133,13 +108,7 @@ fn resume_and_stop(fx: &Fixture, run: Proc, obs: &mut Observer) {
         "the device not driven after resume:\n{}",
         run.output()
     );
-    run.signal(libc::SIGINT);
-    let st = run.wait_for(UP);
-    assert!(
-        matches!(st, Some(s) if s.success()),
-        "tandem run did not stop cleanly:\n{}",
-        run.output()
-    );
+    run.stop_cleanly(UP);
 }
 
 #[test]
@@ -178,7 +147,7 @@ fn a_stopped_wecc_is_reported_hung_and_the_motors_stay_held_until_resume() {
         "the restarted wecc never became active:\n{}",
         run.output()
     );
-    assert_held(&mut obs, &run);
+    obs.assert_held(&run, HOLD, "held");
     resume_and_stop(&fx, run, &mut obs);
 }
 
@@ -245,6 +214,6 @@ fn a_stopped_can_io_is_killed_restarted_and_holds_the_motors_until_resume() {
         active_before_latch, 0,
         "the restarted can-io was active before any resume"
     );
-    assert_held(&mut obs, &run);
+    obs.assert_held(&run, HOLD, "held");
     resume_and_stop(&fx, run, &mut obs);
 }

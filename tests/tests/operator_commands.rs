@@ -241,12 +241,6 @@ fn with_every_publisher_slot_taken_estop_reaches_safe_through_the_relay() {
 
     // The run stops cleanly and takes its socket with it.
     drop(held);
-    run.signal(libc::SIGINT);
-    let st = run.wait_for(UP);
-    assert!(
-        matches!(st, Some(s) if s.success()),
-        "tandem run did not stop cleanly:\n{}",
-        run.output()
-    );
+    run.stop_cleanly(UP);
     assert!(!sock.exists(), "the relay's socket is removed at exit");
 }

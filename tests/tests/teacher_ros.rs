@@ -11,7 +11,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use tandem_contract::codes::{ReferenceSource, ServiceId, ServiceState, fault};
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::ImuSample;
 use tandem_contract::topic;
 use tandem_e2e::Fixture;
@@ -192,47 +192,14 @@ fn teacher_from(
         b.detail.rate_hz
     );
 
-    let set = fx.run("tandem", &["set", "mode", "imu"]);
-    assert!(
-        set.status.success(),
-        "{}",
-        String::from_utf8_lossy(&set.stderr)
+    let _publisher = tandem_e2e::teacher::loss_and_return(
+        &fx,
+        &mut obs,
+        &run,
+        UP,
+        || publisher.crash(),
+        &driver,
     );
-    let imu = ReferenceSource::Imu.code();
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active == imu)
-            .is_some(),
-        "the reference never came from the IMU:\n{}",
-        run.output()
-    );
-    publisher.crash();
-    assert!(
-        obs.wait_status(ServiceId::ImuBridge, UP, |s| s.faults
-            & fault::TEACHER_STALE
-            != 0)
-            .is_some(),
-        "the bridge never reported the teacher stale:\n{}",
-        run.output()
-    );
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active != imu)
-            .is_some(),
-        "the reference stayed on a silent teacher:\n{}",
-        run.output()
-    );
-    let _publisher = driver();
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active == imu)
-            .is_some(),
-        "the teacher never came back:\n{}",
-        run.output()
-    );
-    run.signal(libc::SIGINT);
-    let st = run.wait_for(UP);
-    assert!(
-        matches!(st, Some(s) if s.success()),
-        "tandem run did not stop cleanly:\n{}",
-        run.output()
-    );
+    run.stop_cleanly(UP);
     eprintln!("{tag} teacher: {standing} standing and {posed} posed samples checked");
 }

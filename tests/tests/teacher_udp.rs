@@ -9,7 +9,7 @@ use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use tandem_contract::codes::{ReferenceSource, ServiceId, ServiceState, fault};
+use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::ImuSample;
 use tandem_contract::topic;
 use tandem_e2e::Fixture;
@@ -129,51 +129,17 @@ fn the_teacher_over_udp_reaches_the_chain_exactly_and_its_loss_is_handled() {
         "rate {} Hz",
         b.detail.rate_hz
     );
-    // The operator takes the teacher; it renders from the IMU.
-    let set = fx.run("tandem", &["set", "mode", "imu"]);
-    assert!(
-        set.status.success(),
-        "{}",
-        String::from_utf8_lossy(&set.stderr)
+    // The sender dies, then comes back (a hub restart: its sequence
+    // starts again).
+    let _sender = tandem_e2e::teacher::loss_and_return(
+        &fx,
+        &mut obs,
+        &run,
+        UP,
+        || drop(sender),
+        || Sender::start(port, 0),
     );
-    let imu = ReferenceSource::Imu.code();
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active == imu)
-            .is_some(),
-        "the reference never came from the IMU:\n{}",
-        run.output()
-    );
-    // The sender dies: stale teacher, the reference leaves the IMU.
-    drop(sender);
-    assert!(
-        obs.wait_status(ServiceId::ImuBridge, UP, |s| s.faults
-            & fault::TEACHER_STALE
-            != 0)
-            .is_some(),
-        "the bridge never reported the teacher stale:\n{}",
-        run.output()
-    );
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active != imu)
-            .is_some(),
-        "the reference stayed on a silent teacher:\n{}",
-        run.output()
-    );
-    // Restarted (a hub restart: its sequence starts again): the teacher is back.
-    let _sender = Sender::start(port, 0);
-    assert!(
-        obs.wait_status(ServiceId::Trajectory, UP, |s| s.detail.source_active == imu)
-            .is_some(),
-        "the teacher never came back:\n{}",
-        run.output()
-    );
-    run.signal(libc::SIGINT);
-    let st = run.wait_for(UP);
-    assert!(
-        matches!(st, Some(s) if s.success()),
-        "tandem run did not stop cleanly:\n{}",
-        run.output()
-    );
+    run.stop_cleanly(UP);
     let out = run.output();
     assert!(
         out.contains("imu-bridge: ") && out.contains("refused 5"),
