@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Writes the hand-made seed inputs of fuzz/corpus/ (run from anywhere).
 
-The seeds are frames and values from shared/design/H3_CAN.md's table and its
+The seeds are frames and values from docs/exo-h3.md's table and its
 edges, in each target's input format (see the targets' doc comments), so a
 fuzzing run starts from the protocol instead of from empty input. Inputs the
 fuzzer found and `scripts/fuzz.sh --merge` kept sit beside them.

@@ -279,7 +279,11 @@ mod tests {
             None,
             "4 is not an Exo-H3 control type"
         );
-        assert_eq!(ControlType::OpenLoop.code(), 6, "H3_CAN.md: 6 = open loop");
+        assert_eq!(
+            ControlType::OpenLoop.code(),
+            6,
+            "docs/exo-h3.md: 6 = open loop"
+        );
         assert_eq!(Stance::from_u8(4), None);
         assert_eq!(CommandKind::from_u8(0), None);
         assert_eq!(

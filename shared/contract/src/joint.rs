@@ -1,6 +1,6 @@
 //! Joint order, sides and the sign convention shared by every sample and every library.
 //!
-//! Order is the Exo-H3's own (H3_CAN.md): RH, RK, RA, LH, LK, LA, i.e. index
+//! Order is the Exo-H3's own (docs/exo-h3.md): RH, RK, RA, LH, LK, LA, i.e. index
 //! `leg * 3 + kind` with right = 0, left = 1 and hip = 0, knee = 1, ankle = 2.
 //!
 //! Sign convention (internal and device alike): flexion positive for hip and

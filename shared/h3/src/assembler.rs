@@ -61,7 +61,7 @@ pub struct TelemetryCounters {
 
 /// Physical bounds of the telemetry, in device units; a value beyond is a
 /// sensor or encoding fault, not a state of the leg. They lie well outside
-/// what the device can do (ROM within ±105°, actuator peak 152 Nm: H3_CAN.md),
+/// what the device can do (ROM within ±105°, actuator peak 152 Nm: docs/exo-h3.md),
 /// so a real excursion past the ROM still reaches can-io's ROM stop.
 pub struct Plausible {
     /// |angle|, degrees: half a turn.

@@ -1,4 +1,4 @@
-//! Frame layouts of H3_CAN.md and the conversions between values and device
+//! Frame layouts of docs/exo-h3.md and the conversions between values and device
 //! units. Every scaling and saturation is its own function, tested.
 //!
 //! Units at this level are the device's (deg, deg/s, Nm, duty %); the

@@ -6,7 +6,7 @@ pub const MAX_STANDARD_ID: u16 = 0x7FF;
 /// Classic CAN carries at most 8 data bytes.
 pub const MAX_DLC: u8 = 8;
 
-/// Frame identifiers of the Exo-H3 protocol (H3_CAN.md), decimal as in the
+/// Frame identifiers of the Exo-H3 protocol (docs/exo-h3.md), decimal as in the
 /// vendor's driver.
 pub mod id {
     /// PC → MC, per-joint control (layout not public; not decoded).
@@ -134,7 +134,7 @@ impl fmt::Display for FrameError {
             ),
             FrameError::WrongDlc { id, expected, got } => write!(
                 f,
-                "CAN frame {id} has DLC {got}, the Exo-H3 protocol expects {expected}: check the sender's frame layout (H3_CAN.md)"
+                "CAN frame {id} has DLC {got}, the Exo-H3 protocol expects {expected}: check the sender's frame layout (docs/exo-h3.md)"
             ),
             FrameError::UnknownId(id) => write!(
                 f,
@@ -146,7 +146,7 @@ impl fmt::Display for FrameError {
             ),
             FrameError::OutOfRange { id, byte, value } => write!(
                 f,
-                "CAN frame {id} byte {byte} holds {value}, outside the Exo-H3's defined values: fix the sender's encoding (H3_CAN.md)"
+                "CAN frame {id} byte {byte} holds {value}, outside the Exo-H3's defined values: fix the sender's encoding (docs/exo-h3.md)"
             ),
         }
     }

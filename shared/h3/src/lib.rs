@@ -1,4 +1,4 @@
-//! The Exo-H3's external CAN protocol (`shared/design/H3_CAN.md`): frames,
+//! The Exo-H3's external CAN protocol (`docs/exo-h3.md`): frames,
 //! the codec between device units and values, the PC-side telemetry
 //! assembler, and the bus abstraction with an in-process bus.
 //!

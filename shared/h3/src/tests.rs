@@ -1,5 +1,5 @@
 #![allow(clippy::needless_range_loop)] // tests compare several arrays by joint index
-//! Byte vectors below are written by hand from the H3_CAN.md table: ids in
+//! Byte vectors below are written by hand from the docs/exo-h3.md table: ids in
 //! decimal, little-endian int16, ×10 telemetry, ×36 duty.
 use crate::codec::{
     DUTY_MAX_COUNTS, duty_counts_from_pct, exo_state, int8_from_value, tenths_from_value,

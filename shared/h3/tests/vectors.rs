@@ -1,5 +1,5 @@
 #![allow(clippy::needless_range_loop)] // vectors compare several arrays by joint index
-//! Table-driven codec vectors, written by hand from `shared/design/H3_CAN.md`
+//! Table-driven codec vectors, written by hand from `docs/exo-h3.md`
 //! (ids in decimal, DLC, little-endian int16, duty % × 36 with ±3600 = ±100 %,
 //! telemetry value × 10), not from the codec's output. `src/tests.rs` holds the
 //! example-based and property tests; this file walks the table: every frame the

@@ -7,7 +7,7 @@
 //! quantized as the device quantizes it (0.1 deg, 0.1 deg/s, 0.1 Nm).
 //!
 //! Emulation choices where the device's behaviour is not public
-//! (H3_CAN.md, "Not public"):
+//! (docs/exo-h3.md, "Not public"):
 //! - Telemetry streams only in communication mode 3, as the vendor driver
 //!   expects (it sends mode 3 before anything else); modes 1 and 2 emit
 //!   nothing (low-resolution frames are not emulated). Default rate 1 kHz

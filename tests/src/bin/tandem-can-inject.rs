@@ -22,7 +22,7 @@
 //!
 //! Each phase prints one line `INJECT <phase> <frames sent>` on stdout; a
 //! failure is one line on stderr naming the interface and the fix, exit 1.
-//! Frame IDs and payloads are the device's own units (H3_CAN.md): the
+//! Frame IDs and payloads are the device's own units (docs/exo-h3.md): the
 //! telemetry frames carry 3 × int16 LE tenths of a degree, degree/s or Nm.
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -32,7 +32,7 @@ use socketcan::{
     SocketOptions, StandardId,
 };
 
-/// The high-resolution telemetry IDs (H3_CAN.md: 50–57 leg values, 58
+/// The high-resolution telemetry IDs (docs/exo-h3.md: 50–57 leg values, 58
 /// foot/battery, 59 exo state, the last of a set).
 const TELEMETRY_IDS: [u16; 10] = [50, 51, 52, 53, 54, 55, 56, 57, 58, 59];
 /// Frame 59, exo state: the last frame of a telemetry set.
@@ -54,7 +54,7 @@ const DEFAULT_FLOOD: usize = 10_000;
 /// are not reading, which is the flood's point, not a reason to stall).
 const SEND_RETRY_FOR: Duration = Duration::from_secs(2);
 
-/// PC → MC command IDs (H3_CAN.md: 70 joint control … 85 communication mode).
+/// PC → MC command IDs (docs/exo-h3.md: 70 joint control … 85 communication mode).
 const COMMAND_IDS: std::ops::RangeInclusive<u32> = 70..=85;
 
 fn usage() -> String {
