@@ -214,6 +214,21 @@ impl Fixture {
             .find(|&pid| procfs::exe_name(pid).as_deref() == Some(name))
     }
 
+    /// The pid of binary `name` once it is another process than `old`
+    /// (the supervisor restarted it), at most `within`; panics naming it.
+    pub fn wait_new_pid(&self, name: &str, old: i32, within: Duration) -> i32 {
+        let until = Instant::now() + within;
+        loop {
+            if let Some(p) = self.pid_of(name)
+                && p != old
+            {
+                return p;
+            }
+            assert!(Instant::now() < until, "{name} was not restarted");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// The iceoryx2 config of the installation, for a node on another thread.
     pub fn ipc_config(&self) -> iceoryx2::config::Config {
         tandem_ipc::config_for(&self.inner.prefix, Some(&self.inner.root_env()))

@@ -3,8 +3,35 @@
 use std::time::Duration;
 
 use tandem_contract::codes::{ReferenceSource, ServiceId, fault};
+use tandem_contract::sample::ImuSample;
+use tandem_contract::topic;
+use tandem_ipc::Sub;
 
 use crate::{Fixture, Observer, Proc};
+
+/// `tandem run --sim` with the config text `config` (a network
+/// `imu.source`), once the bridge reports; an observer and a subscriber on
+/// the suit topic the bridge publishes.
+pub fn start_run(fx: &Fixture, config: &str, within: Duration) -> (Proc, Observer, Sub<ImuSample>) {
+    let path = fx.dir().join("teacher.toml");
+    std::fs::write(&path, config).expect("the config file in the fixture's directory");
+    let run = fx.start(
+        "tandem",
+        &["run", "--sim", "--config", path.to_str().unwrap()],
+    );
+    let mut obs = fx.observer();
+    assert!(
+        obs.wait_status(ServiceId::ImuBridge, within, |_| true)
+            .is_some(),
+        "the bridge never reported:\n{}",
+        run.output()
+    );
+    let raw = fx
+        .ipc("teacher-watch")
+        .subscriber::<ImuSample>(&topic::IMU_RAW)
+        .expect("a subscriber on the suit topic");
+    (run, obs, raw)
+}
 
 /// With the suit streaming: the operator takes the teacher (`tandem set
 /// mode imu`) and the reference comes from the IMU; `lose()` silences the

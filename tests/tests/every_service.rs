@@ -23,19 +23,6 @@ fn safe_for(s: &Status, bits: u32) -> bool {
     s.state == ServiceState::Safe.code() && s.faults & bits != 0
 }
 
-fn new_pid(fx: &Fixture, name: &str, old: i32) -> i32 {
-    let until = Instant::now() + UP;
-    loop {
-        if let Some(p) = fx.pid_of(name)
-            && p != old
-        {
-            return p;
-        }
-        assert!(Instant::now() < until, "{name} was not restarted");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// `tandem resume` until can-io is active and the device driven again
 /// (a resume is refused while a transient fault, e.g. the command
 /// watchdog during the restart, is still active).
@@ -114,7 +101,7 @@ fn every_service_killed_or_hung_holds_the_motors_until_resume() {
             run.output()
         );
         let to_safe = t0.elapsed();
-        new_pid(&fx, name, pid);
+        fx.wait_new_pid(name, pid, UP);
         obs.assert_held(&run, HOLD, &what);
         resume(&fx, &mut obs, &run, &what);
         report.push(format!(

@@ -76,19 +76,6 @@ fn assert_detected_in_time(what: &str, detected: Duration, run: &Proc) {
     );
 }
 
-fn wait_new_pid(fx: &Fixture, name: &str, old: i32) -> i32 {
-    let until = Instant::now() + UP;
-    loop {
-        if let Some(p) = fx.pid_of(name)
-            && p != old
-        {
-            return p;
-        }
-        assert!(Instant::now() < until, "{name} was not restarted");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn resume_and_stop(fx: &Fixture, run: Proc, obs: &mut Observer) {
     let r = fx.run("tandem", &["resume"]);
     assert!(
@@ -141,7 +128,7 @@ fn a_stopped_wecc_is_reported_hung_and_the_motors_stay_held_until_resume() {
         run.output()
     );
     // Restarted, and the chain runs again, but nothing moves until resume.
-    wait_new_pid(&fx, "tandem-wecc", pid);
+    fx.wait_new_pid("tandem-wecc", pid, UP);
     assert!(
         obs.wait_status(ServiceId::Wecc, UP, active).is_some(),
         "the restarted wecc never became active:\n{}",
@@ -169,7 +156,7 @@ fn a_stopped_can_io_is_killed_restarted_and_holds_the_motors_until_resume() {
             && hung.contains("SIGKILL"),
         "{hung}"
     );
-    let new = wait_new_pid(&fx, "tandem-can-io", pid);
+    let new = fx.wait_new_pid("tandem-can-io", pid, UP);
     let restarted = Instant::now();
     let restarted_ns = monotonic_ns();
     // The restarted can-io starts latched (not armed) by itself, and the

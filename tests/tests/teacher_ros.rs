@@ -12,8 +12,6 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::sample::ImuSample;
-use tandem_contract::topic;
 use tandem_e2e::Fixture;
 use tandem_e2e::ros1::{Roscore, ros1_here};
 
@@ -134,26 +132,10 @@ fn teacher_from(
     driver: impl Fn() -> Box<dyn Driver>,
 ) {
     let fx = Fixture::with_deadline(&format!("teacher-{tag}"), Duration::from_secs(150));
-    let path = fx.dir().join(format!("{tag}.toml"));
-    std::fs::write(&path, config).unwrap();
     for (k, v) in env {
         fx.set_env(k, v);
     }
-    let run = fx.start(
-        "tandem",
-        &["run", "--sim", "--config", path.to_str().unwrap()],
-    );
-    let mut obs = fx.observer();
-    assert!(
-        obs.wait_status(ServiceId::ImuBridge, UP, |_| true)
-            .is_some(),
-        "the bridge never reported:\n{}",
-        run.output()
-    );
-    let raw = fx
-        .ipc("teacher-ros-watch")
-        .subscriber::<ImuSample>(&topic::IMU_RAW)
-        .expect("a subscriber on the suit topic");
+    let (run, mut obs, raw) = tandem_e2e::teacher::start_run(&fx, config, UP);
     let mut publisher = driver();
 
     let (mut standing, mut posed) = (0, 0);

@@ -10,8 +10,6 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::sample::ImuSample;
-use tandem_contract::topic;
 use tandem_e2e::Fixture;
 
 const UP: Duration = Duration::from_secs(30);
@@ -66,7 +64,6 @@ impl Drop for Sender {
 fn the_teacher_over_udp_reaches_the_chain_exactly_and_its_loss_is_handled() {
     let fx = Fixture::with_deadline("teacher-udp", Duration::from_secs(150));
     let port = free_udp_port();
-    let path = fx.dir().join("udp.toml");
     let text = include_str!("../../deploy/config/tandem.toml")
         .replacen("source = \"sim\"\n", "source = \"udp\"\n", 1)
         .replacen(
@@ -75,22 +72,7 @@ fn the_teacher_over_udp_reaches_the_chain_exactly_and_its_loss_is_handled() {
             1,
         );
     assert!(text.contains("source = \"udp\"") && text.contains(&format!(":{port}\"")));
-    std::fs::write(&path, text).unwrap();
-    let run = fx.start(
-        "tandem",
-        &["run", "--sim", "--config", path.to_str().unwrap()],
-    );
-    let mut obs = fx.observer();
-    assert!(
-        obs.wait_status(ServiceId::ImuBridge, UP, |_| true)
-            .is_some(),
-        "the bridge never reported:\n{}",
-        run.output()
-    );
-    let raw = fx
-        .ipc("teacher-udp-watch")
-        .subscriber::<ImuSample>(&topic::IMU_RAW)
-        .expect("a subscriber on the suit topic");
+    let (run, mut obs, raw) = tandem_e2e::teacher::start_run(&fx, &text, UP);
     let sender = Sender::start(port, 0);
 
     // Bit-exact: every sample's quaternions are what was sent for its seq.
