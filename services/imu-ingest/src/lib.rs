@@ -26,17 +26,40 @@
 //! exoskeleton transparent — and a new collection starts (the teacher is
 //! asked to stand still again) until one is accepted; meanwhile the status
 //! has `fault::DEVICE_FAULT` and the first refusal is one line on stderr.
+//!
+//! Mounting: `[imu.mounting]` gives each IMU's mount axis on its segment
+//! and the hub world's heading of the walking direction ([`mounting`]).
+//!
+//! Calibration on demand (`tandem calibrate`, command `Calibrate`): a new
+//! collection on the live stream while the teacher stands still. The
+//! teacher is invalid (the exoskeleton transparent) while it collects; if
+//! it is refused, the calibration accepted before stays in use. A suit
+//! silent for [`SILENT_NS`] refuses the command (`Unavailable`). The status
+//! detail carries the phase, the offsets in use, the counts accepted and
+//! refused, and the last refusal.
 use std::time::Duration;
 
 use tandem_contract::codes::fault;
-use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::sample::{Header, ImuSample, Stage, Status, TeacherAngles};
+use tandem_contract::codes::{
+    CalibrationPhase, CommandKind, CommandResult, ServiceId, ServiceState,
+};
+use tandem_contract::sample::{Header, ImuSample, OperatorCommand, Stage, Status, TeacherAngles};
 pub use tandem_control::imu::CalibrationState;
-use tandem_control::imu::{CalibrationError, ImuToJoints, StandingCalibration};
+use tandem_control::imu::{CalibrationError, ImuToJoints, Mounting, StandingCalibration};
 use tandem_ipc::{IpcError, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
-use tandem_service::{ExtraArgs, IDLE_WAIT, Service, Shell, active_if};
+use tandem_service::{ExtraArgs, IDLE_WAIT, Reply, Service, Shell, active_if};
+
+/// A suit silent this long refuses a `Calibrate` (nothing to calibrate on).
+pub const SILENT_NS: u64 = 200_000_000;
+
+/// The suit's mounting from `[imu.mounting]`; an error names the key and the fix.
+pub fn mounting(imu: &tandem_config::Imu) -> Result<Mounting, String> {
+    let m = &imu.mounting;
+    Mounting::new(m.axes(), m.heading_deg.to_radians())
+        .map_err(|e| format!("[imu.mounting]: {e}"))
+}
 
 /// Environment variable naming a replay CSV (overrides `imu.source`).
 pub const REPLAY_ENV: &str = "TANDEM_IMU_REPLAY";
@@ -190,17 +213,44 @@ pub struct Ingest {
     cycles: u64,
     /// Calibrations refused so far.
     refusals: u64,
+    /// The last refusal, for the status.
+    last_refusal: Option<CalibrationError>,
+    /// Stamp of the last sample, ns (CLOCK_MONOTONIC).
+    last_sample_ns: Option<u64>,
 }
 
 impl Ingest {
     /// `samples` all-present samples for the standing calibration, accepted
-    /// when no joint's spread exceeds `max_spread_rad`.
-    pub fn new(samples: usize, max_spread_rad: f64) -> Ingest {
+    /// when no joint's spread exceeds `max_spread_rad`; the suit mounted as
+    /// `mounting`.
+    pub fn new(mounting: Mounting, samples: usize, max_spread_rad: f64) -> Ingest {
         Ingest {
-            imu: StandingCalibration::new(samples, max_spread_rad),
+            imu: StandingCalibration::with_mounting(mounting, samples, max_spread_rad),
             need: samples.max(1),
             cycles: 0,
             refusals: 0,
+            last_refusal: None,
+            last_sample_ns: None,
+        }
+    }
+
+    /// A new standing calibration on the live stream, unless the suit has
+    /// been silent for [`SILENT_NS`] at `now_ns` (`Unavailable`).
+    pub fn recalibrate(&mut self, now_ns: u64) -> Reply {
+        let live = self
+            .last_sample_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < SILENT_NS);
+        if live {
+            self.imu.recalibrate();
+        }
+        Reply::done_or(live, CommandResult::Unavailable)
+    }
+
+    /// An operator command: `Calibrate` is this service's.
+    pub fn on_command(&mut self, c: &OperatorCommand, now_ns: u64) -> Reply {
+        match CommandKind::from_u8(c.kind) {
+            Some(CommandKind::Calibrate) => self.recalibrate(now_ns),
+            _ => Reply::IGNORED,
         }
     }
 
@@ -221,6 +271,7 @@ impl Ingest {
     /// Returns the refusal when a collection is refused.
     pub fn step(&mut self, s: &ImuSample) -> (TeacherAngles, Option<CalibrationError>) {
         self.cycles += 1;
+        self.last_sample_ns = Some(s.stamp_ns);
         let mut refused = None;
         let collecting = self.imu.collecting();
         // The sample that completes a calibration was converted before it.
@@ -230,6 +281,7 @@ impl Ingest {
         if collecting && self.imu.collected() >= self.need {
             refused = self.imu.finish().err();
             self.refusals += refused.is_some() as u64;
+            self.last_refusal = refused.or(self.last_refusal);
         }
         let t = TeacherAngles {
             header: s.header,
@@ -276,9 +328,33 @@ impl Ingest {
         s.rejected_inputs = self.imu.converter().rejected_segments();
         s.faults = match self.imu.state() {
             CalibrationState::Done => 0,
-            _ if self.refusals > 0 => fault::DEVICE_FAULT,
+            // Refused at start, or collecting again after such a refusal.
+            _ if self.refusals > 0 && !self.imu.has_fallback() => fault::DEVICE_FAULT,
             _ => 0,
         };
+        let d = &mut s.detail;
+        let phase = match self.imu.state() {
+            CalibrationState::Done => CalibrationPhase::Done,
+            CalibrationState::Refused(_) => CalibrationPhase::Refused,
+            CalibrationState::Collecting(_) if self.imu.has_fallback() => {
+                CalibrationPhase::Recollecting
+            }
+            CalibrationState::Collecting(_) => CalibrationPhase::Collecting,
+        };
+        d.calibration_phase = phase.code();
+        let offsets = self.imu.converter().calibration().offset_rad();
+        d.calibration_offset_rad = offsets.map(|o| o as f32);
+        let (accepted, refused) = self.imu.outcomes();
+        d.calibrations_accepted = accepted;
+        d.calibrations_refused = refused;
+        d.calibration_collected = self.imu.collected().min(u16::MAX as usize) as u16;
+        d.calibration_needed = self.need.min(u16::MAX as usize) as u16;
+        if let Some(e) = self.last_refusal {
+            let (code, joint, value, limit) = e.to_wire();
+            d.calibration_refusal = code;
+            d.calibration_refusal_joint = joint;
+            d.calibration_refusal_rad = [value, limit];
+        }
     }
 }
 
@@ -331,6 +407,7 @@ impl Service for ImuIngest {
             .map_err(|e| format!("imu-ingest: {e}"))?;
         let imu = &shell.config.imu;
         let ingest = Ingest::new(
+            mounting(imu).map_err(|e| format!("imu-ingest: {e}"))?,
             imu.calibration_samples as usize,
             imu.calibration_max_spread_deg.to_radians(),
         );
@@ -343,6 +420,10 @@ impl Service for ImuIngest {
 
     fn wait(&mut self) {
         self.source.wait(monotonic_ns(), IDLE_WAIT);
+    }
+
+    fn on_command(&mut self, c: &OperatorCommand) -> Reply {
+        self.ingest.on_command(c, monotonic_ns())
     }
 
     fn step(&mut self, _now_ns: u64, latency: &mut LatencyHistogram) -> Option<ServiceState> {

@@ -1,6 +1,9 @@
-//! The per-sample body allocates nothing once warm (no system allocation); replay parsing and pacing; calibration gating.
+//! The per-sample body allocates nothing once warm (no system allocation); replay parsing and pacing; calibration gating, on demand and with the configured mounting.
 use tandem_contract::sample::{Header, ImuSample, TeacherAngles};
 use tandem_contract::topic;
+use tandem_contract::codes::{CalibrationPhase, CalibrationRefusal, CommandKind, CommandResult};
+use tandem_contract::sample::{OperatorCommand, Status};
+use tandem_control::imu::Mounting;
 use tandem_imu_ingest::{CalibrationState, ImuSource, Ingest, ReplaySource, SuitSource};
 use tandem_ipc::IsolatedIpc;
 use tandem_rt::pool::{PoolAllocator, assert_warm_cycles_allocate_nothing};
@@ -36,7 +39,7 @@ fn the_sample_body_allocates_nothing_after_warm_up() {
     let sub = ipc
         .subscriber::<TeacherAngles>(&topic::TEACHER_ANGLES)
         .unwrap();
-    let mut ingest = Ingest::new(20, 0.05);
+    let mut ingest = Ingest::new(Mounting::DEFAULT, 20, 0.05);
     assert_warm_cycles_allocate_nothing(
         0..200,
         40,
@@ -59,7 +62,7 @@ fn the_sample_body_allocates_nothing_after_warm_up() {
 
 #[test]
 fn a_teacher_who_moves_stays_invalid_until_a_standing_calibration_is_accepted() {
-    let mut ingest = Ingest::new(10, 0.01);
+    let mut ingest = Ingest::new(Mounting::DEFAULT, 10, 0.01);
     let mut refusals = 0;
     let mut status = tandem_contract::sample::Status::empty(2, 0);
     for k in 0..50u64 {
@@ -116,4 +119,97 @@ fn replay_rows_play_at_their_times_and_bad_files_are_named() {
         .err()
         .unwrap();
     assert!(back.contains("line 2"), "{back}");
+}
+
+/// Sample `seq` with the right thigh pitched forward by `a` rad.
+fn thigh(seq: u64, a: f64) -> ImuSample {
+    let mut s = sample(seq, 0x3f);
+    s.quat[0] = [(a / 2.0).cos(), 0.0, -(a / 2.0).sin(), 0.0];
+    s
+}
+
+#[test]
+fn a_calibration_on_demand_replaces_the_offsets_or_keeps_the_old_ones() {
+    let mut ingest = Ingest::new(Mounting::DEFAULT, 10, 0.02);
+    let mut status = Status::empty(2, 0);
+    let calibrate = OperatorCommand::empty(CommandKind::Calibrate.code(), 1, 0);
+    // Nothing received yet: nothing to calibrate on.
+    assert_eq!(
+        ingest.on_command(&calibrate, 0).result,
+        CommandResult::Unavailable
+    );
+    let mut k = 0u64;
+    fn feed(ingest: &mut Ingest, k: &mut u64, n: u64, a: &dyn Fn(u64) -> f64) -> TeacherAngles {
+        let mut last = None;
+        for _ in 0..n {
+            last = Some(ingest.step(&thigh(*k, a(*k))).0);
+            *k += 1;
+        }
+        last.unwrap()
+    }
+    feed(&mut ingest, &mut k, 12, &|_| 0.05);
+    ingest.fill_status(&mut status);
+    assert_eq!(status.detail.calibration_phase, CalibrationPhase::Done.code());
+    assert!((status.detail.calibration_offset_rad[0] - 0.05).abs() < 1e-6);
+
+    // The strap slipped: asked again, the teacher is invalid while it
+    // collects, then calibrated with the new offset.
+    let now = k * 5_000_000;
+    assert_eq!(ingest.on_command(&calibrate, now).result, CommandResult::Done);
+    let during = feed(&mut ingest, &mut k, 5, &|_| 0.15);
+    assert_eq!(during.valid, 0, "invalid while collecting again");
+    ingest.fill_status(&mut status);
+    assert_eq!(
+        status.detail.calibration_phase,
+        CalibrationPhase::Recollecting.code()
+    );
+    assert_eq!(
+        (status.detail.calibration_collected, status.detail.calibration_needed),
+        (5, 10)
+    );
+    let after = feed(&mut ingest, &mut k, 7, &|_| 0.15);
+    assert_eq!(after.valid, 0x3f);
+    assert!(after.theta_rad[0].abs() < 1e-9, "{:?}", after.theta_rad);
+    ingest.fill_status(&mut status);
+    assert!((status.detail.calibration_offset_rad[0] - 0.15).abs() < 1e-6);
+    assert_eq!(status.detail.calibrations_accepted, 2);
+
+    // Asked again while the teacher walks: refused, the 0.15 rad offsets
+    // stay in use, no fault, the refusal named in the status.
+    let now = k * 5_000_000;
+    assert_eq!(ingest.on_command(&calibrate, now).result, CommandResult::Done);
+    let walking = feed(&mut ingest, &mut k, 12, &|k| 0.15 + 0.1 * (k % 2) as f64);
+    assert_eq!(walking.valid, 0x3f, "the earlier calibration is back in use");
+    ingest.fill_status(&mut status);
+    let d = &status.detail;
+    assert_eq!(d.calibration_phase, CalibrationPhase::Done.code());
+    assert_eq!((d.calibrations_accepted, d.calibrations_refused), (2, 1));
+    assert_eq!(d.calibration_refusal, CalibrationRefusal::TeacherMoved.code());
+    assert!((d.calibration_offset_rad[0] - 0.15).abs() < 1e-6);
+    assert_eq!(status.faults, 0);
+    // Other kinds are not this service's.
+    let estop = OperatorCommand::empty(CommandKind::EStop.code(), 2, now);
+    assert_eq!(ingest.on_command(&estop, now).result, CommandResult::Ignored);
+}
+
+#[test]
+fn the_configured_heading_is_applied() {
+    // The hub's world faces 90° left of the walking direction: a forward
+    // swing of the thigh shows as a rotation about the hub's x axis.
+    let turned = |seq: u64, a: f64| {
+        let mut s = sample(seq, 0x3f);
+        s.quat[0] = [(a / 2.0).cos(), (a / 2.0).sin(), 0.0, 0.0];
+        s
+    };
+    let mut cfg = tandem_config::Config::embedded().imu;
+    cfg.mounting.heading_deg = 90.0;
+    let mut ingest = Ingest::new(tandem_imu_ingest::mounting(&cfg).unwrap(), 10, 0.02);
+    for k in 0..11 {
+        ingest.step(&turned(k, 0.0));
+    }
+    let (t, _) = ingest.step(&turned(11, 0.3));
+    assert!((t.theta_rad[0] - 0.3).abs() < 1e-9, "{:?}", t.theta_rad);
+    cfg.mounting.right_thigh = [0.0, 0.0, 0.0];
+    let e = tandem_imu_ingest::mounting(&cfg).unwrap_err();
+    assert!(e.starts_with("[imu.mounting]") && e.contains("distal"), "{e}");
 }

@@ -284,6 +284,59 @@ pub struct Imu {
     /// `[imu.segments]`: which sensor message is which segment.
     #[serde(default)]
     pub segments: ImuSegments,
+    /// `[imu.mounting]`: how each IMU sits on its segment, and the hub's heading.
+    #[serde(default)]
+    pub mounting: ImuMounting,
+}
+
+/// `[imu.mounting]`: how the suit sits on the teacher.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuMounting {
+    /// The walking direction's heading in the hub's world frame, deg, about
+    /// up (+z) from the hub's x axis towards its y axis; 0 after a hub
+    /// heading reset facing the treadmill.
+    pub heading_deg: f64,
+    /// Each segment's distal direction (foot: heel → toe) in its IMU's
+    /// sensor frame, any length > 0.
+    pub right_thigh: [f64; 3],
+    pub right_shank: [f64; 3],
+    pub right_foot: [f64; 3],
+    pub left_thigh: [f64; 3],
+    pub left_shank: [f64; 3],
+    pub left_foot: [f64; 3],
+}
+
+impl ImuMounting {
+    /// The axes in segment order: right thigh, shank, foot, left thigh,
+    /// shank, foot.
+    pub fn axes(&self) -> [[f64; 3]; 6] {
+        [
+            self.right_thigh,
+            self.right_shank,
+            self.right_foot,
+            self.left_thigh,
+            self.left_shank,
+            self.left_foot,
+        ]
+    }
+}
+
+impl Default for ImuMounting {
+    /// Thighs and shanks: the sensor's −z down the segment; feet: +x to the toes.
+    fn default() -> Self {
+        const LEG: [f64; 3] = [0.0, 0.0, -1.0];
+        const FOOT: [f64; 3] = [1.0, 0.0, 0.0];
+        ImuMounting {
+            heading_deg: 0.0,
+            right_thigh: LEG,
+            right_shank: LEG,
+            right_foot: FOOT,
+            left_thigh: LEG,
+            left_shank: LEG,
+            left_foot: FOOT,
+        }
+    }
 }
 
 /// `[imu.ros1]`.

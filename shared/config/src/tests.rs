@@ -493,6 +493,20 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "at most 20",
     ),
     (
+        "heading_deg = 0.0",
+        "heading_deg = 270.0",
+        "imu.mounting.heading_deg",
+        "270",
+        "within [-180, 180] deg",
+    ),
+    (
+        "left_shank = [0.0, 0.0, -1.0]",
+        "left_shank = [0.0, 0.0, 0.0]",
+        "imu.mounting.left_shank",
+        "[0.0, 0.0, 0.0]",
+        "distal",
+    ),
+    (
         "restart = \"on-failure\"",
         "restart = \"always\"",
         "supervisor.restart",
@@ -645,4 +659,23 @@ fn hang_timeout_defaults_to_three_status_periods_when_omitted() {
     )
     .unwrap();
     assert_eq!(c.supervisor.hang_timeout_ms, 5000);
+}
+
+#[test]
+fn imu_mounting_is_read_in_segment_order_and_defaults_when_omitted() {
+    let c = Config::parse(EMBEDDED_DEFAULT, "d.toml").unwrap();
+    assert_eq!(c.imu.mounting, ImuMounting::default());
+    let start = EMBEDDED_DEFAULT.find("[imu.mounting]").unwrap();
+    let end = start + EMBEDDED_DEFAULT[start..].find("[sim]").unwrap();
+    let old = format!("{}{}", &EMBEDDED_DEFAULT[..start], &EMBEDDED_DEFAULT[end..]);
+    assert_eq!(
+        Config::parse(&old, "old.toml").unwrap().imu.mounting,
+        ImuMounting::default()
+    );
+    let text = edited("left_foot = [1.0, 0.0, 0.0]", "left_foot = [0.0, 1.0, 0.5]");
+    let text = text.replacen("heading_deg = 0.0", "heading_deg = -30.0", 1);
+    let m = Config::parse(&text, "t.toml").unwrap().imu.mounting;
+    assert_eq!(m.heading_deg, -30.0);
+    assert_eq!(m.axes()[5], [0.0, 1.0, 0.5]);
+    assert_eq!(m.axes()[2], [1.0, 0.0, 0.0]);
 }

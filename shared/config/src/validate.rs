@@ -513,6 +513,32 @@ impl Imu {
             100.0,
             "ms",
         )?;
+        within(
+            "imu.mounting.heading_deg",
+            imu.mounting.heading_deg,
+            -180.0,
+            180.0,
+            "deg",
+        )?;
+        const SEGMENTS: [&str; 6] = [
+            "right_thigh",
+            "right_shank",
+            "right_foot",
+            "left_thigh",
+            "left_shank",
+            "left_foot",
+        ];
+        for (name, a) in SEGMENTS.iter().zip(imu.mounting.axes()) {
+            let n = a.iter().map(|c| c * c).sum::<f64>().sqrt();
+            if !(n.is_finite() && n > 1e-6) {
+                return Err((
+                    format!("imu.mounting.{name}"),
+                    format!(
+                        "{a:?} is not a direction; give the segment's distal (foot: toe-ward) direction in that IMU's sensor frame, e.g. [0, 0, -1]"
+                    ),
+                ));
+            }
+        }
         let ids = &imu.segments.frame_ids;
         for (i, id) in ids.iter().enumerate() {
             if id.is_empty() || ids[..i].contains(id) {

@@ -125,6 +125,39 @@ wire_enum! {
         Shutdown = 7 => "shutdown",
         /// The supervisor saw a service die: can-io holds the motors until `Resume`.
         SafeStop = 8 => "safe_stop",
+        /// imu-ingest: a new standing calibration on the live stream (the
+        /// teacher stands still; the teacher is invalid while it collects).
+        Calibrate = 9 => "calibrate",
+    }
+}
+
+wire_enum! {
+    /// Where imu-ingest's standing calibration is (`StatusDetail.calibration_phase`).
+    CalibrationPhase {
+        /// Collecting at start: no calibration yet.
+        Collecting = 1 => "collecting",
+        /// Accepted: the teacher's angles are calibrated.
+        Done = 2 => "done",
+        /// Refused with none accepted before: the teacher is invalid until
+        /// a collection is accepted (a new one runs).
+        Refused = 3 => "refused",
+        /// Collecting again on request (`tandem calibrate`); the accepted
+        /// calibration is kept if this one is refused.
+        Recollecting = 4 => "recollecting",
+    }
+}
+
+wire_enum! {
+    /// Why a standing calibration was refused (`StatusDetail.calibration_refusal`).
+    CalibrationRefusal {
+        /// A joint's spread exceeded the allowed one: the teacher moved.
+        TeacherMoved = 1 => "teacher_moved",
+        /// A joint's offset exceeded the largest accepted: a mount axis is wrong.
+        OffsetTooLarge = 2 => "offset_too_large",
+        /// Too few samples with all six IMUs.
+        TooFewSamples = 3 => "too_few_samples",
+        /// A value was not finite or a limit was bad.
+        BadValue = 4 => "bad_value",
     }
 }
 

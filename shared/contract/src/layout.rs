@@ -13,7 +13,7 @@ use crate::sample::*;
 use core::mem::{align_of, size_of};
 
 /// Bump on any change of a sample's fields, order, type or meaning.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// Key of the service attribute that carries [`layout_tag`].
 pub const LAYOUT_ATTRIBUTE: &str = "tandem.layout";
@@ -215,7 +215,7 @@ pub struct FieldLayout {
 pub struct SampleLayout {
     /// The Rust name, e.g. `JointState`.
     pub name: &'static str,
-    /// The name iceoryx2 compares, e.g. `tandem.JointState.v3`.
+    /// The name iceoryx2 compares, e.g. `tandem.JointState.v4`.
     pub type_name: &'static str,
     pub size: usize,
     pub align: usize,
@@ -354,6 +354,16 @@ pub fn samples() -> Vec<SampleLayout> {
             impedance: [ImpedanceWire; 6],
             rate_hz: f32,
             age_ms: f32,
+            calibration_offset_rad: [f32; 6],
+            calibration_refusal_rad: [f32; 2],
+            calibrations_accepted: u32,
+            calibrations_refused: u32,
+            calibration_collected: u16,
+            calibration_needed: u16,
+            calibration_phase: u8,
+            calibration_refusal: u8,
+            calibration_refusal_joint: u8,
+            reserved_calibration: u8,
         }),
         sample_layout!(Status {
             header: Header,

@@ -66,7 +66,7 @@ impl Stage {
 /// publishes. A slot is 0 when the sample has not passed that stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Header.v3")]
+#[type_name("tandem.Header.v4")]
 pub struct Header {
     /// [`crate::layout::LAYOUT_VERSION`] of the build that wrote the sample.
     pub layout_version: u32,
@@ -126,7 +126,7 @@ pub use crate::joint::{ALL_JOINTS, JointMask};
 /// angles 0.1°, velocities 0.1°/s, torques 0.1 Nm.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.JointState.v3")]
+#[type_name("tandem.JointState.v4")]
 pub struct JointState {
     pub header: Header,
     /// Joint angle θ_act, rad; flexion / dorsiflexion positive.
@@ -162,7 +162,7 @@ pub struct JointState {
 /// The teacher's joint angles from the IMU suit (imu-ingest → trajectory).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.TeacherAngles.v3")]
+#[type_name("tandem.TeacherAngles.v4")]
 pub struct TeacherAngles {
     pub header: Header,
     /// Teacher joint angles after standing calibration, rad; same
@@ -182,7 +182,7 @@ pub struct TeacherAngles {
 /// The desired joint angles of the cycle (trajectory → controller).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Reference.v3")]
+#[type_name("tandem.Reference.v4")]
 pub struct Reference {
     pub header: Header,
     /// θ_des after the ROM clamp, rad.
@@ -215,7 +215,7 @@ pub struct Reference {
 /// whatever it sends (rate ≤ 200 Nm/s by default, |τ| ≤ configured maximum).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.InteractionTorque.v3")]
+#[type_name("tandem.InteractionTorque.v4")]
 pub struct InteractionTorque {
     pub header: Header,
     /// τ_des, Nm; positive toward flexion / dorsiflexion.
@@ -229,7 +229,7 @@ pub struct InteractionTorque {
 /// The drive command of the cycle (wecc → can-io).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.DriveCommand.v3")]
+#[type_name("tandem.DriveCommand.v4")]
 pub struct DriveCommand {
     pub header: Header,
     /// PWM duty per joint, percent of full scale (±100), friction
@@ -271,7 +271,7 @@ impl DriveCommand {
 /// Impedance parameters of one joint as they travel in an operator command.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImpedanceWire.v3")]
+#[type_name("tandem.ImpedanceWire.v4")]
 pub struct ImpedanceWire {
     /// Stiffness at low frequency, Nm/rad.
     pub k_low_nm_per_rad: f64,
@@ -285,7 +285,7 @@ pub struct ImpedanceWire {
 /// a service acts on each `seq` once and reports it in its [`Status`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.OperatorCommand.v3")]
+#[type_name("tandem.OperatorCommand.v4")]
 pub struct OperatorCommand {
     pub header: Header,
     /// Strictly increasing per sender.
@@ -337,7 +337,7 @@ impl OperatorCommand {
 /// [`StatusDetail`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.Status.v3")]
+#[type_name("tandem.Status.v4")]
 pub struct Status {
     pub header: Header,
     /// Which service ([`crate::codes::ServiceId`]).
@@ -387,7 +387,7 @@ pub const ACKS: usize = 4;
 /// A service's answer to one operator command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.CommandAck.v3")]
+#[type_name("tandem.CommandAck.v4")]
 pub struct CommandAck {
     /// [`OperatorCommand::sender`] of the command answered (0: empty slot).
     pub sender: u64,
@@ -435,7 +435,7 @@ pub fn sender_id() -> u64 {
 /// other service leaves it zero.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.StatusDetail.v3")]
+#[type_name("tandem.StatusDetail.v4")]
 pub struct StatusDetail {
     /// trajectory: the reference source the operator selected
     /// ([`crate::codes::ReferenceSource`]).
@@ -459,6 +459,27 @@ pub struct StatusDetail {
     pub rate_hz: f32,
     /// imu-bridge: time since the last sample was received, ms.
     pub age_ms: f32,
+    /// imu-ingest: the standing calibration's offsets in use, rad,
+    /// [`crate::Joint`] order (raw − offset = the teacher's angle).
+    pub calibration_offset_rad: [f32; 6],
+    /// imu-ingest: the last refusal's figure (the joint's spread or
+    /// offset), rad, and the limit it broke, rad.
+    pub calibration_refusal_rad: [f32; 2],
+    /// imu-ingest: standing calibrations accepted since the start.
+    pub calibrations_accepted: u32,
+    /// imu-ingest: standing calibrations refused since the start.
+    pub calibrations_refused: u32,
+    /// imu-ingest: samples the collection under way has, and needs.
+    pub calibration_collected: u16,
+    pub calibration_needed: u16,
+    /// imu-ingest: where the calibration is ([`crate::codes::CalibrationPhase`]).
+    pub calibration_phase: u8,
+    /// imu-ingest: why the last one was refused
+    /// ([`crate::codes::CalibrationRefusal`]; 0 before any refusal).
+    pub calibration_refusal: u8,
+    /// imu-ingest: the joint the last refusal names ([`crate::Joint`] index).
+    pub calibration_refusal_joint: u8,
+    pub reserved_calibration: u8,
 }
 
 impl StatusDetail {
@@ -478,6 +499,16 @@ impl StatusDetail {
             }; N_JOINTS],
             rate_hz: 0.0,
             age_ms: 0.0,
+            calibration_offset_rad: [0.0; 6],
+            calibration_refusal_rad: [0.0; 2],
+            calibrations_accepted: 0,
+            calibrations_refused: 0,
+            calibration_collected: 0,
+            calibration_needed: 0,
+            calibration_phase: 0,
+            calibration_refusal: 0,
+            calibration_refusal_joint: 0,
+            reserved_calibration: 0,
         }
     }
 }
@@ -521,7 +552,7 @@ impl Status {
 /// the simulator; a recording of the wire). Device units: this is the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.WireCanFrame.v3")]
+#[type_name("tandem.WireCanFrame.v4")]
 pub struct WireCanFrame {
     /// Standard 11-bit ID.
     pub id: u16,
@@ -537,7 +568,7 @@ pub const CAN_BATCH_FRAMES: usize = 16;
 /// A batch of CAN frames (one tick's worth) on the simulated bus.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.CanBatch.v3")]
+#[type_name("tandem.CanBatch.v4")]
 pub struct CanBatch {
     pub header: Header,
     /// CLOCK_MONOTONIC time the batch was written, ns.
@@ -553,7 +584,7 @@ pub struct CanBatch {
 /// left), as the hub delivers it (imu source → imu-ingest).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tandem.ImuSample.v3")]
+#[type_name("tandem.ImuSample.v4")]
 pub struct ImuSample {
     pub header: Header,
     /// CLOCK_MONOTONIC time the sample was taken, ns.
@@ -646,7 +677,10 @@ mod tests {
             H + 8 + 8 + 3 + 5 + 6 * 24 + 32
         );
         assert_eq!(size_of::<CommandAck>(), 8 + 8 + 4 + 1 + 1 + 2);
-        assert_eq!(size_of::<StatusDetail>(), 3 + 5 + 16 + 16 + 6 * 24 + 4 + 4);
+        assert_eq!(
+            size_of::<StatusDetail>(),
+            3 + 5 + 16 + 16 + 6 * 24 + 4 + 4 + 6 * 4 + 2 * 4 + 4 + 4 + 2 + 2 + 4
+        );
         assert_eq!(
             size_of::<Status>(),
             H + 2 + 6 + 4 + 4 + 9 * 8 + ACKS * 24 + 4 * 8 + size_of::<StatusDetail>()

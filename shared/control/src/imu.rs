@@ -4,8 +4,11 @@
 //!
 //! # Frames and angles
 //! World frame: x forward (walking direction), y left, z up; the sagittal
-//! plane is x–z, seen from the subject's right. The IMUs' world heading must be
-//! aligned with the walking direction (hub heading reset facing the treadmill).
+//! plane is x–z, seen from the subject's right. The hub's world frame may
+//! face elsewhere: its heading of the walking direction ([`Mounting::heading_rad`],
+//! about +z from the hub's x towards its y) turns each direction into this
+//! frame before the angle is taken (0 after a hub heading reset facing the
+//! treadmill).
 //!
 //! Segment angle φ: from the downward vertical, positive when the segment's
 //! distal end is forward, φ = atan2(d_x, −d_z) for the segment's distal
@@ -99,6 +102,8 @@ pub const fn segments_needed(joint: Joint) -> u8 {
 pub enum ImuError {
     /// Mount axis non-finite or of (near) zero length.
     BadMountAxis([f64; 3]),
+    /// Heading not finite.
+    BadHeading(f64),
 }
 
 impl fmt::Display for ImuError {
@@ -107,6 +112,10 @@ impl fmt::Display for ImuError {
             ImuError::BadMountAxis(a) => write!(
                 f,
                 "IMU mount axis {a:?} is not a direction: give the segment's distal (foot: toe-ward) direction in the sensor frame, e.g. [0, 0, -1]"
+            ),
+            ImuError::BadHeading(h) => write!(
+                f,
+                "heading {h} is not an angle: give the walking direction's heading in the hub's world frame, e.g. 0"
             ),
         }
     }
@@ -207,13 +216,94 @@ pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
 /// axis is not a direction, or when the segment points nearly perpendicular
 /// to the sagittal plane ([`MIN_SAGITTAL_PROJECTION`]).
 pub fn sagittal_angle(q: [f64; 4], mount: &SegmentMount) -> Option<f64> {
+    sagittal_angle_facing(q, mount, Heading::FORWARD)
+}
+
+/// [`sagittal_angle`] in a hub world frame whose heading of the walking
+/// direction is `heading` ([`Mounting::heading_rad`]).
+pub fn sagittal_angle_facing(q: [f64; 4], mount: &SegmentMount, heading: Heading) -> Option<f64> {
     let q = normalized_quaternion(q)?;
     let axis = normalized3(mount.axis_in_sensor)?;
     let d = rotate(q, axis);
-    if d[0].hypot(d[2]) < MIN_SAGITTAL_PROJECTION {
+    // The component along the walking direction (cos h, sin h, 0).
+    let forward = heading.cos * d[0] + heading.sin * d[1];
+    if forward.hypot(d[2]) < MIN_SAGITTAL_PROJECTION {
         return None;
     }
-    Some(d[0].atan2(-d[2]))
+    Some(forward.atan2(-d[2]))
+}
+
+/// The walking direction's heading in the hub's world frame, with its
+/// cosine and sine computed once (a step does no trigonometry for it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heading {
+    /// rad, about +z (up) from the hub's x axis towards its y axis.
+    pub rad: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl Heading {
+    /// The hub's x axis is the walking direction.
+    pub const FORWARD: Heading = Heading {
+        rad: 0.0,
+        cos: 1.0,
+        sin: 0.0,
+    };
+
+    /// A finite heading, rad; else the error names the fix.
+    pub fn new(rad: f64) -> Result<Heading, ImuError> {
+        if !rad.is_finite() {
+            return Err(ImuError::BadHeading(rad));
+        }
+        Ok(Heading {
+            rad,
+            cos: rad.cos(),
+            sin: rad.sin(),
+        })
+    }
+}
+
+/// How the suit sits on the teacher: each IMU's mount on its segment and the
+/// hub world's heading of the walking direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mounting {
+    /// [`Segment`] order.
+    pub mounts: [SegmentMount; N_SEGMENTS],
+    pub heading: Heading,
+}
+
+impl Mounting {
+    /// [`DEFAULT_MOUNTS`], hub x axis forward.
+    pub const DEFAULT: Mounting = Mounting {
+        mounts: DEFAULT_MOUNTS,
+        heading: Heading::FORWARD,
+    };
+
+    /// Each segment's distal (foot: toe-ward) direction in its sensor's
+    /// frame, [`Segment`] order, and the heading, rad; the first bad value
+    /// is the error.
+    pub fn new(axes: [[f64; 3]; N_SEGMENTS], heading_rad: f64) -> Result<Mounting, ImuError> {
+        let mut mounts = DEFAULT_MOUNTS;
+        for (m, a) in mounts.iter_mut().zip(axes) {
+            *m = SegmentMount::new(a)?;
+        }
+        Ok(Mounting {
+            mounts,
+            heading: Heading::new(heading_rad)?,
+        })
+    }
+
+    /// The heading rad.
+    pub fn heading_rad(&self) -> f64 {
+        self.heading.rad
+    }
+}
+
+impl Default for Mounting {
+    fn default() -> Self {
+        Mounting::DEFAULT
+    }
 }
 
 /// Wraps an angle to (−π, π].
@@ -306,6 +396,62 @@ impl fmt::Display for CalibrationError {
 }
 
 impl std::error::Error for CalibrationError {}
+
+impl CalibrationError {
+    /// The refusal as a status carries it: its
+    /// [`tandem_contract::codes::CalibrationRefusal`] code, the joint it
+    /// names ([`Joint`] index), its figure and the limit (rad; samples for
+    /// too few samples).
+    pub fn to_wire(&self) -> (u8, u8, f32, f32) {
+        use CalibrationError::*;
+        use tandem_contract::codes::CalibrationRefusal as R;
+        match *self {
+            TeacherMoved {
+                joint,
+                spread_rad,
+                max_spread_rad,
+            } => (
+                R::TeacherMoved.code(),
+                joint as u8,
+                spread_rad as f32,
+                max_spread_rad as f32,
+            ),
+            OffsetTooLarge { joint, offset_rad } => (
+                R::OffsetTooLarge.code(),
+                joint as u8,
+                offset_rad as f32,
+                Calibration::MAX_OFFSET_RAD as f32,
+            ),
+            TooFewSamples { got, need } => (R::TooFewSamples.code(), 0, got as f32, need as f32),
+            NonFiniteValue { joint } => (R::BadValue.code(), joint as u8, f32::NAN, 0.0),
+            NonFiniteSample | BadMaxSpread(_) => (R::BadValue.code(), 0, f32::NAN, 0.0),
+        }
+    }
+
+    /// The refusal back from [`CalibrationError::to_wire`]'s fields; None
+    /// for code 0 (no refusal) or an unknown code or joint. A bad value
+    /// comes back as [`CalibrationError::NonFiniteValue`].
+    pub fn from_wire(code: u8, joint: u8, value: f32, limit: f32) -> Option<CalibrationError> {
+        use tandem_contract::codes::CalibrationRefusal as R;
+        let joint = *Joint::ALL.get(joint as usize)?;
+        Some(match R::from_u8(code)? {
+            R::TeacherMoved => CalibrationError::TeacherMoved {
+                joint,
+                spread_rad: value as f64,
+                max_spread_rad: limit as f64,
+            },
+            R::OffsetTooLarge => CalibrationError::OffsetTooLarge {
+                joint,
+                offset_rad: value as f64,
+            },
+            R::TooFewSamples => CalibrationError::TooFewSamples {
+                got: value as usize,
+                need: limit as usize,
+            },
+            R::BadValue => CalibrationError::NonFiniteValue { joint },
+        })
+    }
+}
 
 /// Standing calibration: per-joint offsets removed from the raw IMU joint
 /// angles, so the teacher's standing posture reads as the expected one.
@@ -479,7 +625,7 @@ impl Default for CalibrationBuilder {
 /// `step` does not allocate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImuToJoints {
-    mounts: [SegmentMount; N_SEGMENTS],
+    mounting: Mounting,
     calibration: Calibration,
     last_theta: JointArray,
     last_raw: JointArray,
@@ -489,14 +635,14 @@ pub struct ImuToJoints {
 
 impl Default for ImuToJoints {
     fn default() -> Self {
-        ImuToJoints::new(DEFAULT_MOUNTS, Calibration::default())
+        ImuToJoints::new(Mounting::DEFAULT, Calibration::default())
     }
 }
 
 impl ImuToJoints {
-    pub fn new(mounts: [SegmentMount; N_SEGMENTS], calibration: Calibration) -> ImuToJoints {
+    pub fn new(mounting: Mounting, calibration: Calibration) -> ImuToJoints {
         ImuToJoints {
-            mounts,
+            mounting,
             calibration,
             last_theta: [0.0; N_JOINTS],
             last_raw: [0.0; N_JOINTS],
@@ -505,8 +651,8 @@ impl ImuToJoints {
         }
     }
 
-    pub fn mounts(&self) -> &[SegmentMount; N_SEGMENTS] {
-        &self.mounts
+    pub fn mounting(&self) -> &Mounting {
+        &self.mounting
     }
 
     pub fn calibration(&self) -> &Calibration {
@@ -547,10 +693,11 @@ impl ImuToJoints {
     pub fn step(&mut self, quats: &[[f64; 4]; N_SEGMENTS], present_mask: u8) -> (JointArray, u8) {
         let mut phi = [0.0; N_SEGMENTS];
         let mut ok = 0u8;
-        for (s, (q, mount)) in quats.iter().zip(&self.mounts).enumerate() {
+        let heading = self.mounting.heading;
+        for (s, (q, mount)) in quats.iter().zip(&self.mounting.mounts).enumerate() {
             if present_mask & (1 << s) == 0 {
                 self.missing_segments += 1;
-            } else if let Some(a) = sagittal_angle(*q, mount) {
+            } else if let Some(a) = sagittal_angle_facing(*q, mount, heading) {
                 phi[s] = a;
                 ok |= 1 << s;
             } else {
@@ -621,25 +768,70 @@ pub enum CalibrationState {
 /// refused, reported invalid until a new collection is accepted (never
 /// uncalibrated angles marked valid). One implementation for imu-ingest (finishes
 /// after a number of samples) and the lockstep world (finishes when the
-/// simulated teacher starts walking). Does not allocate.
+/// simulated teacher starts walking). A calibration asked for again
+/// ([`StandingCalibration::recalibrate`]) keeps the accepted one to fall
+/// back on if the new one is refused. Does not allocate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StandingCalibration {
     imu: ImuToJoints,
     state: CalibrationState,
     min_samples: usize,
     max_spread_rad: f64,
+    /// The calibration accepted before a [`StandingCalibration::recalibrate`]
+    /// while its collection runs.
+    fallback: Option<Calibration>,
+    accepted: u32,
+    refused: u32,
 }
 
 impl StandingCalibration {
     /// Collects at least `min_samples` samples; accepted when no joint's
-    /// peak-to-peak spread exceeds `max_spread_rad`, rad.
+    /// peak-to-peak spread exceeds `max_spread_rad`, rad. Default mounting.
     pub fn new(min_samples: usize, max_spread_rad: f64) -> StandingCalibration {
+        StandingCalibration::with_mounting(Mounting::DEFAULT, min_samples, max_spread_rad)
+    }
+
+    /// [`StandingCalibration::new`] for a suit mounted as `mounting`.
+    pub fn with_mounting(
+        mounting: Mounting,
+        min_samples: usize,
+        max_spread_rad: f64,
+    ) -> StandingCalibration {
         StandingCalibration {
-            imu: ImuToJoints::default(),
+            imu: ImuToJoints::new(mounting, Calibration::default()),
             state: CalibrationState::Collecting(CalibrationBuilder::new(min_samples)),
             min_samples,
             max_spread_rad,
+            fallback: None,
+            accepted: 0,
+            refused: 0,
         }
+    }
+
+    /// Starts a new collection on the live stream (the teacher is to stand
+    /// still from now). A calibration accepted before stays in use if the
+    /// new one is refused; a collection under way starts over.
+    pub fn recalibrate(&mut self) {
+        if self.state == CalibrationState::Done {
+            self.fallback = Some(*self.imu.calibration());
+        }
+        self.state = CalibrationState::Collecting(CalibrationBuilder::new(self.min_samples));
+    }
+
+    /// Whether the collection under way was asked for with a calibration
+    /// already accepted (kept if this one is refused).
+    pub fn has_fallback(&self) -> bool {
+        self.fallback.is_some()
+    }
+
+    /// Samples a collection needs.
+    pub fn min_samples(&self) -> usize {
+        self.min_samples.max(1)
+    }
+
+    /// Calibrations accepted and refused since the start.
+    pub fn outcomes(&self) -> (u32, u32) {
+        (self.accepted, self.refused)
     }
 
     pub fn state(&self) -> &CalibrationState {
@@ -690,9 +882,11 @@ impl StandingCalibration {
         (theta, valid)
     }
 
-    /// Ends the collection: the offsets are set, or the refusal is kept in
-    /// the state and returned (the joints are then invalid until a new
-    /// collection is accepted). Nothing happens once finished.
+    /// Ends the collection: the offsets are set, or the refusal is
+    /// returned and, with no earlier calibration to fall back on, kept in
+    /// the state (the joints are then invalid until a new collection is
+    /// accepted); with one, that one stays in use. Nothing happens once
+    /// finished.
     pub fn finish(&mut self) -> Result<(), CalibrationError> {
         let CalibrationState::Collecting(b) = &self.state else {
             return Ok(());
@@ -701,10 +895,17 @@ impl StandingCalibration {
             Ok(c) => {
                 self.imu.set_calibration(c);
                 self.state = CalibrationState::Done;
+                self.fallback = None;
+                self.accepted += 1;
                 Ok(())
             }
             Err(e) => {
-                self.state = CalibrationState::Refused(e);
+                self.refused += 1;
+                self.state = match self.fallback.take() {
+                    // The accepted calibration was never replaced.
+                    Some(_) => CalibrationState::Done,
+                    None => CalibrationState::Refused(e),
+                };
                 Err(e)
             }
         }
@@ -806,6 +1007,140 @@ mod tests {
         assert!(d[0] > 0.0 && d[2] < 0.0);
         let toe = rodrigues([0.0, -1.0, 0.0], 0.4, X);
         assert!(toe[2] > 0.0, "a forward pitch lifts the toes");
+    }
+
+    #[test]
+    fn the_heading_turns_the_hub_world_to_the_walking_direction() {
+        // The hub's world faces 0.6 rad left of the walking direction: the
+        // whole suit is turned by that about +z as the hub reports it.
+        let h = 0.6;
+        let turn = axis_angle(Z, h);
+        let heading = Heading::new(h).unwrap();
+        let m = SegmentMount::LEG_DEFAULT;
+        for phi in [-0.5, 0.0, 0.3, 1.0] {
+            let q = mul(turn, forward(phi));
+            assert!(close(sagittal_angle_facing(q, &m, heading).unwrap(), phi));
+        }
+        // Without the heading the same swing reads smaller (cos h of it).
+        let q = mul(turn, forward(0.3));
+        let unaligned = sagittal_angle(q, &m).unwrap();
+        assert!(close(unaligned, (0.3f64.tan() * h.cos()).atan()), "{unaligned}");
+        // A quarter turn: the swing is all across the hub's x axis.
+        let quarter = Heading::new(FRAC_PI_2).unwrap();
+        let q = mul(axis_angle(Z, FRAC_PI_2), forward(0.3));
+        assert!(close(sagittal_angle_facing(q, &m, quarter).unwrap(), 0.3));
+        assert!(close(sagittal_angle(q, &m).unwrap(), 0.0));
+    }
+
+    #[test]
+    fn the_configured_mount_axis_is_the_one_measured() {
+        // A thigh sensor strapped with its +x axis down the thigh: standing,
+        // its orientation takes x to −z (a quarter pitch about +y).
+        let strap = axis_angle([0.0, 1.0, 0.0], FRAC_PI_2);
+        let along_x = Mounting::new(
+            [
+                [1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0],
+                [0.0, 0.0, -1.0],
+                [1.0, 0.0, 0.0],
+            ],
+            0.0,
+        )
+        .unwrap();
+        let mut conv = ImuToJoints::new(along_x, Calibration::default());
+        let mut q = [IDENTITY; N_SEGMENTS];
+        q[0] = mul(forward(0.4), strap);
+        let (t, valid) = conv.step(&q, ALL_SEGMENTS);
+        assert_eq!(valid, tandem_contract::sample::ALL_JOINTS);
+        assert!(close(t[0], 0.4) && close(t[1], 0.4), "{t:?}");
+        // The default mount reads that sensor as pointing forward, 90° off.
+        let (t, _) = ImuToJoints::default().step(&q, ALL_SEGMENTS);
+        assert!((t[0] - 0.4).abs() > 1.0, "{t:?}");
+        assert_eq!(conv.mounting().mounts[0].axis_in_sensor, [1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_bad_mounting_is_refused_with_the_fix() {
+        let mut axes = DEFAULT_MOUNTS.map(|m| m.axis_in_sensor);
+        axes[4] = [0.0, 0.0, 0.0];
+        let e = Mounting::new(axes, 0.0).unwrap_err();
+        assert_eq!(e, ImuError::BadMountAxis([0.0; 3]));
+        assert!(e.to_string().contains("distal"));
+        let e = Mounting::new(DEFAULT_MOUNTS.map(|m| m.axis_in_sensor), f64::NAN).unwrap_err();
+        assert!(matches!(e, ImuError::BadHeading(h) if h.is_nan()));
+        assert!(e.to_string().contains("walking direction"));
+        assert_eq!(
+            Mounting::new(DEFAULT_MOUNTS.map(|m| m.axis_in_sensor), 0.0).unwrap(),
+            Mounting::DEFAULT
+        );
+    }
+
+    #[test]
+    fn a_calibration_asked_again_replaces_the_offsets_or_keeps_the_old_ones() {
+        let tilted = |a: f64| {
+            let mut q = [IDENTITY; N_SEGMENTS];
+            q[0] = forward(a);
+            q
+        };
+        let mut c = StandingCalibration::new(5, 0.01);
+        for _ in 0..5 {
+            c.step(&tilted(0.1), ALL_SEGMENTS, true);
+        }
+        c.finish().unwrap();
+        assert!(close(c.converter().calibration().offset_rad()[0], 0.1));
+        assert_eq!(c.outcomes(), (1, 0));
+
+        // Asked again: the strap slipped to 0.2 rad; accepted.
+        c.recalibrate();
+        assert!(c.collecting() && c.has_fallback());
+        for _ in 0..5 {
+            c.step(&tilted(0.2), ALL_SEGMENTS, true);
+        }
+        c.finish().unwrap();
+        assert!(close(c.converter().calibration().offset_rad()[0], 0.2));
+        assert!(!c.has_fallback());
+
+        // Asked again, but the teacher moves: refused, the 0.2 rad offsets
+        // stay and the teacher stays valid.
+        c.recalibrate();
+        for k in 0..6 {
+            c.step(&tilted(0.2 + 0.05 * (k % 2) as f64), ALL_SEGMENTS, true);
+        }
+        let e = c.finish().unwrap_err();
+        assert!(matches!(e, CalibrationError::TeacherMoved { .. }), "{e:?}");
+        assert_eq!(c.state(), &CalibrationState::Done);
+        assert!(close(c.converter().calibration().offset_rad()[0], 0.2));
+        let (t, valid) = c.step(&tilted(0.2), ALL_SEGMENTS, false);
+        assert_eq!(valid, tandem_contract::sample::ALL_JOINTS);
+        assert!(close(t[0], 0.0));
+        assert_eq!(c.outcomes(), (2, 1));
+    }
+
+    #[test]
+    fn a_refusal_survives_the_status_wire() {
+        let moved = CalibrationError::TeacherMoved {
+            joint: Joint::LeftKnee,
+            spread_rad: 0.125,
+            max_spread_rad: 0.0625,
+        };
+        let large = CalibrationError::OffsetTooLarge {
+            joint: Joint::RightAnkle,
+            offset_rad: -1.0,
+        };
+        let few = CalibrationError::TooFewSamples { got: 12, need: 200 };
+        for e in [moved, large, few] {
+            let (code, joint, v, l) = e.to_wire();
+            assert_eq!(CalibrationError::from_wire(code, joint, v, l), Some(e));
+        }
+        let (code, joint, v, l) = CalibrationError::NonFiniteSample.to_wire();
+        assert!(matches!(
+            CalibrationError::from_wire(code, joint, v, l),
+            Some(CalibrationError::NonFiniteValue { .. })
+        ));
+        assert_eq!(CalibrationError::from_wire(0, 0, 0.0, 0.0), None);
+        assert_eq!(CalibrationError::from_wire(1, 6, 0.0, 0.0), None);
     }
 
     #[test]
