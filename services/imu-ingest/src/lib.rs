@@ -57,8 +57,7 @@ pub const SILENT_NS: u64 = 200_000_000;
 /// The suit's mounting from `[imu.mounting]`; an error names the key and the fix.
 pub fn mounting(imu: &tandem_config::Imu) -> Result<Mounting, String> {
     let m = &imu.mounting;
-    Mounting::new(m.axes(), m.heading_deg.to_radians())
-        .map_err(|e| format!("[imu.mounting]: {e}"))
+    Mounting::new(m.axes(), m.heading_deg.to_radians()).map_err(|e| format!("[imu.mounting]: {e}"))
 }
 
 /// Environment variable naming a replay CSV (overrides `imu.source`).

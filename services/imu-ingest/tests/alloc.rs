@@ -1,8 +1,8 @@
 //! The per-sample body allocates nothing once warm (no system allocation); replay parsing and pacing; calibration gating, on demand and with the configured mounting.
-use tandem_contract::sample::{Header, ImuSample, TeacherAngles};
-use tandem_contract::topic;
 use tandem_contract::codes::{CalibrationPhase, CalibrationRefusal, CommandKind, CommandResult};
+use tandem_contract::sample::{Header, ImuSample, TeacherAngles};
 use tandem_contract::sample::{OperatorCommand, Status};
+use tandem_contract::topic;
 use tandem_control::imu::Mounting;
 use tandem_imu_ingest::{CalibrationState, ImuSource, Ingest, ReplaySource, SuitSource};
 use tandem_ipc::IsolatedIpc;
@@ -149,13 +149,19 @@ fn a_calibration_on_demand_replaces_the_offsets_or_keeps_the_old_ones() {
     }
     feed(&mut ingest, &mut k, 12, &|_| 0.05);
     ingest.fill_status(&mut status);
-    assert_eq!(status.detail.calibration_phase, CalibrationPhase::Done.code());
+    assert_eq!(
+        status.detail.calibration_phase,
+        CalibrationPhase::Done.code()
+    );
     assert!((status.detail.calibration_offset_rad[0] - 0.05).abs() < 1e-6);
 
     // The strap slipped: asked again, the teacher is invalid while it
     // collects, then calibrated with the new offset.
     let now = k * 5_000_000;
-    assert_eq!(ingest.on_command(&calibrate, now).result, CommandResult::Done);
+    assert_eq!(
+        ingest.on_command(&calibrate, now).result,
+        CommandResult::Done
+    );
     let during = feed(&mut ingest, &mut k, 5, &|_| 0.15);
     assert_eq!(during.valid, 0, "invalid while collecting again");
     ingest.fill_status(&mut status);
@@ -164,7 +170,10 @@ fn a_calibration_on_demand_replaces_the_offsets_or_keeps_the_old_ones() {
         CalibrationPhase::Recollecting.code()
     );
     assert_eq!(
-        (status.detail.calibration_collected, status.detail.calibration_needed),
+        (
+            status.detail.calibration_collected,
+            status.detail.calibration_needed
+        ),
         (5, 10)
     );
     let after = feed(&mut ingest, &mut k, 7, &|_| 0.15);
@@ -177,19 +186,31 @@ fn a_calibration_on_demand_replaces_the_offsets_or_keeps_the_old_ones() {
     // Asked again while the teacher walks: refused, the 0.15 rad offsets
     // stay in use, no fault, the refusal named in the status.
     let now = k * 5_000_000;
-    assert_eq!(ingest.on_command(&calibrate, now).result, CommandResult::Done);
+    assert_eq!(
+        ingest.on_command(&calibrate, now).result,
+        CommandResult::Done
+    );
     let walking = feed(&mut ingest, &mut k, 12, &|k| 0.15 + 0.1 * (k % 2) as f64);
-    assert_eq!(walking.valid, 0x3f, "the earlier calibration is back in use");
+    assert_eq!(
+        walking.valid, 0x3f,
+        "the earlier calibration is back in use"
+    );
     ingest.fill_status(&mut status);
     let d = &status.detail;
     assert_eq!(d.calibration_phase, CalibrationPhase::Done.code());
     assert_eq!((d.calibrations_accepted, d.calibrations_refused), (2, 1));
-    assert_eq!(d.calibration_refusal, CalibrationRefusal::TeacherMoved.code());
+    assert_eq!(
+        d.calibration_refusal,
+        CalibrationRefusal::TeacherMoved.code()
+    );
     assert!((d.calibration_offset_rad[0] - 0.15).abs() < 1e-6);
     assert_eq!(status.faults, 0);
     // Other kinds are not this service's.
     let estop = OperatorCommand::empty(CommandKind::EStop.code(), 2, now);
-    assert_eq!(ingest.on_command(&estop, now).result, CommandResult::Ignored);
+    assert_eq!(
+        ingest.on_command(&estop, now).result,
+        CommandResult::Ignored
+    );
 }
 
 #[test]
@@ -211,5 +232,8 @@ fn the_configured_heading_is_applied() {
     assert!((t.theta_rad[0] - 0.3).abs() < 1e-9, "{:?}", t.theta_rad);
     cfg.mounting.right_thigh = [0.0, 0.0, 0.0];
     let e = tandem_imu_ingest::mounting(&cfg).unwrap_err();
-    assert!(e.starts_with("[imu.mounting]") && e.contains("distal"), "{e}");
+    assert!(
+        e.starts_with("[imu.mounting]") && e.contains("distal"),
+        "{e}"
+    );
 }

@@ -3,6 +3,7 @@
 //! commands (`status`, `set`, `estop`, `resume`, `safe-stop`) and the host
 //! check (`doctor`). Nothing here simulates, records or plots: the lab's
 //! tools (crate `tandem-lab`) sit above this crate and use it.
+pub mod calibrate;
 pub mod doctor;
 pub mod hang;
 pub mod ops;

@@ -331,6 +331,7 @@ pub fn status_detail(s: &Status) -> Option<String> {
         }
         ServiceId::Controller => name(&d.controller).map(|n| format!("publishes as {n}")),
         ServiceId::Sim => Some(format!("duty drives {}", joint_names(d.duty_joints))),
+        ServiceId::ImuIngest => Some(crate::calibrate::detail_line(d)),
         ServiceId::ImuBridge => Some(format!(
             "suit at {:.0} Hz, last sample {:.0} ms ago; transport latency in latency_us",
             d.rate_hz, d.age_ms
@@ -352,7 +353,7 @@ pub fn absorb(statuses: &mut BTreeMap<u8, Status>, s: Status, now_ns: u64) {
     }
 }
 
-fn open(name: &str) -> Result<Ipc, String> {
+pub(crate) fn open(name: &str) -> Result<Ipc, String> {
     Ipc::new(&format!("tandem-{name}-{}", std::process::id())).map_err(|e| e.to_string())
 }
 
@@ -435,7 +436,7 @@ pub fn own_ack(s: &Status, c: &OperatorCommand) -> Option<CommandAck> {
         .find(|a| a.sender == c.sender && a.seq == c.seq && a.sender != 0)
 }
 
-fn next_of(sub: &Sub<Status>, target: ServiceId, until: Instant) -> Option<Status> {
+pub(crate) fn next_of(sub: &Sub<Status>, target: ServiceId, until: Instant) -> Option<Status> {
     loop {
         while let Some(s) = sub.next() {
             if s.service == target.code() {
@@ -660,6 +661,9 @@ pub fn refusal(c: &OperatorCommand, target: ServiceId, ack: &CommandAck) -> Opti
                 "no virtual teacher is loaded for playback — set {}=<a file written by `tandem virtual-teacher`> in the environment of `tandem run` and start the run again",
                 tandem_trajectory::VIRTUAL_TEACHER_ENV
             ),
+            (Some(CommandKind::Calibrate), _) => {
+                "no IMU sample arrived in the last 0.2 s, nothing to calibrate on — check the suit (`tandem status`: imu-bridge's rate and age), then calibrate again".to_string()
+            }
             _ => format!("the {kind_name} is not available in this run's configuration"),
         },
         Some(CommandResult::Ignored) => format!(

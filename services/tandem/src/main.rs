@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use tandem_config::Config;
 use tandem_contract::codes::CommandKind;
 use tandem_lab::{analyze, audit, bode, experiment, filter, gravity, record};
-use tandem_supervisor::{doctor, ops, run};
+use tandem_supervisor::{calibrate, doctor, ops, run};
 
 #[derive(Parser)]
 #[command(
@@ -53,6 +53,8 @@ enum Command {
     Estop,
     /// Clears can-io's e-stop / safe-state latch.
     Resume,
+    /// Standing calibration of the teacher's suit, now, on the live stream (the teacher stands still); prints the offsets or why it was refused.
+    Calibrate,
     /// Safe state latched as `service_died` (for systemd's ExecStopPost).
     SafeStop,
     /// Latency audit: the pipeline, cyclictest and the baselines side by side; writes histograms and a report.
@@ -87,6 +89,7 @@ fn main() -> ExitCode {
         Command::Set(s) => load_config(&cli.config).and_then(|c| ops::set(&c, s)),
         Command::Estop => ops::estop(CommandKind::EStop),
         Command::Resume => ops::resume(),
+        Command::Calibrate => load_config(&cli.config).and_then(|c| calibrate::run(&c)),
         Command::SafeStop => ops::estop(CommandKind::SafeStop),
         Command::Audit(a) => {
             load_config(&cli.config).and_then(|c| audit::run(cli.config.as_deref(), &c, a))

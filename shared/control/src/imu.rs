@@ -1024,7 +1024,10 @@ mod tests {
         // Without the heading the same swing reads smaller (cos h of it).
         let q = mul(turn, forward(0.3));
         let unaligned = sagittal_angle(q, &m).unwrap();
-        assert!(close(unaligned, (0.3f64.tan() * h.cos()).atan()), "{unaligned}");
+        assert!(
+            close(unaligned, (0.3f64.tan() * h.cos()).atan()),
+            "{unaligned}"
+        );
         // A quarter turn: the swing is all across the hub's x axis.
         let quarter = Heading::new(FRAC_PI_2).unwrap();
         let q = mul(axis_angle(Z, FRAC_PI_2), forward(0.3));
