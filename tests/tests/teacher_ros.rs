@@ -3,8 +3,10 @@
 //! frame_id imu_0 … imu_5) into `tandem run --sim` with
 //! `imu.source = "ros1"`. Judged from outside: every sample on
 //! `tandem/imu_raw` is assembled from one tick's six messages, bit for bit
-//! (never a mix of two ticks); the driver killed → the bridge reports the
-//! teacher stale and the reference leaves the IMU; restarted → back.
+//! (never a mix of two ticks), and every teacher angle imu-ingest
+//! publishes equals the angles computed from the published quaternions
+//! (1e-6 rad); the driver killed → the bridge reports the teacher stale and
+//! the reference leaves the IMU; restarted → back.
 //! Needs ROS 1 (`apt-get install -y ros-core python3-rospy
 //! python3-sensor-msgs`); without it the test says so and passes, unless
 //! TANDEM_REQUIRE_ROS1 is set.
@@ -12,6 +14,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::{ServiceId, ServiceState};
+use tandem_contract::sample::TeacherAngles;
+use tandem_control::imu::ImuToJoints;
 use tandem_e2e::Fixture;
 use tandem_e2e::ros1::{Roscore, ros1_here};
 
@@ -136,6 +140,10 @@ fn teacher_from(
         fx.set_env(k, v);
     }
     let (run, mut obs, raw) = tandem_e2e::teacher::start_run(&fx, config, UP);
+    let angles = fx
+        .ipc("teacher-angles")
+        .subscriber::<TeacherAngles>(&tandem_contract::topic::TEACHER_ANGLES)
+        .expect("a subscriber on the teacher's angles");
     let mut publisher = driver();
 
     let (mut standing, mut posed) = (0, 0);
@@ -163,6 +171,34 @@ fn teacher_from(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+    // The teacher's angles: the standing calibration (on the identity
+    // orientations, offsets 0) applied to the posed quaternions, exactly.
+    let (posed_angles, _) = ImuToJoints::default().step(&POSE, 0x3f);
+    let mut angles_checked = 0;
+    let until = Instant::now() + UP;
+    while angles_checked < 100 {
+        assert!(
+            Instant::now() < until,
+            "{angles_checked} posed teacher angles arrived:\n{}",
+            run.output()
+        );
+        while let Some(t) = angles.next() {
+            if t.valid != 0x3f || t.theta_rad.iter().all(|&v| v.abs() < 1e-6) {
+                continue; // calibrating, a sensor late, or standing
+            }
+            for j in 0..6 {
+                assert!(
+                    (t.theta_rad[j] - posed_angles[j]).abs() < 1e-6,
+                    "sample {} joint {j}: {} rad published, {} rad from the quaternions",
+                    t.seq,
+                    t.theta_rad[j],
+                    posed_angles[j]
+                );
+            }
+            angles_checked += 1;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let b = obs
         .wait_status(ServiceId::ImuBridge, UP, |s| {
             s.state == ServiceState::Active.code()
@@ -183,5 +219,7 @@ fn teacher_from(
         &driver,
     );
     run.stop_cleanly(UP);
-    eprintln!("{tag} teacher: {standing} standing and {posed} posed samples checked");
+    eprintln!(
+        "{tag} teacher: {standing} standing and {posed} posed samples, {angles_checked} teacher angles checked"
+    );
 }
