@@ -160,13 +160,11 @@ fn check_angles(
             let q = suit.sent(t.seq).expect("a seq this test sent");
             let (want, valid) = conv.clone().step(&q, 0x3f);
             assert_eq!(valid, 0x3f);
-            for j in 0..6 {
+            for (j, (got, want)) in t.theta_rad.iter().zip(&want).enumerate() {
                 assert!(
-                    (t.theta_rad[j] - want[j]).abs() < TOL,
-                    "sample {} joint {j}: {} rad published, {} rad from the quaternions sent",
-                    t.seq,
-                    t.theta_rad[j],
-                    want[j]
+                    (got - want).abs() < TOL,
+                    "sample {} joint {j}: {got} rad published, {want} rad from the quaternions sent",
+                    t.seq
                 );
             }
             checked += 1;

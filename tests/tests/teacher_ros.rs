@@ -186,13 +186,11 @@ fn teacher_from(
             if t.valid != 0x3f || t.theta_rad.iter().all(|&v| v.abs() < 1e-6) {
                 continue; // calibrating, a sensor late, or standing
             }
-            for j in 0..6 {
+            for (j, (got, want)) in t.theta_rad.iter().zip(&posed_angles).enumerate() {
                 assert!(
-                    (t.theta_rad[j] - posed_angles[j]).abs() < 1e-6,
-                    "sample {} joint {j}: {} rad published, {} rad from the quaternions",
-                    t.seq,
-                    t.theta_rad[j],
-                    posed_angles[j]
+                    (got - want).abs() < 1e-6,
+                    "sample {} joint {j}: {got} rad published, {want} rad from the quaternions",
+                    t.seq
                 );
             }
             angles_checked += 1;
