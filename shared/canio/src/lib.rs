@@ -174,6 +174,10 @@ pub struct CanIo {
     pub bus: BusHealth,
     pub wire: WireCounters,
     motors_disabled: bool,
+    /// A command was accepted since the duty last went out.
+    fresh_command: bool,
+    /// When the duty last went out (tick or [`CanIo::apply`]), ns.
+    duty_sent_ns: Option<u64>,
     pub counters: CanIoCounters,
 }
 
@@ -213,6 +217,8 @@ impl CanIo {
             },
             wire: WireCounters::default(),
             motors_disabled: false,
+            fresh_command: false,
+            duty_sent_ns: None,
             counters: CanIoCounters::default(),
         }
     }
@@ -324,6 +330,7 @@ impl CanIo {
         }
         self.counters.commands += 1;
         self.command = Some(*cmd);
+        self.fresh_command = true;
     }
 
     /// Whether `cycle` started at `start_ns` by this can-io's schedule, no
@@ -437,6 +444,71 @@ impl CanIo {
             );
         }
 
+        self.update_phase();
+
+        // (Re)send the communication mode at start and while telemetry is
+        // missing, every 20 ms, as the vendor driver does to recover the link.
+        let resend = self
+            .mode_sent_ns
+            .is_none_or(|t| telemetry_late && now_ns.saturating_sub(t) >= 20_000_000);
+        if resend {
+            self.push(
+                &mut out,
+                encode_communication_mode(CommMode::HighResolution, TriggerOut::Low),
+            );
+            self.mode_sent_ns = Some(now_ns);
+        }
+
+        self.emit(&mut out, cycle_start, now_ns);
+
+        if cycle_start {
+            self.cycle_starts[(cycle % CYCLE_MEMORY as u64) as usize] = (cycle, now_ns);
+            out.state = Some(self.joint_state(cycle, now_ns));
+            self.next_cycle += 1;
+            self.counters.cycles += 1;
+        }
+        self.tick += 1;
+        out
+    }
+
+    /// Between two ticks, at CLOCK_MONOTONIC `now_ns`, right after a
+    /// command or an operator's stop was taken: the frames that act on it
+    /// now instead of at the next tick. With a command accepted since the
+    /// duty last went out (and the phase active) the duty frames, through
+    /// the envelope over the time since the last duty; on entering the safe
+    /// state (an e-stop, a latched fault) the stop frames. Nothing
+    /// otherwise, and nothing before the first tick. The tick schedule,
+    /// the watchdogs and the cycles are the ticks' alone.
+    pub fn apply(&mut self, now_ns: u64) -> TickOutput {
+        let mut out = TickOutput {
+            frames: [CanFrame::default(); MAX_TX_PER_TICK],
+            n_frames: 0,
+            state: None,
+            missed_ticks: 0,
+        };
+        if self.start_ns.is_none() {
+            return out;
+        }
+        let before = self.phase;
+        self.update_phase();
+        let act = if self.motors_disabled {
+            false
+        } else {
+            match self.phase {
+                Phase::Active => self.fresh_command,
+                Phase::Safe => before != Phase::Safe,
+                Phase::Starting => false,
+            }
+        };
+        if act {
+            self.emit(&mut out, false, now_ns);
+        }
+        out
+    }
+
+    /// The phase from the faults and the command held; entering the safe
+    /// state drops the command held.
+    fn update_phase(&mut self) {
         let faults = self.faults();
         let next_phase = if faults != 0 {
             Phase::Safe
@@ -456,68 +528,35 @@ impl CanIo {
             self.envelope.hold();
         }
         self.phase = next_phase;
+    }
 
-        // (Re)send the communication mode at start and while telemetry is
-        // missing, every 20 ms, as the vendor driver does to recover the link.
-        let resend = self
-            .mode_sent_ns
-            .is_none_or(|t| telemetry_late && now_ns.saturating_sub(t) >= 20_000_000);
-        if resend {
-            self.push(
-                &mut out,
-                encode_communication_mode(CommMode::HighResolution, TriggerOut::Low),
-            );
-            self.mode_sent_ns = Some(now_ns);
-        }
-
+    /// The phase's frames at `now_ns` (`cycle_start`: re-send the control
+    /// type even when unchanged).
+    fn emit(&mut self, out: &mut TickOutput, cycle_start: bool, now_ns: u64) {
         match self.phase {
             _ if self.motors_disabled => {
                 if self.control_sent != Some(ControlType::Disabled) || cycle_start {
-                    self.push(
-                        &mut out,
-                        encode_control_type([ControlType::Disabled; N_JOINTS]),
-                    );
+                    self.push(out, encode_control_type([ControlType::Disabled; N_JOINTS]));
                     self.control_sent = Some(ControlType::Disabled);
                 }
             }
             Phase::Active => {
                 if self.control_sent != Some(ControlType::OpenLoop) {
-                    self.push(
-                        &mut out,
-                        encode_control_type([ControlType::OpenLoop; N_JOINTS]),
-                    );
+                    self.push(out, encode_control_type([ControlType::OpenLoop; N_JOINTS]));
                     self.control_sent = Some(ControlType::OpenLoop);
                 }
-                let duty = self.duty();
-                self.push(
-                    &mut out,
-                    encode_duty(Leg::Right, [duty[0], duty[1], duty[2]]),
-                );
-                self.push(
-                    &mut out,
-                    encode_duty(Leg::Left, [duty[3], duty[4], duty[5]]),
-                );
+                let duty = self.duty(now_ns);
+                self.push(out, encode_duty(Leg::Right, [duty[0], duty[1], duty[2]]));
+                self.push(out, encode_duty(Leg::Left, [duty[3], duty[4], duty[5]]));
             }
             Phase::Starting | Phase::Safe => {
                 // Re-sent every cycle so that a lost frame cannot leave the motors driven.
                 if self.control_sent != Some(ControlType::Stopped) || cycle_start {
-                    self.push(
-                        &mut out,
-                        encode_control_type([ControlType::Stopped; N_JOINTS]),
-                    );
+                    self.push(out, encode_control_type([ControlType::Stopped; N_JOINTS]));
                     self.control_sent = Some(ControlType::Stopped);
                 }
             }
         }
-
-        if cycle_start {
-            self.cycle_starts[(cycle % CYCLE_MEMORY as u64) as usize] = (cycle, now_ns);
-            out.state = Some(self.joint_state(cycle, now_ns));
-            self.next_cycle += 1;
-            self.counters.cycles += 1;
-        }
-        self.tick += 1;
-        out
     }
 
     fn set_transient(&mut self, bit: u32, on: bool) {
@@ -536,9 +575,18 @@ impl CanIo {
     }
 
     /// Command duty plus friction compensation from the freshest velocity,
-    /// through the device's envelope.
-    fn duty(&mut self) -> [f64; N_JOINTS] {
+    /// through the device's envelope, for the duty going out at `now_ns`:
+    /// the envelope's rate and ramp act over the time since the last duty,
+    /// at most one tick (a duty between ticks gets the part of the tick
+    /// that has passed, the next tick the rest).
+    fn duty(&mut self, now_ns: u64) -> [f64; N_JOINTS] {
         let mut wanted = [0.0; N_JOINTS];
+        let tick_s = tandem_contract::timing::CYCLE_S / f64::from(self.p.ticks_per_cycle);
+        let dt = self.duty_sent_ns.map_or(tick_s, |t| {
+            (now_ns.saturating_sub(t) as f64 / NS_PER_S).min(tick_s)
+        });
+        self.duty_sent_ns = Some(now_ns);
+        self.fresh_command = false;
         let (Some(cmd), Some(t)) = (&self.command, &self.telemetry) else {
             self.envelope.hold();
             return wanted;
@@ -556,7 +604,6 @@ impl CanIo {
         }
         self.counters.rejected_values += rejected;
         let before = self.envelope.last_duty();
-        let dt = tandem_contract::timing::CYCLE_S / f64::from(self.p.ticks_per_cycle);
         let (duty, limited) = self
             .envelope
             .limit(&wanted, &omega, &theta, &self.p.rom, dt);

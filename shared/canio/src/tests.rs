@@ -994,3 +994,114 @@ proptest! {
         prop_assert!(c.counters.max_duty_step_pct.is_finite());
     }
 }
+
+// --- Between ticks: the command applied when it arrives --------------------
+
+/// Active on 5 % up to tick 29, then tick 30 starts cycle 3, whose command
+/// has not arrived yet.
+fn at_cycle_3() -> CanIo {
+    let mut c = armed();
+    run(&mut c, 0, 30, 0.0, 5.0);
+    feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), 30 * MS);
+    assert_eq!(c.tick(30 * MS).state.map(|s| s.header.cycle), Some(3));
+    c
+}
+
+#[test]
+fn a_command_between_ticks_goes_out_at_once_and_only_once() {
+    let mut c = at_cycle_3();
+    // Cycle 3's command arrives 0.3 ms after its tick.
+    let at = 30 * MS + 300_000;
+    c.on_command(&command(3, 12.0));
+    let out = c.apply(at);
+    let d = duties(&out).expect("the duty goes out when the command arrives");
+    assert!(d.iter().all(|v| (v - 12.0).abs() < 1e-9), "{d:?}");
+    assert!(out.state.is_none(), "a cycle is the ticks' alone");
+    let ticks = c.counters.ticks;
+    // Nothing new: nothing to send.
+    assert_eq!(c.apply(at + 100_000).frames().len(), 0);
+    // The next tick re-sends it (the device's watchdog stays fed).
+    let out = c.tick(31 * MS);
+    assert!(duties(&out).is_some_and(|d| d.iter().all(|v| (v - 12.0).abs() < 1e-9)));
+    assert_eq!(c.counters.ticks, ticks + 1);
+}
+
+#[test]
+fn a_refused_command_between_ticks_sends_nothing() {
+    let mut c = at_cycle_3();
+    let held = c.counters.commands;
+    // A cycle can-io has not started, and the one held again.
+    c.on_command(&command(7, 40.0));
+    c.on_command(&command(2, 40.0));
+    assert_eq!(c.counters.commands, held);
+    assert_eq!(c.apply(30 * MS + 500_000).frames().len(), 0);
+    // Before the first tick there is no schedule to honour anything by.
+    let mut fresh = armed();
+    fresh.on_command(&command(0, 40.0));
+    assert_eq!(fresh.apply(MS).frames().len(), 0);
+}
+
+#[test]
+fn an_estop_between_ticks_stops_the_motors_at_once() {
+    let mut c = armed();
+    run(&mut c, 0, 25, 0.0, 5.0);
+    c.estop();
+    let out = c.apply(24 * MS + 200_000);
+    assert_eq!(c.phase(), Phase::Safe);
+    assert!(duties(&out).is_none());
+    assert!(
+        commands(&out)
+            .iter()
+            .any(|c| matches!(c, Command::ControlType(t) if *t == [ControlType::Stopped; 6])),
+        "the stop frame goes out at once: {:?}",
+        commands(&out)
+    );
+    // Already safe: nothing more until the tick's re-send.
+    assert_eq!(c.apply(24 * MS + 300_000).frames().len(), 0);
+    assert!(duties(&c.tick(25 * MS)).is_none());
+}
+
+#[test]
+fn with_motors_disabled_a_command_between_ticks_drives_nothing() {
+    let mut c = at_cycle_3();
+    c.set_motors_disabled(true);
+    c.on_command(&command(3, 30.0));
+    assert!(duties(&c.apply(30 * MS + 300_000)).is_none());
+}
+
+proptest! {
+    /// Commands taken at any time between the ticks never let the duty
+    /// change faster than the envelope's rate over real time.
+    #[test]
+    fn the_rate_limit_holds_across_ticks_and_applies(
+        arrivals in proptest::collection::vec((0u64..1_000_000, -80.0f64..80.0), 1..40),
+    ) {
+        let rate = 20_000.0; // %/s: 20 % per tick
+        let mut c = with_envelope(|e| e.max_duty_rate_pct_per_s = [rate; N_JOINTS]);
+        run(&mut c, 0, 20, 0.0, 0.0);
+        let mut last: Option<(u64, f64)> = None;
+        let mut check = |t: u64, out: &TickOutput| {
+            if let Some(d) = duties(out) {
+                if let Some((t0, d0)) = last {
+                    // Plus the duty frame's resolution (one count, 1/36 %).
+                    let allowed = rate * (t - t0) as f64 / 1e9 + 0.03;
+                    prop_assert!((d[0] - d0).abs() <= allowed, "{d0} → {} in {} ns", d[0], t - t0);
+                }
+                last = Some((t, d[0]));
+            }
+            Ok(())
+        };
+        for (k, (offset, duty)) in arrivals.iter().enumerate() {
+            let tick = 20 + k as u64;
+            let now = tick * MS;
+            feed(&mut c, &telemetry([10.0; 6], [0.0; 6], 0), now);
+            let out = c.tick(now);
+            check(now, &out)?;
+            let cycle = c.counters.cycles - 1;
+            c.on_command(&command(cycle, *duty));
+            let at = now + offset;
+            let out = c.apply(at);
+            check(at, &out)?;
+        }
+    }
+}
