@@ -7,8 +7,16 @@
 //! take the chain's `DriveCommand`s (recording the chain latency
 //! `take − cycle_start`), tick the step at the scheduled time, write its
 //! frames and end the bus's tick, and, every 10th tick, stamp and publish
-//! the cycle's `JointState`. Nothing here allocates, locks or logs; what
-//! went wrong is counted and reported in `Status` and the exit summary.
+//! the cycle's `JointState`.
+//!
+//! Between ticks ([`CanIoLoop::between`]): woken by a `DriveCommand` or an
+//! operator command, take the commands and write at once what they change
+//! ([`tandem_canio::CanIo::apply`]: the new duty, or the stop frames of an
+//! e-stop), so a command leaves when it is computed rather than at the next
+//! tick. The ticks keep the cadence (telemetry, re-sends that feed the
+//! device's watchdog, the cycles); one thread owns the bus, so a tick and
+//! an apply never race. Nothing here allocates, locks or logs; what went
+//! wrong is counted and reported in `Status` and the exit summary.
 mod service;
 
 pub use service::CanIoService;
@@ -188,6 +196,10 @@ pub struct LoopCounters {
     /// iceoryx2 loan, which in iceoryx2 0.10 allocates a small reference
     /// count; the allocation test accounts for them by this figure.
     pub samples_published: u64,
+    /// Wakes between ticks (a command arrived).
+    pub wakes_between: u64,
+    /// Of those, the ones that wrote frames at once (a new duty, an e-stop).
+    pub applied_between: u64,
 }
 
 /// The loop's state: the step, its bus and ports, the tick-lateness histogram.
@@ -261,6 +273,37 @@ impl CanIoLoop {
             &self.bus.wire_counters(),
             wake.scheduled_ns,
         );
+        self.take_commands(chain);
+        // Missed ticks are the step's to count (it sees the scheduled time).
+        self.tick_lateness.record_ns(wake.lateness_ns());
+
+        let out = self.canio.tick(wake.scheduled_ns);
+        self.send(out.frames());
+        let mut state = out.state?;
+        state.header.stamp(Stage::CanIoState, monotonic_ns());
+        match self.ports.joint_state.publish(state) {
+            Ok(()) => self.counters.samples_published += 1,
+            Err(_) => self.counters.publish_failures += 1,
+        }
+        Some(state)
+    }
+
+    /// Woken between ticks at `now_ns` (a command arrived): the chain's
+    /// commands taken (`chain` as in [`CanIoLoop::tick`]) and what they
+    /// change written at once; the operator's, delivered by the shell just
+    /// before, act here too.
+    pub fn between(&mut self, now_ns: u64, chain: &mut LatencyHistogram) {
+        self.counters.wakes_between += 1;
+        self.take_commands(chain);
+        let out = self.canio.apply(now_ns);
+        if out.n_frames > 0 {
+            self.counters.applied_between += 1;
+            self.send(out.frames());
+        }
+    }
+
+    /// The chain's queued `DriveCommand`s into the step.
+    fn take_commands(&mut self, chain: &mut LatencyHistogram) {
         while let Some(cmd) = self.ports.drive.next() {
             let now = monotonic_ns();
             let start = cmd.header.cycle_start_ns;
@@ -286,18 +329,6 @@ impl CanIoLoop {
             self.canio.on_command(&cmd);
         }
         self.ports.drive.clear_wakeups();
-        // Missed ticks are the step's to count (it sees the scheduled time).
-        self.tick_lateness.record_ns(wake.lateness_ns());
-
-        let out = self.canio.tick(wake.scheduled_ns);
-        self.send(out.frames());
-        let mut state = out.state?;
-        state.header.stamp(Stage::CanIoState, monotonic_ns());
-        match self.ports.joint_state.publish(state) {
-            Ok(()) => self.counters.samples_published += 1,
-            Err(_) => self.counters.publish_failures += 1,
-        }
-        Some(state)
     }
 
     fn send(&mut self, frames: &[tandem_h3::CanFrame]) {

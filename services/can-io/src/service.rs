@@ -1,9 +1,11 @@
-//! can-io as a [`Service`]: the 1 kHz schedule is its wait, one tick its
-//! step; at exit the safe frames, the summaries and the audit's files.
+//! can-io as a [`Service`]: its wait is the 1 kHz schedule or, sooner, a
+//! command's arrival (the `DriveCommand` topic's or the operator topic's
+//! wake-up); its step is a tick or, between ticks, the command applied at
+//! once; at exit the safe frames, the summaries and the audit's files.
 use tandem_canio::CanIo;
 use tandem_contract::codes::{ServiceId, ServiceState};
 use tandem_contract::sample::{OperatorCommand, Status};
-use tandem_rt::clock::{Schedule, Wake, monotonic_ns};
+use tandem_rt::clock::{Schedule, Wake, monotonic_ns, wait_fds_until};
 use tandem_rt::latency::LatencyHistogram;
 use tandem_rt::setup::page_faults;
 use tandem_service::{ExtraArgs, HGRM_DIR_ENV, Reply, Service, Shell};
@@ -12,11 +14,25 @@ use tandem_config::BusBackend;
 
 use crate::{CanIoLoop, Ports, TICK_NS, canio_params, motors_disabled_arg, open_bus};
 
+/// What a wait ended with.
+#[derive(Debug, Clone, Copy)]
+enum Wakeup {
+    /// The next 1 kHz tick.
+    Tick(Wake),
+    /// A command arrived before it, at this time (CLOCK_MONOTONIC ns).
+    Command(u64),
+}
+
 /// The service: the loop body, its clock and the wake it serves.
 pub struct CanIoService {
     pub lp: CanIoLoop,
     schedule: Schedule,
-    wake: Option<Wake>,
+    wake: Option<Wakeup>,
+    /// Wakes on operator commands (the shell reads them).
+    operator: Option<tandem_ipc::Waker>,
+    /// The descriptors a wait polls: the drive commands', the operator's.
+    fds: [i32; 2],
+    n_fds: usize,
     /// Page faults when the loop started: the audit wants those of the
     /// loop alone, not the start-up's (mapping, prefaulting).
     faults_at_start: (u64, u64),
@@ -38,11 +54,28 @@ impl Service for CanIoService {
         if motors_disabled {
             eprintln!("can-io: motors disabled: control type 0 only, no duty frames");
         }
+        // Without a wake-up descriptor the command waits for the next tick.
+        let operator = shell
+            .ipc
+            .waker(&tandem_contract::topic::OPERATOR_COMMAND)
+            .ok();
+        let mut fds = [-1; 2];
+        let mut n_fds = 0;
+        for fd in [ports.drive.wake_fd(), operator.as_ref().map(|w| w.fd())]
+            .into_iter()
+            .flatten()
+        {
+            fds[n_fds] = fd;
+            n_fds += 1;
+        }
         let start = monotonic_ns();
         Ok(CanIoService {
             lp: CanIoLoop::new(canio, bus, ports, start),
             schedule: Schedule::new(start, TICK_NS),
             wake: None,
+            operator,
+            fds,
+            n_fds,
             faults_at_start: (0, 0),
         })
     }
@@ -51,9 +84,22 @@ impl Service for CanIoService {
         self.faults_at_start = page_faults();
     }
 
-    /// Until the next 1 kHz tick (absolute time, missed ticks skipped).
+    /// Until the next 1 kHz tick (absolute time, missed ticks skipped), or
+    /// until a command arrives before it.
     fn wait(&mut self) {
-        self.wake = Some(self.schedule.wait());
+        let deadline = self.schedule.next_ns();
+        if wait_fds_until(&self.fds[..self.n_fds], deadline) != 0 {
+            self.lp.ports.drive.clear_wakeups();
+            if let Some(w) = &self.operator {
+                w.clear();
+            }
+            let now = monotonic_ns();
+            if now < deadline {
+                self.wake = Some(Wakeup::Command(now));
+                return;
+            }
+        }
+        self.wake = Some(Wakeup::Tick(self.schedule.wait()));
     }
 
     fn on_command(&mut self, c: &OperatorCommand) -> Reply {
@@ -61,8 +107,12 @@ impl Service for CanIoService {
     }
 
     fn step(&mut self, _now_ns: u64, chain: &mut LatencyHistogram) -> Option<ServiceState> {
-        let wake = self.wake?;
-        self.lp.tick(&wake, chain);
+        match self.wake? {
+            Wakeup::Tick(wake) => {
+                self.lp.tick(&wake, chain);
+            }
+            Wakeup::Command(now) => self.lp.between(now, chain),
+        }
         Some(self.lp.state())
     }
 
@@ -78,6 +128,10 @@ impl Service for CanIoService {
         summary("tick lateness", &lp.tick_lateness);
         summary("command taken after cycle start", &lp.since_cycle_start);
         eprintln!("can-io: {}", lp.bus_summary());
+        eprintln!(
+            "can-io: {} wakes between ticks on a command's arrival, {} of them wrote frames at once",
+            lp.counters.wakes_between, lp.counters.applied_between
+        );
         let c = &lp.canio.counters;
         eprintln!(
             "can-io: envelope limited {} ticks, largest duty step {:.2} % per tick; {} commands refused ({} not for one of can-io's own recent cycles)",

@@ -1,6 +1,6 @@
-//! can-io's per-tick body makes no system allocation once warm, in every
-//! phase it runs in: starting (no command yet), active (duty frames), safe
-//! (e-stop).
+//! can-io's per-tick body, and its apply of a command between ticks, make
+//! no system allocation once warm, in every phase it runs in: starting (no
+//! command yet), active (duty frames), safe (e-stop).
 //!
 //! iceoryx2 0.10 allocates a small reference count for every loaned sample
 //! (`SampleMutUninit::new`, `ChunkMutSharedState`), freed when the sample is
@@ -70,6 +70,7 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
         let mut allocations = [0u64; 3];
         let mut over_allowance = 0u64;
         let mut phases_seen = [false; 3];
+        let mut between_allocations = 0u64;
         for k in 0..1500u64 {
             let wake = schedule.wait();
             // Device side (not counted): take the PC's frames, stream telemetry.
@@ -91,6 +92,11 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
                 header.stamp(Stage::Wecc, monotonic_ns());
                 wecc.publish(DriveCommand::open_loop(header, [2.0; 6]))
                     .unwrap();
+                // Taken and applied at once, between the ticks.
+                let (_, n) = count_allocations(|| lp.between(monotonic_ns(), &mut chain));
+                if k >= 400 {
+                    between_allocations += n;
+                }
             }
             let estop = (k == 1000).then(|| operator(CommandKind::EStop, 1));
             let phase = lp.canio.phase();
@@ -124,6 +130,15 @@ fn the_tick_body_allocates_nothing_after_warm_up() {
             "all three phases ran: {phases_seen:?}"
         );
         assert!(chain.percentiles().count > 0, "commands reached can-io");
+        assert!(
+            lp.counters.applied_between > 0,
+            "commands were applied between ticks: {:?}",
+            lp.counters
+        );
+        assert_eq!(
+            between_allocations, 0,
+            "system allocations applying commands between ticks"
+        );
         assert!(lp.bus.health().tx_dropped == 0);
         assert!(
             silent_ticks[Phase::Starting as usize] > 0 && silent_ticks[Phase::Safe as usize] > 0,

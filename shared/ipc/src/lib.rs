@@ -25,6 +25,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
 use tandem_contract::topic::{Topic, TopicError};
 
 pub mod bus;
@@ -151,6 +152,17 @@ impl Ipc {
         })
     }
 
+    /// The wake-ups of `topic` alone, without a subscriber port (the
+    /// samples are read elsewhere, e.g. by the shell's command polling).
+    pub fn waker(&self, topic: &Topic) -> Result<Waker, IpcError> {
+        let listener = self
+            .event(topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(&format!("listener on `{}`", topic.name), e))?;
+        Ok(Waker { listener })
+    }
+
     /// A subscriber of `T` on `topic` with the listener that wakes it.
     pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
@@ -165,6 +177,24 @@ impl Ipc {
             event: self.event(topic)?,
             listener: OnceCell::new(),
         })
+    }
+}
+
+/// A topic's wake-ups: readable when one of its publishers notifies.
+pub struct Waker {
+    listener: Listener<Svc>,
+}
+
+impl Waker {
+    /// The descriptor to poll (see [`Sub::wake_fd`]).
+    pub fn fd(&self) -> i32 {
+        // SAFETY: only polled; it lives as long as the listener.
+        unsafe { self.listener.file_descriptor().native_handle() }
+    }
+
+    /// Consumes pending wake-ups without blocking.
+    pub fn clear(&self) {
+        let _ = self.listener.try_wait(|_| {});
     }
 }
 
@@ -241,6 +271,24 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
             },
         };
         matches!(listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+    }
+
+    /// The file descriptor that turns readable when a publisher notifies,
+    /// for waiting on several topics and a deadline at once
+    /// (`tandem_rt::clock::wait_fds_until`); consume the wake-up with
+    /// [`Sub::clear_wakeups`]. The first call creates the listener (as
+    /// [`Sub::wait`] does); None when it cannot be created.
+    pub fn wake_fd(&self) -> Option<i32> {
+        let listener = match self.listener.get() {
+            Some(l) => l,
+            None => {
+                let l = self.event.listener_builder().create().ok()?;
+                self.listener.get_or_init(|| l)
+            }
+        };
+        // SAFETY: the descriptor is only polled, never closed or read here;
+        // it lives as long as the listener, which lives as long as `self`.
+        Some(unsafe { listener.file_descriptor().native_handle() })
     }
 
     /// Consumes pending notifications without blocking (none are pending
@@ -381,6 +429,35 @@ mod tests {
         let got = sub.latest().unwrap();
         assert_eq!((got.header.cycle, got.theta_rad[5]), (2, 0.5));
         assert!(sub.next().is_none());
+    }
+
+    /// Whether `fd` is readable within `ms`.
+    fn readable(fd: i32, ms: i32) -> bool {
+        let mut p = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one pollfd we own for the call.
+        unsafe { libc::poll(&mut p, 1, ms) == 1 }
+    }
+
+    #[test]
+    fn the_wake_descriptors_turn_readable_on_a_publish_until_cleared() {
+        let prefix = test_config("wakefd");
+        let ipc = Ipc::with_config("ipc-test", &prefix.1).unwrap();
+        let sub = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
+        let waker = ipc.waker(&topic::JOINT_STATE).unwrap();
+        let publ = ipc.publisher::<JointState>(&topic::JOINT_STATE).unwrap();
+        let fd = sub.wake_fd().expect("a listener");
+        assert_eq!(sub.wake_fd(), Some(fd), "one listener, one descriptor");
+        assert!(!readable(fd, 1) && !readable(waker.fd(), 1));
+        publ.publish(zero_joint_state()).unwrap();
+        assert!(readable(fd, 1000) && readable(waker.fd(), 1000));
+        sub.clear_wakeups();
+        waker.clear();
+        assert!(!readable(fd, 1) && !readable(waker.fd(), 1));
+        assert!(sub.next().is_some(), "the sample is still there to read");
     }
 
     #[test]

@@ -12,6 +12,47 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Most file descriptors [`wait_fds_until`] takes.
+pub const MAX_WAIT_FDS: usize = 8;
+
+/// Blocks until one of `fds` is readable or CLOCK_MONOTONIC reaches
+/// `deadline_ns` (`ppoll`, ns resolution; a signal ends it early like a
+/// timeout). Returns the readable ones as bits (bit `i` = `fds[i]`; at most
+/// [`MAX_WAIT_FDS`], the rest ignored), 0 at the deadline. Without fds it
+/// is [`sleep_until_ns`]. No allocation.
+pub fn wait_fds_until(fds: &[i32], deadline_ns: u64) -> u32 {
+    let n = fds.len().min(MAX_WAIT_FDS);
+    if n == 0 {
+        sleep_until_ns(deadline_ns);
+        return 0;
+    }
+    let mut set = [libc::pollfd {
+        fd: -1,
+        events: 0,
+        revents: 0,
+    }; MAX_WAIT_FDS];
+    for (p, &fd) in set.iter_mut().zip(&fds[..n]) {
+        p.fd = fd;
+        p.events = libc::POLLIN;
+    }
+    let left = deadline_ns.saturating_sub(monotonic_ns());
+    let ts = libc::timespec {
+        tv_sec: (left / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `set` holds `n` initialised pollfds we own for the call's
+    // duration; a valid timespec; no signal mask change (null).
+    let rc = unsafe { libc::ppoll(set.as_mut_ptr(), n as libc::nfds_t, &ts, core::ptr::null()) };
+    if rc <= 0 {
+        return 0;
+    }
+    set[..n]
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.revents & libc::POLLIN != 0)
+        .fold(0, |m, (i, _)| m | 1 << i)
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `t_ns` (TIMER_ABSTIME:
 /// no drift, no accumulation of wake-up latency). Returns at once when
 /// `t_ns` has passed. Interruptions by signals resume the same sleep.
@@ -84,6 +125,11 @@ impl Schedule {
         self.period_ns
     }
 
+    /// When the next tick is due, ns (CLOCK_MONOTONIC).
+    pub fn next_ns(&self) -> u64 {
+        self.start_ns + self.next * self.period_ns
+    }
+
     /// Sleeps until the next tick and returns it.
     pub fn wait(&mut self) -> Wake {
         sleep_until_ns(self.start_ns + self.next * self.period_ns);
@@ -119,6 +165,39 @@ mod tests {
         assert!(b >= a + 2_000_000);
         // A time in the past returns at once (no assertion on how fast).
         sleep_until_ns(a);
+    }
+
+    #[test]
+    fn waiting_on_fds_ends_at_the_deadline_or_when_one_is_readable() {
+        let mut p = [0i32; 2];
+        // SAFETY: a two-int array for pipe(2).
+        assert_eq!(unsafe { libc::pipe(p.as_mut_ptr()) }, 0);
+        let a = monotonic_ns();
+        assert_eq!(wait_fds_until(&[p[0]], a + 2_000_000), 0);
+        assert!(monotonic_ns() >= a + 2_000_000, "not before the deadline");
+        // SAFETY: one byte from a live buffer into our pipe.
+        assert_eq!(unsafe { libc::write(p[1], [1u8].as_ptr().cast(), 1) }, 1);
+        let far = monotonic_ns() + 10_000_000_000;
+        assert_eq!(
+            wait_fds_until(&[-1, p[0]], far),
+            0b10,
+            "the readable one, at once"
+        );
+        assert!(monotonic_ns() < far);
+        assert_eq!(wait_fds_until(&[], monotonic_ns()), 0);
+        // SAFETY: our two fds.
+        unsafe {
+            libc::close(p[0]);
+            libc::close(p[1]);
+        }
+    }
+
+    #[test]
+    fn the_next_tick_is_where_the_schedule_stands() {
+        let mut s = Schedule::new(1_000, 100);
+        assert_eq!(s.next_ns(), 1_000);
+        s.woke(1_250);
+        assert_eq!(s.next_ns(), 1_300);
     }
 
     #[test]
