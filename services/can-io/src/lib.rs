@@ -4,8 +4,8 @@
 //! Per tick (docs/architecture.md, "Timing"): poll the bus (renews its receive
 //! budget), drain it into the telemetry assembler (with the kernel's
 //! receive time when the backend has one), hand the bus health to the step,
-//! take the chain's `DriveCommand`s (recording the chain latency
-//! `take − cycle_start`), tick the step at the scheduled time, write its
+//! take the chain's `DriveCommand`s (recording `take − cycle_start`, what
+//! the deadline judges), tick the step at the scheduled time, write its
 //! frames and end the bus's tick, and, every 10th tick, stamp and publish
 //! the cycle's `JointState`.
 //!
@@ -215,6 +215,9 @@ pub struct CanIoLoop {
     pub since_cycle_start: LatencyHistogram,
     pub counters: LoopCounters,
     start_ns: u64,
+    /// Where the chain of the newest accepted command started (its state
+    /// published), until its duty is handed to the bus, ns.
+    chain_from_ns: Option<u64>,
 }
 
 impl CanIoLoop {
@@ -232,6 +235,7 @@ impl CanIoLoop {
             since_cycle_start: LatencyHistogram::new(),
             counters: LoopCounters::default(),
             start_ns,
+            chain_from_ns: None,
         }
     }
 
@@ -258,9 +262,10 @@ impl CanIoLoop {
     }
 
     /// One tick; returns the cycle's `JointState` when this tick started a
-    /// cycle. `chain` records the chain latency (command take − the cycle's
-    /// state published), [`CanIoLoop::since_cycle_start`] take − the
-    /// cycle's scheduled start.
+    /// cycle. `chain` records the chain latency (the cycle's state
+    /// published → its command's duty handed to the bus),
+    /// [`CanIoLoop::since_cycle_start`] command take − the cycle's
+    /// scheduled start.
     pub fn tick(&mut self, wake: &Wake, chain: &mut LatencyHistogram) -> Option<JointState> {
         self.bus.poll(wake.woke_ns);
         while let Some((f, t)) = self.bus.recv_timed() {
@@ -273,12 +278,13 @@ impl CanIoLoop {
             &self.bus.wire_counters(),
             wake.scheduled_ns,
         );
-        self.take_commands(chain);
+        self.take_commands();
         // Missed ticks are the step's to count (it sees the scheduled time).
         self.tick_lateness.record_ns(wake.lateness_ns());
 
         let out = self.canio.tick(wake.scheduled_ns);
         self.send(out.frames());
+        self.chain_end(chain, out.n_frames > 0);
         let mut state = out.state?;
         state.header.stamp(Stage::CanIoState, monotonic_ns());
         match self.ports.joint_state.publish(state) {
@@ -294,16 +300,17 @@ impl CanIoLoop {
     /// before, act here too.
     pub fn between(&mut self, now_ns: u64, chain: &mut LatencyHistogram) {
         self.counters.wakes_between += 1;
-        self.take_commands(chain);
+        self.take_commands();
         let out = self.canio.apply(now_ns);
         if out.n_frames > 0 {
             self.counters.applied_between += 1;
             self.send(out.frames());
         }
+        self.chain_end(chain, out.n_frames > 0);
     }
 
     /// The chain's queued `DriveCommand`s into the step.
-    fn take_commands(&mut self, chain: &mut LatencyHistogram) {
+    fn take_commands(&mut self) {
         while let Some(cmd) = self.ports.drive.next() {
             let now = monotonic_ns();
             let start = cmd.header.cycle_start_ns;
@@ -315,20 +322,32 @@ impl CanIoLoop {
             // baselines measure too); a late wake-up at the cycle start is
             // the tick lateness, and the deadline is judged on both.
             let published = cmd.header.stamps_ns[Stage::CanIoState as usize];
-            chain.record_ns(
-                now - if (start..=now).contains(&published) {
-                    published
-                } else {
-                    start
-                },
-            );
             self.since_cycle_start.record_ns(now - start);
             if now - start > DEADLINE_NS {
                 self.counters.deadline_misses += 1;
             }
+            let accepted = self.canio.counters.commands;
             self.canio.on_command(&cmd);
+            if self.canio.counters.commands > accepted {
+                self.chain_from_ns = Some(if (start..=now).contains(&published) {
+                    published
+                } else {
+                    start
+                });
+            }
         }
         self.ports.drive.clear_wakeups();
+    }
+
+    /// After frames were handed to the bus: the chain latency of the
+    /// command they carry, state published → its duty handed to the bus.
+    /// A command that reaches no duty frame (safe, starting) is not in it.
+    fn chain_end(&mut self, chain: &mut LatencyHistogram, wrote: bool) {
+        if self.canio.phase() != Phase::Active {
+            self.chain_from_ns = None;
+        } else if wrote && let Some(from) = self.chain_from_ns.take() {
+            chain.record_ns(monotonic_ns().saturating_sub(from));
+        }
     }
 
     fn send(&mut self, frames: &[tandem_h3::CanFrame]) {
