@@ -235,3 +235,50 @@ fn the_master_going_away_is_counted_and_drop_does_not_hang() {
         t.elapsed()
     );
 }
+
+#[test]
+fn the_probe_tells_the_topics_type_and_counts_every_sensor() {
+    if !ros1_here("the_probe_tells_the_topics_type_and_counts_every_sensor") {
+        return;
+    }
+    use tandem_ros1_imu::probe::{count_frames, published_type};
+    let core = Roscore::start();
+    let cfg = core.config();
+    let within = Duration::from_secs(2);
+    assert_eq!(
+        published_type(&cfg, within),
+        Ok(None),
+        "nothing publishes yet"
+    );
+
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/publish_imu.py");
+    let _wrong = core.python(std::path::Path::new(script), &["string", "chatter", "50"]);
+    let chatter = Ros1Config {
+        topic: "chatter".into(),
+        ..core.config()
+    };
+    assert!(
+        wait_for(30, || published_type(&chatter, within)
+            == Ok(Some("std_msgs/String".into()))),
+        "the master never had /chatter as std_msgs/String"
+    );
+
+    let _imu = core.publisher("imu");
+    assert!(
+        wait_for(30, || published_type(&cfg, within)
+            == Ok(Some(tandem_ros1_imu::IMU_TYPE.into()))),
+        "the master never had /{TOPIC} as sensor_msgs/Imu"
+    );
+    let t = Instant::now();
+    let c = count_frames(&cfg, within, Duration::from_millis(1500)).expect("subscribes");
+    eprintln!("probe: {:?} in {:.2} s", c, t.elapsed().as_secs_f64());
+    assert_eq!(c.window_s, 1.5);
+    let ids: Vec<&str> = c.counts.keys().map(String::as_str).collect();
+    assert_eq!(ids, ["imu_0", "imu_1", "imu_2", "imu_3", "imu_4", "imu_5"]);
+    for (id, n) in &c.counts {
+        // 120–240 Hz, as above: rospy on a loaded machine lags.
+        assert!((180..=360).contains(n), "{id}: {n} messages in 1.5 s");
+    }
+    assert_eq!(c.last_error, None);
+    assert!(t.elapsed() < Duration::from_secs(4), "{:?}", t.elapsed());
+}
