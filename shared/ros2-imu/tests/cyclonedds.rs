@@ -358,3 +358,41 @@ fn configuration_errors_name_the_problem_and_the_fix() {
     };
     assert_eq!(cfg.dds_topic().unwrap(), "rt/suit/mcs_imu");
 }
+
+#[test]
+fn the_probe_names_the_writer_its_type_and_counts_every_sensor() {
+    if !have_cyclonedds() {
+        return;
+    }
+    use tandem_ros2_imu::probe::probe;
+    let d = domain(6);
+    let cfg = Ros2Config {
+        domain_id: d,
+        networks: vec![IpAddr::V4(Ipv4Addr::LOCALHOST)],
+        ..Ros2Config::default()
+    };
+    let window = Duration::from_millis(1500);
+    let empty = probe(&cfg, Duration::from_millis(500), window).expect("joins");
+    assert_eq!(empty.dds_topic, "rt/mcs_imu");
+    assert!(
+        empty.writers.is_empty() && empty.counts.is_empty(),
+        "{empty:?}"
+    );
+    assert!(empty.window_s >= 0.5, "{empty:?}");
+
+    let _publisher = Publisher::start(d, "best_effort");
+    let t = Instant::now();
+    let p = probe(&cfg, Duration::from_secs(2), window).expect("joins");
+    eprintln!("probe, domain {d}: {p:?} in {:?}", t.elapsed());
+    assert_eq!(p.writers.len(), 1, "{p:?}");
+    assert_eq!(p.writers[0].type_name, tandem_ros2_imu::IMU_TYPE_NAME);
+    assert!(p.participants >= 1, "{p:?}");
+    assert_eq!(p.window_s, 1.5);
+    let ids: Vec<&str> = p.counts.keys().map(String::as_str).collect();
+    assert_eq!(ids, ["imu_0", "imu_1", "imu_2", "imu_3", "imu_4", "imu_5"]);
+    for (id, n) in &p.counts {
+        // 150–250 Hz, as above.
+        assert!((225..=375).contains(n), "{id}: {n} messages in 1.5 s");
+    }
+    assert_eq!(p.last_error, None);
+}
