@@ -1,9 +1,12 @@
 //! `tandem doctor`: is this host fit to run the realtime services? Each
 //! check is a pure function of what was read from the host, so every
 //! outcome is unit-tested; [`run`] only reads and prints.
+use std::collections::BTreeMap;
 use std::fmt;
+use std::time::Duration;
 
 use tandem_config::Config;
+use tandem_ros2_imu::probe::Ros2Probe;
 
 /// Outcome of one check.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,6 +91,209 @@ pub fn check_ros1_master(uri: &str, reached: Option<Result<(), String>>) -> Chec
             "start roscore on the suit's network or fix [imu.ros1] master_uri",
         ),
     }
+}
+
+/// With `imu.source = "ros1"` and the master reachable: the suit's topic
+/// must be published as `sensor_msgs/Imu`; `published` is the master's
+/// answer, the type its publishers registered (`None`: nothing publishes
+/// `topic`), or why there was none.
+pub fn check_ros1_topic(topic: &str, published: Result<Option<&str>, &str>) -> Check {
+    let name = "imu ros1 topic";
+    match published {
+        Err(e) => check(name, Level::Fail, one_line(e), ""),
+        Ok(None) => check(
+            name,
+            Level::Fail,
+            format!("no publisher on {topic}"),
+            "start the suit's driver or set [imu.ros1] topic",
+        ),
+        Ok(Some(ty)) if ty == tandem_ros1_imu::IMU_TYPE => {
+            check(name, Level::Pass, format!("{topic} published as {ty}"), "")
+        }
+        // A publisher that did not declare its type: the rate tells.
+        Ok(Some("*")) => check(
+            name,
+            Level::Pass,
+            format!("{topic} published (type not declared)"),
+            "",
+        ),
+        Ok(Some(ty)) => check(
+            name,
+            Level::Fail,
+            format!(
+                "{topic} is published as {ty}, not {}",
+                tandem_ros1_imu::IMU_TYPE
+            ),
+            "set [imu.ros1] topic to the suit driver's sensor_msgs/Imu topic or stop the other publisher",
+        ),
+    }
+}
+
+/// With `imu.source = "ros2"`: some DDS participant must write the suit's
+/// topic, every writer as `sensor_msgs::msg::dds_::Imu_`; `probe` is what
+/// joining the domain showed, or why it could not be joined.
+pub fn check_ros2_topic(domain_id: u16, probe: Result<&Ros2Probe, &str>) -> Check {
+    let name = "imu ros2 topic";
+    let p = match probe {
+        Ok(p) => p,
+        Err(e) => return check(name, Level::Fail, one_line(e), ""),
+    };
+    let topic = &p.dds_topic;
+    let mut writing: Vec<&str> = p.writers.iter().map(|w| w.participant.as_str()).collect();
+    writing.sort();
+    writing.dedup();
+    if writing.is_empty() {
+        return check(
+            name,
+            Level::Fail,
+            format!(
+                "no DDS participant writes {topic} on domain {domain_id} ({} other participant(s) seen)",
+                p.participants
+            ),
+            "start the suit's driver, check ROS_DOMAIN_ID and [imu.ros2] domain_id/networks",
+        );
+    }
+    let mut wrong: Vec<&str> = p
+        .writers
+        .iter()
+        .map(|w| w.type_name.as_str())
+        .filter(|t| *t != tandem_ros2_imu::IMU_TYPE_NAME)
+        .collect();
+    wrong.sort();
+    wrong.dedup();
+    if wrong.is_empty() {
+        check(
+            name,
+            Level::Pass,
+            format!(
+                "{} participant(s) write {topic} on domain {domain_id} as {}",
+                writing.len(),
+                tandem_ros2_imu::IMU_TYPE_NAME
+            ),
+            "",
+        )
+    } else {
+        check(
+            name,
+            Level::Fail,
+            format!(
+                "{topic} on domain {domain_id} is written as {}, not {}",
+                wrong.join(", "),
+                tandem_ros2_imu::IMU_TYPE_NAME
+            ),
+            "set [imu.ros2] topic to the suit driver's sensor_msgs/msg/Imu topic or stop the other writer",
+        )
+    }
+}
+
+/// How far a sensor's rate may be off `imu.rate_hz`.
+pub const RATE_TOLERANCE: f64 = 0.10;
+
+/// The rate of every sensor of the map (`frame_ids`, `[imu.segments]`)
+/// from the messages `counts` of each frame_id seen in `window_s`: within
+/// [`RATE_TOLERANCE`] of `nominal_hz` passes; a sensor off the rate, or a
+/// frame_id seen that the map lacks, warns; a silent sensor fails.
+pub fn check_imu_rates(
+    frame_ids: &[String],
+    counts: &BTreeMap<String, u64>,
+    window_s: f64,
+    nominal_hz: f64,
+) -> Check {
+    let name = "imu rate";
+    let hz = |n: u64| n as f64 / window_s.max(f64::MIN_POSITIVE);
+    let heard = counts.values().any(|&n| n > 0);
+    if !heard {
+        return check(
+            name,
+            Level::Fail,
+            format!("no message from any sensor in {window_s:.1} s"),
+            "the topic has a publisher but nothing arrives: check that the suit's driver still runs (a crashed ROS 1 node stays registered) and the network between this host and the driver's (firewall; ROS 1: ROS_IP/ROS_HOSTNAME on both; ROS 2: [imu.ros2] networks and reliability)",
+        );
+    }
+    let (mut silent, mut off, mut rates) = (Vec::new(), Vec::new(), Vec::new());
+    for id in frame_ids {
+        match counts.get(id).copied().unwrap_or(0) {
+            0 => silent.push(id.as_str()),
+            n => {
+                let r = hz(n);
+                rates.push(r);
+                if (r - nominal_hz).abs() > RATE_TOLERANCE * nominal_hz {
+                    off.push(format!("{id} {r:.0} Hz"));
+                }
+            }
+        }
+    }
+    let unmapped: Vec<String> = counts
+        .iter()
+        .filter(|(id, n)| **n > 0 && !frame_ids.contains(id))
+        .map(|(id, n)| format!("{id} {:.0} Hz", hz(*n)))
+        .collect();
+    if silent.is_empty() && off.is_empty() && unmapped.is_empty() {
+        let lo = rates.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = rates.iter().copied().fold(0.0, f64::max);
+        return check(
+            name,
+            Level::Pass,
+            format!(
+                "{} sensors at {lo:.0}–{hi:.0} Hz over {window_s:.1} s (nominal {nominal_hz:.0} Hz ±{:.0} %)",
+                rates.len(),
+                RATE_TOLERANCE * 100.0
+            ),
+            "",
+        );
+    }
+    let mut found = Vec::new();
+    let mut fixes = Vec::new();
+    if !silent.is_empty() {
+        found.push(format!("silent in {window_s:.1} s: {}", silent.join(", ")));
+    }
+    if !off.is_empty() {
+        found.push(format!(
+            "off {nominal_hz:.0} Hz ±{:.0} %: {}",
+            RATE_TOLERANCE * 100.0,
+            off.join(", ")
+        ));
+        fixes.push(
+            "check the suit's radio link and the driver's host load, or set [imu] rate_hz to the suit's rate",
+        );
+    }
+    if !unmapped.is_empty() {
+        found.push(format!(
+            "seen but not in [imu.segments] frame_ids: {}",
+            unmapped.join(", ")
+        ));
+    }
+    match (silent.is_empty(), unmapped.is_empty()) {
+        (false, false) => fixes.insert(
+            0,
+            "set [imu.segments] frame_ids to the frame_ids the driver sends",
+        ),
+        (false, true) => fixes.insert(
+            0,
+            "bring the silent sensors back (power, mounting, the hub's radio link) or restart the suit's driver",
+        ),
+        (true, false) => fixes.push(
+            "map those frame_ids in [imu.segments] frame_ids or stop what else publishes on the topic",
+        ),
+        (true, true) => {}
+    }
+    let level = if silent.is_empty() {
+        Level::Warn
+    } else {
+        Level::Fail
+    };
+    check(name, level, found.join("; "), fixes.join("; "))
+}
+
+/// What went wrong for the probe's subscriber while it counted (a
+/// publisher of another QoS, messages that did not decode), one line with
+/// its fix; nothing when all went well.
+pub fn check_imu_reader(last_error: Option<&str>) -> Option<Check> {
+    last_error.map(|e| check("imu reader", Level::Warn, one_line(e), ""))
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// host:port of an `http://host:port[/]` master URI.
@@ -531,6 +737,86 @@ fn governors() -> Vec<(String, String)> {
     out
 }
 
+/// How long the master may take to answer, and a first message to come.
+const ROS_ANSWER_WITHIN: Duration = Duration::from_secs(2);
+/// The window the sensors' rates are measured over.
+const RATE_WINDOW: Duration = Duration::from_millis(1500);
+/// How long DDS discovery is given to find the suit's driver.
+const DDS_DISCOVERY: Duration = Duration::from_secs(2);
+
+/// The suit's ROS 1 topic at a reachable master: its type, then (when it is
+/// the suit's) the sensors' rates.
+fn ros1_topic_checks(config: &Config, master_uri: &str) -> Vec<Check> {
+    use tandem_ros1_imu::probe;
+    let cfg = tandem_ros1_imu::Ros1Config {
+        master_uri: master_uri.to_string(),
+        topic: config.imu.ros1.topic.clone(),
+        ..tandem_ros1_imu::Ros1Config::default()
+    };
+    let published = probe::published_type(&cfg, ROS_ANSWER_WITHIN);
+    let topic = check_ros1_topic(
+        &probe::master_topic(&cfg),
+        published
+            .as_ref()
+            .map(|t| t.as_deref())
+            .map_err(String::as_str),
+    );
+    if topic.level != Level::Pass {
+        return vec![topic];
+    }
+    match probe::count_frames(&cfg, ROS_ANSWER_WITHIN, RATE_WINDOW) {
+        Ok(c) => {
+            let mut checks = vec![
+                topic,
+                check_imu_rates(
+                    &config.imu.segments.frame_ids,
+                    &c.counts,
+                    c.window_s,
+                    config.imu.rate_hz,
+                ),
+            ];
+            checks.extend(check_imu_reader(c.last_error.as_deref()));
+            checks
+        }
+        Err(e) => vec![topic, check("imu rate", Level::Fail, one_line(&e), "")],
+    }
+}
+
+/// The suit's ROS 2 topic on its domain: who writes it as which type, then
+/// (when it is the suit's) the sensors' rates.
+fn ros2_topic_checks(config: &Config) -> Vec<Check> {
+    let r = &config.imu.ros2;
+    let cfg = tandem_ros2_imu::Ros2Config {
+        domain_id: r.domain_id,
+        topic: r.topic.clone(),
+        reliability: match r.reliability {
+            tandem_config::Ros2Reliability::BestEffort => tandem_ros2_imu::Reliability::BestEffort,
+            tandem_config::Ros2Reliability::Reliable => tandem_ros2_imu::Reliability::Reliable,
+        },
+        depth: r.depth,
+        // Validated by the config.
+        networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
+    };
+    let probe = tandem_ros2_imu::probe::probe(&cfg, DDS_DISCOVERY, RATE_WINDOW);
+    let topic = check_ros2_topic(r.domain_id, probe.as_ref().map_err(String::as_str));
+    match probe {
+        Ok(p) if topic.level == Level::Pass => {
+            let mut checks = vec![
+                topic,
+                check_imu_rates(
+                    &config.imu.segments.frame_ids,
+                    &p.counts,
+                    p.window_s,
+                    config.imu.rate_hz,
+                ),
+            ];
+            checks.extend(check_imu_reader(p.last_error.as_deref()));
+            checks
+        }
+        _ => vec![topic],
+    }
+}
+
 /// Reads the host, prints the table; Err when a check failed.
 pub fn run(config: &Config) -> Result<(), String> {
     let uname = std::process::Command::new("uname")
@@ -610,7 +896,14 @@ pub fn run(config: &Config) -> Result<(), String> {
                 .map(drop)
                 .map_err(|e| e.to_string())
         });
+        let master_up = matches!(reached, Some(Ok(())));
         checks.push(check_ros1_master(&uri, reached));
+        if master_up {
+            checks.extend(ros1_topic_checks(config, &uri));
+        }
+    }
+    if config.imu.source == tandem_config::ImuSourceKind::Ros2 {
+        checks.extend(ros2_topic_checks(config));
     }
     if config.imu.source == tandem_config::ImuSourceKind::Udp {
         let address = &config.imu.udp.address;
@@ -815,6 +1108,216 @@ mod tests {
             check_ros1_master("http://h:1", Some(Ok(()))).level,
             Level::Pass
         );
+    }
+
+    /// No line break in what a check found nor in its fix.
+    fn one_line_each(c: &Check) {
+        assert!(!c.detail.contains('\n') && !c.fix.contains('\n'), "{c:?}");
+    }
+
+    #[test]
+    fn the_ros1_topic_must_be_published_as_sensor_msgs_imu() {
+        let c = check_ros1_topic("/mcs_imu", Ok(Some("sensor_msgs/Imu")));
+        assert_eq!(c.level, Level::Pass, "{c:?}");
+        assert_eq!(c.detail, "/mcs_imu published as sensor_msgs/Imu");
+
+        let absent = check_ros1_topic("/mcs_imu", Ok(None));
+        assert_eq!(absent.level, Level::Fail);
+        assert_eq!(absent.detail, "no publisher on /mcs_imu");
+        assert_eq!(
+            absent.fix,
+            "start the suit's driver or set [imu.ros1] topic"
+        );
+
+        let wrong = check_ros1_topic("/mcs_imu", Ok(Some("std_msgs/String")));
+        assert_eq!(wrong.level, Level::Fail);
+        assert!(
+            wrong.detail.contains("std_msgs/String")
+                && wrong.detail.contains("not sensor_msgs/Imu"),
+            "{wrong:?}"
+        );
+        assert!(wrong.fix.contains("[imu.ros1] topic"), "{wrong:?}");
+
+        let asked = check_ros1_topic(
+            "/mcs_imu",
+            Err(
+                "ROS master at http://h:1 did not answer getPublishedTopics (timeout):\n start roscore",
+            ),
+        );
+        assert_eq!(asked.level, Level::Fail);
+        assert!(asked.detail.contains("start roscore"), "{asked:?}");
+        for c in [c, absent, wrong, asked] {
+            one_line_each(&c);
+        }
+    }
+
+    fn writer(participant: &str, type_name: &str) -> tandem_ros2_imu::probe::WriterSeen {
+        tandem_ros2_imu::probe::WriterSeen {
+            participant: participant.into(),
+            type_name: type_name.into(),
+        }
+    }
+
+    fn ros2(writers: Vec<tandem_ros2_imu::probe::WriterSeen>, others: usize) -> Ros2Probe {
+        Ros2Probe {
+            dds_topic: "rt/mcs_imu".into(),
+            writers,
+            participants: others,
+            ..Ros2Probe::default()
+        }
+    }
+
+    #[test]
+    fn the_ros2_topic_must_have_a_writer_of_sensor_msgs_imu() {
+        let imu = tandem_ros2_imu::IMU_TYPE_NAME;
+        let p = ros2(vec![writer("01", imu), writer("02", imu)], 2);
+        let c = check_ros2_topic(7, Ok(&p));
+        assert_eq!(c.level, Level::Pass, "{c:?}");
+        assert_eq!(
+            c.detail,
+            "2 participant(s) write rt/mcs_imu on domain 7 as sensor_msgs::msg::dds_::Imu_"
+        );
+
+        let absent = check_ros2_topic(7, Ok(&ros2(vec![], 3)));
+        assert_eq!(absent.level, Level::Fail);
+        assert_eq!(
+            absent.detail,
+            "no DDS participant writes rt/mcs_imu on domain 7 (3 other participant(s) seen)"
+        );
+        assert_eq!(
+            absent.fix,
+            "start the suit's driver, check ROS_DOMAIN_ID and [imu.ros2] domain_id/networks"
+        );
+
+        let p = ros2(
+            vec![
+                writer("01", imu),
+                writer("02", "std_msgs::msg::dds_::String_"),
+            ],
+            2,
+        );
+        let wrong = check_ros2_topic(7, Ok(&p));
+        assert_eq!(wrong.level, Level::Fail);
+        assert!(
+            wrong.detail.contains("std_msgs::msg::dds_::String_")
+                && !wrong.detail.contains(&format!("as {imu}")),
+            "{wrong:?}"
+        );
+        assert!(wrong.fix.contains("[imu.ros2] topic"), "{wrong:?}");
+
+        let joined = check_ros2_topic(7, Err("cannot join DDS domain 7 (x): check the addresses"));
+        assert_eq!(joined.level, Level::Fail);
+        assert!(joined.detail.contains("check the addresses"), "{joined:?}");
+        for c in [c, absent, wrong, joined] {
+            one_line_each(&c);
+        }
+    }
+
+    fn frames() -> Vec<String> {
+        (0..6).map(|s| format!("imu_{s}")).collect()
+    }
+
+    /// `n` messages of each of imu_0 … imu_5, then `changes` on top.
+    fn counts(n: u64, changes: &[(&str, u64)]) -> BTreeMap<String, u64> {
+        let mut c: BTreeMap<String, u64> = frames().into_iter().map(|f| (f, n)).collect();
+        for (f, v) in changes {
+            c.insert(f.to_string(), *v);
+        }
+        c
+    }
+
+    #[test]
+    fn rates_within_ten_percent_pass() {
+        // 1.5 s at 200 Hz: 300 messages; 280 and 320 are 187 and 213 Hz.
+        let c = check_imu_rates(
+            &frames(),
+            &counts(300, &[("imu_1", 280), ("imu_4", 320)]),
+            1.5,
+            200.0,
+        );
+        assert_eq!(c.level, Level::Pass, "{c:?}");
+        assert_eq!(
+            c.detail,
+            "6 sensors at 187–213 Hz over 1.5 s (nominal 200 Hz ±10 %)"
+        );
+        assert!(c.fix.is_empty());
+    }
+
+    #[test]
+    fn a_silent_sensor_fails_by_name() {
+        let mut c = counts(300, &[]);
+        c.remove("imu_3");
+        let r = check_imu_rates(&frames(), &c, 1.5, 200.0);
+        assert_eq!(r.level, Level::Fail, "{r:?}");
+        assert_eq!(r.detail, "silent in 1.5 s: imu_3");
+        assert!(r.fix.contains("silent sensors"), "{r:?}");
+        one_line_each(&r);
+        // Counted as zero is silent too.
+        let r = check_imu_rates(&frames(), &counts(300, &[("imu_5", 0)]), 1.5, 200.0);
+        assert_eq!(
+            (r.level, r.detail.as_str()),
+            (Level::Fail, "silent in 1.5 s: imu_5")
+        );
+    }
+
+    #[test]
+    fn a_slow_sensor_warns_with_its_rate() {
+        let r = check_imu_rates(&frames(), &counts(300, &[("imu_2", 150)]), 1.5, 200.0);
+        assert_eq!(r.level, Level::Warn, "{r:?}");
+        assert_eq!(r.detail, "off 200 Hz ±10 %: imu_2 100 Hz");
+        assert!(r.fix.contains("[imu] rate_hz"), "{r:?}");
+        // Just past the tolerance either way.
+        let r = check_imu_rates(&frames(), &counts(300, &[("imu_0", 269)]), 1.5, 200.0);
+        assert_eq!(r.level, Level::Warn, "179 Hz: {r:?}");
+        let r = check_imu_rates(&frames(), &counts(300, &[("imu_0", 331)]), 1.5, 200.0);
+        assert_eq!(r.level, Level::Warn, "221 Hz: {r:?}");
+    }
+
+    #[test]
+    fn a_frame_id_outside_the_map_is_named() {
+        let r = check_imu_rates(&frames(), &counts(300, &[("imu_9", 300)]), 1.5, 200.0);
+        assert_eq!(r.level, Level::Warn, "{r:?}");
+        assert_eq!(
+            r.detail,
+            "seen but not in [imu.segments] frame_ids: imu_9 200 Hz"
+        );
+        assert!(r.fix.contains("[imu.segments] frame_ids"), "{r:?}");
+
+        // The driver names its sensors otherwise: the map is wrong.
+        let mut c = counts(300, &[("left_foot", 300)]);
+        c.remove("imu_5");
+        let r = check_imu_rates(&frames(), &c, 1.5, 200.0);
+        assert_eq!(r.level, Level::Fail, "{r:?}");
+        assert_eq!(
+            r.detail,
+            "silent in 1.5 s: imu_5; seen but not in [imu.segments] frame_ids: left_foot 200 Hz"
+        );
+        assert!(
+            r.fix
+                .starts_with("set [imu.segments] frame_ids to the frame_ids the driver sends"),
+            "{r:?}"
+        );
+        one_line_each(&r);
+    }
+
+    #[test]
+    fn nothing_heard_at_all_fails_naming_the_network() {
+        let r = check_imu_rates(&frames(), &BTreeMap::new(), 2.0, 200.0);
+        assert_eq!(r.level, Level::Fail, "{r:?}");
+        assert_eq!(r.detail, "no message from any sensor in 2.0 s");
+        assert!(r.fix.contains("ROS_IP") && r.fix.contains("[imu.ros2] networks"));
+        one_line_each(&r);
+    }
+
+    #[test]
+    fn a_readers_problem_is_a_warning_of_its_own() {
+        assert_eq!(check_imu_reader(None), None);
+        let c = check_imu_reader(Some(
+            "a publisher does not match: set reliability = BestEffort",
+        ))
+        .unwrap();
+        assert_eq!(c.level, Level::Warn);
+        assert!(c.detail.contains("reliability = BestEffort"));
     }
 
     #[test]

@@ -57,7 +57,7 @@ enum Command {
     SafeStop,
     /// Latency audit: the pipeline, cyclictest and the baselines side by side; writes histograms and a report.
     Audit(audit::AuditArgs),
-    /// Checks this host for realtime use (kernel, limits, CPUs, CAN buses).
+    /// Checks this host for realtime use (kernel, limits, CPUs, CAN buses) and the network IMU source.
     Doctor,
     /// The wire layout: the layout tag and every sample's size, alignment and field offsets (for plug-ins in C or Python).
     Layout,
