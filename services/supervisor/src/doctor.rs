@@ -231,11 +231,13 @@ pub fn check_imu_rates(
     if silent.is_empty() && off.is_empty() && unmapped.is_empty() {
         let lo = rates.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = rates.iter().copied().fold(0.0, f64::max);
+        let (lo, hi) = (format!("{lo:.0}"), format!("{hi:.0}"));
+        let span = if lo == hi { lo } else { format!("{lo}–{hi}") };
         return check(
             name,
             Level::Pass,
             format!(
-                "{} sensors at {lo:.0}–{hi:.0} Hz over {window_s:.1} s (nominal {nominal_hz:.0} Hz ±{:.0} %)",
+                "{} sensors at {span} Hz over {window_s:.1} s (nominal {nominal_hz:.0} Hz ±{:.0} %)",
                 rates.len(),
                 RATE_TOLERANCE * 100.0
             ),
@@ -1241,6 +1243,11 @@ mod tests {
             "6 sensors at 187–213 Hz over 1.5 s (nominal 200 Hz ±10 %)"
         );
         assert!(c.fix.is_empty());
+        let c = check_imu_rates(&frames(), &counts(300, &[]), 1.5, 200.0);
+        assert_eq!(
+            c.detail,
+            "6 sensors at 200 Hz over 1.5 s (nominal 200 Hz ±10 %)"
+        );
     }
 
     #[test]
