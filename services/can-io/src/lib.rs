@@ -218,6 +218,11 @@ pub struct CanIoLoop {
     /// Where the chain of the newest accepted command started (its state
     /// published), until its duty is handed to the bus, ns.
     chain_from_ns: Option<u64>,
+    /// Operator e-stop published → its stop frame handed to the bus, ns
+    /// (e-stops that found can-io already safe are not in it).
+    pub estop_latency: LatencyHistogram,
+    /// The publish stamp of an e-stop whose stop frame has not gone out.
+    estop_from_ns: Option<u64>,
 }
 
 impl CanIoLoop {
@@ -236,6 +241,8 @@ impl CanIoLoop {
             counters: LoopCounters::default(),
             start_ns,
             chain_from_ns: None,
+            estop_latency: LatencyHistogram::new(),
+            estop_from_ns: None,
         }
     }
 
@@ -245,7 +252,15 @@ impl CanIoLoop {
     /// [`LoopCounters::refused_resumes`]; the fault stays in `Status.faults`).
     pub fn on_operator(&mut self, c: &OperatorCommand) -> Reply {
         match CommandKind::from_u8(c.kind) {
-            Some(CommandKind::EStop) => self.canio.estop(),
+            Some(CommandKind::EStop) => {
+                let sent = c.header.cycle_start_ns;
+                if self.canio.phase() != Phase::Safe
+                    && (self.start_ns..=monotonic_ns()).contains(&sent)
+                {
+                    self.estop_from_ns = Some(self.estop_from_ns.map_or(sent, |t| t.min(sent)));
+                }
+                self.canio.estop();
+            }
             Some(CommandKind::SafeStop) if c.mode == tandem_contract::codes::SAFE_STOP_HUNG => {
                 self.canio.safe_stop_hung()
             }
@@ -343,6 +358,13 @@ impl CanIoLoop {
     /// command they carry, state published → its duty handed to the bus.
     /// A command that reaches no duty frame (safe, starting) is not in it.
     fn chain_end(&mut self, chain: &mut LatencyHistogram, wrote: bool) {
+        if self.canio.phase() == Phase::Safe
+            && wrote
+            && let Some(from) = self.estop_from_ns.take()
+        {
+            self.estop_latency
+                .record_ns(monotonic_ns().saturating_sub(from));
+        }
         if self.canio.phase() != Phase::Active {
             self.chain_from_ns = None;
         } else if wrote && let Some(from) = self.chain_from_ns.take() {

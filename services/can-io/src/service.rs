@@ -127,6 +127,10 @@ impl Service for CanIoService {
         summary("chain latency", &shell.stage_latency);
         summary("tick lateness", &lp.tick_lateness);
         summary("command taken after cycle start", &lp.since_cycle_start);
+        summary(
+            "e-stop published → stop frame on the bus",
+            &lp.estop_latency,
+        );
         eprintln!("can-io: {}", lp.bus_summary());
         eprintln!(
             "can-io: {} wakes between ticks on a command's arrival, {} of them wrote frames at once",
@@ -149,6 +153,7 @@ impl Service for CanIoService {
                 ("chain_latency.hgrm", shell.stage_latency.hgrm()),
                 ("tick_lateness.hgrm", lp.tick_lateness.hgrm()),
                 ("cycle_latency.hgrm", lp.since_cycle_start.hgrm()),
+                ("estop_latency.hgrm", lp.estop_latency.hgrm()),
                 ("can_io.json", counts),
             ] {
                 let path = dir.join(file);

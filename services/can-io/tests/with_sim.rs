@@ -278,6 +278,23 @@ fn a_chain_makes_can_io_active_and_estop_and_resume_switch_it() {
     let (code, err) = terminate(&canio);
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("chain latency: n "), "{err}");
+    // The e-stop's stop frame went out when it arrived, and so did the
+    // chain's commands, between the ticks.
+    assert!(
+        err.contains("e-stop published → stop frame on the bus: n 1 "),
+        "{err}"
+    );
+    let between = err
+        .lines()
+        .find(|l| l.contains("wakes between ticks"))
+        .unwrap_or_else(|| panic!("{err}"));
+    let applied: u64 = between
+        .split(", ")
+        .nth(1)
+        .and_then(|p| p.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{between}"));
+    assert!(applied > 10, "{between}");
     // can-io's last word to the device was "stopped": the device holds,
     // its open-loop watchdog never has to step in.
     let held = wait_status(&status, ServiceId::Sim, LIMIT, |s| {
