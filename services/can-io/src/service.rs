@@ -88,7 +88,21 @@ impl Service for CanIoService {
     /// until a command arrives before it.
     fn wait(&mut self) {
         let deadline = self.schedule.next_ns();
-        if wait_fds_until(&self.fds[..self.n_fds], deadline) != 0 {
+        // Spinning: the same descriptors, looked at without sleeping.
+        let arrived = if tandem_ipc::spin_wait() {
+            loop {
+                if wait_fds_until(&self.fds[..self.n_fds], 0) != 0 {
+                    break true;
+                }
+                if monotonic_ns() >= deadline {
+                    break false;
+                }
+                core::hint::spin_loop();
+            }
+        } else {
+            wait_fds_until(&self.fds[..self.n_fds], deadline) != 0
+        };
+        if arrived {
             self.lp.ports.drive.clear_wakeups();
             if let Some(w) = &self.operator {
                 w.clear();

@@ -13,7 +13,7 @@ use tandem_contract::{JointArray, JointKind, N_JOINTS};
 
 mod names;
 mod validate;
-pub use names::{BusBackend, ImuSourceKind, Named, RestartPolicy, Ros2Reliability};
+pub use names::{BusBackend, ImuSourceKind, Named, RestartPolicy, Ros2Reliability, WaitMode};
 
 /// The configuration shipped with tandem, embedded in every binary.
 pub const EMBEDDED_DEFAULT: &str = include_str!("../../../deploy/config/tandem.toml");
@@ -483,6 +483,10 @@ pub struct ServiceSched {
     pub priority: u8,
     /// CPU to pin to.
     pub cpu: usize,
+    /// How it waits for input: `block` (default) or `spin` (only alone on
+    /// an isolated core).
+    #[serde(default)]
+    pub wait: WaitMode,
 }
 
 /// Pass thresholds of `tandem audit` (the latency audit of a lab PC).

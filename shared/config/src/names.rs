@@ -127,6 +127,24 @@ named!(Ros2Reliability {
     Reliable => "reliable",
 });
 
+/// `[realtime.services.<name>] wait`: how a service waits for its input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WaitMode {
+    /// Sleeps until a publisher's wake-up or its own deadline (the kernel
+    /// wakes it; the CPU is free meanwhile).
+    #[default]
+    Block,
+    /// Polls its input without sleeping: no wake-up latency, one core
+    /// fully busy. Only for a service alone on a core isolated for it
+    /// (`isolcpus`); the config refuses it on a shared core.
+    Spin,
+}
+
+named!(WaitMode {
+    Block => "block",
+    Spin => "spin",
+});
+
 impl ImuSourceKind {
     /// Whether the suit comes from the lab's network through `tandem-imu-bridge`.
     pub fn is_network(self) -> bool {

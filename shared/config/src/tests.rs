@@ -679,3 +679,39 @@ fn imu_mounting_is_read_in_segment_order_and_defaults_when_omitted() {
     assert_eq!(m.axes()[5], [0.0, 1.0, 0.5]);
     assert_eq!(m.axes()[2], [1.0, 0.0, 0.0]);
 }
+
+#[test]
+fn a_spinning_service_needs_a_priority_and_a_core_of_its_own() {
+    let c = Config::parse(EMBEDDED_DEFAULT, "d.toml").unwrap();
+    assert!(
+        c.realtime
+            .services
+            .values()
+            .all(|s| s.wait == WaitMode::Block),
+        "every service blocks by default"
+    );
+    // wecc shares core 1 with can-io and the chain.
+    let shared = edited(
+        "[realtime.services.wecc]\npriority = 86\ncpu = 1\n",
+        "[realtime.services.wecc]\npriority = 86\ncpu = 1\nwait = \"spin\"\n",
+    );
+    let e = Config::parse(&shared, "test.toml").unwrap_err();
+    let line = assert_one_line(&e);
+    assert!(
+        line.contains("realtime.services.wecc.wait") && line.contains("its core to itself"),
+        "{line}"
+    );
+    // Alone on core 3: accepted.
+    let alone = edited(
+        "[realtime.services.wecc]\npriority = 86\ncpu = 1\n",
+        "[realtime.services.wecc]\npriority = 86\ncpu = 3\nwait = \"spin\"\n",
+    );
+    let c = Config::parse(&alone, "t.toml").unwrap();
+    assert_eq!(c.realtime.services["wecc"].wait, WaitMode::Spin);
+    let bad = edited(
+        "[realtime.services.wecc]\npriority = 86\ncpu = 1\n",
+        "[realtime.services.wecc]\npriority = 86\ncpu = 1\nwait = \"busy\"\n",
+    );
+    let e = Config::parse(&bad, "test.toml").unwrap_err();
+    assert!(assert_one_line(&e).contains("block, spin"), "{e}");
+}

@@ -7,7 +7,7 @@ use tandem_contract::JointKind;
 use crate::{
     Audit, Can, Config, EnvelopeSection, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind,
     Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Supervisor,
-    WeccSection,
+    WaitMode, WeccSection,
 };
 
 /// A refusal: the dotted key and the problem with its fix.
@@ -650,6 +650,32 @@ impl Realtime {
                 0,
                 1023,
             )?;
+        }
+        // A spinning service never yields its core: anything else planned
+        // on it (at a lower priority) would never run.
+        for (name, sched) in &rt.services {
+            if sched.wait != WaitMode::Spin {
+                continue;
+            }
+            if sched.priority == 0 {
+                return Err((
+                    format!("realtime.services.{name}.wait"),
+                    "= \"spin\" needs a SCHED_FIFO priority (1–99) on a core of its own; set priority or wait = \"block\"".into(),
+                ));
+            }
+            if let Some((other, _)) = rt
+                .services
+                .iter()
+                .find(|(o, s)| *o != name && s.cpu == sched.cpu)
+            {
+                return Err((
+                    format!("realtime.services.{name}.wait"),
+                    format!(
+                        "= \"spin\" on cpu {}, which {other} shares: a spinning service needs its core to itself (isolcpus); give it its own cpu or wait = \"block\"",
+                        sched.cpu
+                    ),
+                ));
+            }
         }
         // can-io is the clock and the last layer: on a shared core a chain
         // service above it could delay the 1 kHz tick and the safe frames.

@@ -180,6 +180,21 @@ impl Ipc {
     }
 }
 
+static SPIN_WAIT: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// From now on [`Sub::wait`] in this process polls for a sample instead of
+/// sleeping on the listener (`[realtime.services.<name>] wait = "spin"`:
+/// no wake-up latency, the core fully busy; for a service alone on an
+/// isolated core). The shell sets it from the plan.
+pub fn set_spin_wait(on: bool) {
+    SPIN_WAIT.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether this process waits by spinning ([`set_spin_wait`]).
+pub fn spin_wait() -> bool {
+    SPIN_WAIT.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 /// A topic's wake-ups: readable when one of its publishers notifies.
 pub struct Waker {
     listener: Listener<Svc>,
@@ -254,6 +269,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     /// are queued. Should the listener not be created, it sleeps `timeout`
     /// and the caller polls, as it would after a timeout.
     pub fn wait(&self, timeout: Duration) -> bool {
+        if spin_wait() {
+            return self.spin_until_sample(timeout);
+        }
         let listener = match self.listener.get() {
             Some(l) => l,
             None => match self.event.listener_builder().create() {
@@ -271,6 +289,20 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
             },
         };
         matches!(listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+    }
+
+    /// Polls for a sample without sleeping, at most `timeout` ([`set_spin_wait`]).
+    fn spin_until_sample(&self, timeout: Duration) -> bool {
+        let start = std::time::Instant::now();
+        loop {
+            if self.subscriber.has_samples().unwrap_or(false) {
+                return true;
+            }
+            if start.elapsed() >= timeout {
+                return false;
+            }
+            core::hint::spin_loop();
+        }
     }
 
     /// The file descriptor that turns readable when a publisher notifies,
@@ -440,6 +472,22 @@ mod tests {
         };
         // SAFETY: one pollfd we own for the call.
         unsafe { libc::poll(&mut p, 1, ms) == 1 }
+    }
+
+    #[test]
+    fn a_spinning_wait_sees_a_sample_or_times_out() {
+        let prefix = test_config("spin");
+        let ipc = Ipc::with_config("ipc-test", &prefix.1).unwrap();
+        let sub = ipc.subscriber::<JointState>(&topic::JOINT_STATE).unwrap();
+        let publ = ipc.publisher::<JointState>(&topic::JOINT_STATE).unwrap();
+        assert!(
+            !sub.spin_until_sample(Duration::from_millis(2)),
+            "nothing yet"
+        );
+        publ.publish(zero_joint_state()).unwrap();
+        assert!(sub.spin_until_sample(Duration::from_secs(1)));
+        assert!(sub.next().is_some());
+        assert!(!spin_wait(), "blocking unless the plan says spin");
     }
 
     #[test]

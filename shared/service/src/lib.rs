@@ -284,6 +284,23 @@ impl Shell {
         let rt = if realtime {
             let rt = tandem_rt::setup::apply(&rt_plan(&config, name));
             eprintln!("{}", rt.summary(name));
+            let spin = config
+                .realtime
+                .services
+                .get(name)
+                .is_some_and(|s| s.wait == tandem_config::WaitMode::Spin);
+            // Spinning is only safe pinned at SCHED_FIFO on the core the plan
+            // gave it alone (the config checks that no one else is planned there).
+            if spin && rt.fifo && rt.pinned {
+                tandem_ipc::set_spin_wait(true);
+                eprintln!(
+                    "{name}: waits by spinning on its input (wait = \"spin\"): its core stays busy"
+                );
+            } else if spin {
+                eprintln!(
+                    "{name}: wait = \"spin\" needs SCHED_FIFO and pinning, which did not hold: it blocks instead (fix the realtime setup above)"
+                );
+            }
             Some(rt)
         } else {
             None
