@@ -19,6 +19,8 @@ cargo build --workspace --bins --locked
 cargo test --workspace --locked
 echo "== kernel CAN test (qemu VM, real SocketCAN)"
 ./scripts/vm-can-test.sh
+echo "== kernel CAN test on the PREEMPT_RT kernel"
+TANDEM_VM_KERNEL=rt TANDEM_VM_NO_BUILD=1 ./scripts/vm-can-test.sh
 echo "== benchmarks build"
 cargo bench --workspace --locked --no-run
 ./scripts/fuzz.sh # the CAN codec, FUZZ_SECONDS (default 60) over fuzz/corpus; fails on a crash

@@ -11,7 +11,7 @@
 # flavour has no CAN), unpacked, never installed.
 #
 # Idempotent; downloads and the kernel are cached under target/vm/. The full
-# serial log is kept in target/vm/serial.log.
+# serial log is kept in target/vm/serial-<kernel flavour>.log.
 #
 # Environment:
 #   TANDEM_VM_TIMEOUT  seconds before qemu is killed (default 240)
@@ -21,6 +21,15 @@
 #                      guest is emulated, and release code keeps up with the
 #                      1 kHz loop there; debug is for a quick iteration)
 #   TANDEM_VM_NO_BUILD=1  use the binaries already built
+#   TANDEM_VM_KERNEL   generic (default: Debian's linux-image-amd64) or rt
+#                      (Debian's PREEMPT_RT linux-image-rt-amd64, the lab PC's
+#                      kernel: the guest then also shows tandem doctor calling
+#                      it realtime and the services holding SCHED_FIFO)
+#
+# Latency under TCG: the guest's CPUs are emulated, several times slower
+# than the host and with timer wake-ups that depend on the host's load, so
+# the chain latency it reports (over SocketCAN, vcan) says that the path
+# works and what it costs in emulation; it is no figure of a lab PC.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -28,7 +37,12 @@ VM=$ROOT/target/vm
 TIMEOUT=${TANDEM_VM_TIMEOUT:-240}
 PROFILE=${TANDEM_VM_PROFILE:-release}
 ACCEL=${TANDEM_VM_ACCEL:-"-accel tcg,thread=multi -cpu max"}
-KERNEL_META=linux-image-amd64   # not linux-image-cloud-amd64: no CONFIG_CAN there
+FLAVOUR=${TANDEM_VM_KERNEL:-generic}
+case $FLAVOUR in
+    generic) KERNEL_META=linux-image-amd64 ;; # not linux-image-cloud-amd64: no CONFIG_CAN there
+    rt) KERNEL_META=linux-image-rt-amd64 ;;
+    *) echo "vm-can-test: error: TANDEM_VM_KERNEL=$FLAVOUR is not known; use generic or rt" >&2; exit 2 ;;
+esac
 # Load order matters: can-raw and can-dev need can, vcan needs can-dev's netlink.
 MODULES=(net/can/can net/can/can-raw drivers/net/can/dev/can-dev drivers/net/can/vcan)
 # The services `tandem run --sim` starts, the CLI and the injector.
@@ -74,8 +88,15 @@ fi
 KDIR=$VM/kernel/$kpkg
 if [ ! -f "$KDIR/.complete" ]; then
     say "fetching the guest kernel $kpkg (vmlinuz and CAN modules only)"
-    # A newer kernel package replaces the cached one.
-    rm -rf "$VM/kernel" "$VM/download"
+    # A newer kernel package replaces the cached one of its flavour.
+    for old in "$VM"/kernel/*; do
+        [ -e "$old" ] || continue
+        case $(basename "$old") in
+            *-rt-amd64) [ "$FLAVOUR" = rt ] && rm -rf "$old" ;;
+            *) [ "$FLAVOUR" = generic ] && rm -rf "$old" ;;
+        esac
+    done
+    rm -rf "$VM/download"
     mkdir -p "$KDIR" "$VM/download"
     # apt-get download as root warns that it cannot drop privileges; harmless.
     (cd "$VM/download" && apt-get download "$kpkg" 2>&1 | grep -v -i unsandboxed || true)
@@ -150,8 +171,8 @@ chmod +x "$RFS/init" "$RFS/guest-test.sh"
 (cd "$RFS" && find . -print0 | cpio --null -o -H newc --quiet | gzip -1) > "$VM/initramfs.cpio.gz"
 
 # --- boot and judge ---
-LOG=$VM/serial.log
-say "booting $KVER under qemu (at most $TIMEOUT s; log: $LOG)"
+LOG=$VM/serial-$FLAVOUR.log
+say "booting $KVER ($FLAVOUR) under qemu (at most $TIMEOUT s; log: $LOG)"
 set +e
 # isa-debug-exit: the guest writes its result to port 0xf4; qemu then exits
 # with (value << 1) | 1. panic=-1 turns a kernel panic into a reboot, and
@@ -217,6 +238,13 @@ else
     check angles_rejected_rise "impossible angles counted as rejected"          '[ "$v" -gt 0 ]'
     check angles_canio_state   "after them: can-io active"                      '[ "$v" = active ]'
     check stop_exit            "tandem run stopped cleanly on SIGINT"          '[ "$v" = 0 ]'
+    # Reported, not judged: emulated CPUs (see the header).
+    echo "  info  can_chain_latency            over SocketCAN (vcan) under TCG, state published → duty on the bus: $(val can_chain_latency)"
+    echo "  info  can_estop_latency            e-stop published → stop frame on the bus under TCG: $(val can_estop_latency)"
+fi
+if [ "$FLAVOUR" = rt ]; then
+    check doctor_kernel    "tandem doctor: the kernel is PREEMPT_RT"       '[ "$v" = PASS ]'
+    check canio_fifo       "can-io held SCHED_FIFO, pinned, memory locked"  '[ "$v" = complete ]'
 fi
 result=$(sed -n 's/^VMTEST-RESULT //p' "$LOG" | tail -1)
 if [ "$result" != ok ]; then

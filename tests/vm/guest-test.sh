@@ -200,4 +200,19 @@ vmtest angles_canio_state "$(col can-io state)"
 
 stop_run "$run" stop_exit
 tail -15 /tmp/can-run.log | sed 's/^/  | /'
+# can-io's exit summaries of the SocketCAN run: `p50 X µs, p99 Y µs, …, max Z µs`.
+lat() {
+    sed -n "s/.*can-io: $1: n \([0-9]*\) p50 \([0-9.]*\) µs, p99 \([0-9.]*\) µs.* max \([0-9.]*\) µs.*/n=\1,p50=\2us,p99=\3us,max=\4us/p" /tmp/can-run.log | tail -1
+}
+vmtest can_chain_latency "$(lat 'chain latency')"
+vmtest can_estop_latency "$(lat 'e-stop published → stop frame on the bus')"
+# The realtime setup can-io reported, and what tandem doctor says of the kernel.
+if grep -q "can-io: realtime setup complete" /tmp/can-run.log; then
+    vmtest canio_fifo complete
+else
+    vmtest canio_fifo "$(grep -m1 'can-io: running without' /tmp/can-run.log | tr ' ' '_' | cut -c1-120)"
+fi
+tandem doctor --config "$CFG" > /tmp/doctor.txt 2>&1
+sed 's/^/  | /' /tmp/doctor.txt
+vmtest doctor_kernel "$(awk '/PREEMPT_RT/ {print $1; exit}' /tmp/doctor.txt)"
 exit $fail
