@@ -30,6 +30,10 @@ use tandem_rt::clock::{Schedule, monotonic_ns, wait_fds_until};
 use tandem_rt::latency::LatencyHistogram;
 
 type Svc = ipc::Service;
+/// A hop's output: the sample's publisher and the topic's notifier.
+type Out<T> = (Publisher<Svc, T, ()>, Notifier<Svc>);
+/// A hop's input: the sample's subscriber and the topic's listener.
+type In<T> = (Subscriber<Svc, T, ()>, Listener<Svc>);
 const ROLES: [&str; 3] = ["trajectory", "controller", "wecc"];
 
 fn main() -> ExitCode {
@@ -72,7 +76,7 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Topic<T> {
         })
     }
 
-    fn publisher(&self) -> Result<(Publisher<Svc, T, ()>, Notifier<Svc>), String> {
+    fn publisher(&self) -> Result<Out<T>, String> {
         let p = self
             .pubsub
             .publisher_builder()
@@ -86,7 +90,7 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Topic<T> {
         Ok((p, n))
     }
 
-    fn subscriber(&self) -> Result<(Subscriber<Svc, T, ()>, Listener<Svc>), String> {
+    fn subscriber(&self) -> Result<In<T>, String> {
         let s = self
             .pubsub
             .subscriber_builder()
@@ -101,10 +105,7 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Topic<T> {
     }
 }
 
-fn send<T: core::fmt::Debug + ZeroCopySend + Copy>(
-    (p, n): &(Publisher<Svc, T, ()>, Notifier<Svc>),
-    v: T,
-) -> bool {
+fn send<T: core::fmt::Debug + ZeroCopySend + Copy>((p, n): &Out<T>, v: T) -> bool {
     let ok = p
         .loan_uninit()
         .ok()
