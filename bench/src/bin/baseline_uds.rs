@@ -2,8 +2,10 @@
 //! datagram sockets through three processes (trajectory → controller →
 //! WECC), each hop also sent to a recorder and a status monitor, as
 //! tandem's topics fan out. A source plays can-io: every 10th tick of a
-//! 1 kHz absolute-time loop it sends the state, and on every tick it takes
-//! the commands that arrived, recording take − cycle start, as can-io does.
+//! 1 kHz absolute-time loop it sends the state, and between the ticks it
+//! takes each command as it arrives (ppoll on its socket to the next tick),
+//! recording take − cycle start, as can-io does.
+use std::os::fd::AsRawFd;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode};
@@ -11,7 +13,7 @@ use std::time::Duration;
 
 use tandem_bench::baseline::{Chain, args, as_bytes, finish, from_bytes};
 use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Reference};
-use tandem_rt::clock::{Schedule, monotonic_ns};
+use tandem_rt::clock::{Schedule, monotonic_ns, wait_fds_until};
 use tandem_rt::latency::LatencyHistogram;
 
 use tandem_contract::timing::TICK_NS;
@@ -127,18 +129,23 @@ fn run() -> Result<(), String> {
     let mut schedule = Schedule::new(start, TICK_NS);
     let mut buf = [0u8; 4096];
     let mut dropped = 0u64;
+    let fd = src.as_raw_fd();
     loop {
+        // Between ticks, as can-io: the command taken as it arrives.
+        let deadline = schedule.next_ns();
+        while monotonic_ns() < deadline && wait_fds_until(&[fd], deadline) != 0 {
+            while let Ok(n) = src.recv(&mut buf) {
+                if let Some(d) = from_bytes::<DriveCommand>(&buf[..n]) {
+                    let now = monotonic_ns();
+                    if d.header.cycle_start_ns >= start && d.header.cycle_start_ns <= now {
+                        h.record_ns(now - d.header.cycle_start_ns);
+                    }
+                }
+            }
+        }
         let wake = schedule.wait();
         if wake.woke_ns >= end {
             break;
-        }
-        while let Ok(n) = src.recv(&mut buf) {
-            if let Some(d) = from_bytes::<DriveCommand>(&buf[..n]) {
-                let now = monotonic_ns();
-                if d.header.cycle_start_ns >= start && d.header.cycle_start_ns <= now {
-                    h.record_ns(now - d.header.cycle_start_ns);
-                }
-            }
         }
         if wake.tick.is_multiple_of(10) {
             let s = chain.state(monotonic_ns());
