@@ -330,7 +330,7 @@ fn closing() -> String {
          a phase that is pulled toward the exoskeleton's, a slow adaptation), not a person who can choose to relax or follow; \
          its cuffs, strain gauges and friction are models with parameters from the literature and the device's data, not identified on the paper's device; \
          the teacher's IMU angles carry the suit's simulated noise and mounting offsets. \
-         Obstacle steps are flagged by the teacher's stride, so a student step counts as an obstacle step when it overlaps one. \
+         Obstacle steps are flagged by the teacher's stride, so a student step counts as an obstacle step when most of it lies within one. \
          The paper reports one session of one pair; these are single seeded runs."
     );
     s

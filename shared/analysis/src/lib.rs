@@ -565,7 +565,11 @@ fn clearance(
                 .map(|h| h[leg])
                 .fold(f64::NEG_INFINITY, f64::max);
             all.push(m);
-            let over = obstacle.is_some_and(|o| o[a..=b].iter().any(|&x| x != 0));
+            // Most of the step within an obstacle stride: a step that only
+            // touches one at its heel strike (the sample they share) is not
+            // an obstacle step.
+            let over =
+                obstacle.is_some_and(|o| 2 * o[a..b].iter().filter(|&&x| x != 0).count() > b - a);
             c.steps.push((t[a], m, over));
             if over {
                 obs.push(m);

@@ -165,8 +165,10 @@ fn analysis_of_a_synthetic_session_recovers_what_was_built_in() {
     );
     let cl = m.clearance_student.as_ref().unwrap();
     assert!(cl.iter().all(|c| c.per_step.n == 9 && c.max_m >= 0.0));
-    // Steps overlapping samples 500..600 are the obstacle steps.
-    assert_eq!(cl[0].obstacle.n, 2);
+    // The right step over samples 500..600 is the obstacle step; the one
+    // before, which only shares its heel strike at 500, is not.
+    assert_eq!(cl[0].obstacle.n, 1);
+    assert_eq!(cl[0].normal.n, 8);
     // Rate of the mean τ_des cycle: 80·(0.6−0.4)·2π/1 s at most for the left hip.
     let rate = m.max_torque_rate_nm_per_kg_s.unwrap();
     let bound = 80.0 * 0.3 * std::f64::consts::TAU / 70.0;
