@@ -105,8 +105,38 @@ pub fn student_params(config: &Config, speed_kmh: f64) -> StudentParams {
         adaptation_time_s: st.adaptation_time_s,
         adaptation_fraction: st.adaptation_fraction,
         cadence_sd: st.cadence_sd,
+        rhythm: st.rhythm,
+        stride_cv: st.stride_cv,
+        stride_dfa_alpha: st.stride_dfa_alpha,
+        amplitude_cv: st.amplitude_cv,
+        entrainment_range: st.entrainment_range,
+        entrainment_pull_per_s: st.entrainment_pull_per_s,
+        corrections: st.corrections,
+        correction_gain: st.correction_gain,
+        correction_delay_s: st.correction_delay_s,
+        correction_time_s: st.correction_time_s,
+        correction_noise: st.correction_noise,
         ..StudentParams::default()
     }
+}
+
+/// The exoskeleton's cuffs and strain gauges from [sim.interface]; the
+/// rest of the plant is the simulator's default. A switch off is the ideal
+/// interface of the plant's defaults.
+pub fn plant_params(config: &Config) -> PlantParams {
+    let i = &config.sim.interface;
+    let mut p = PlantParams::default();
+    if i.cuff_slack {
+        let s = &i.cuff_slack_deg;
+        p.cuff_slack_rad = [s.hip, s.knee, s.ankle].map(f64::to_radians);
+    }
+    if i.gauge_errors {
+        p.gauge_offset_sd_nm = i.gauge_offset_sd_nm;
+        p.gauge_drift_sd_nm = i.gauge_drift_sd_nm;
+        p.gauge_drift_time_s = i.gauge_drift_time_s;
+        p.gauge_noise_sd_nm = i.gauge_noise_sd_nm;
+    }
+    p
 }
 
 /// The simulated teacher at `speed_kmh` walking `mode`, from [sim.teacher] and [imu].
@@ -124,7 +154,22 @@ pub fn teacher_params(config: &Config, speed_kmh: f64, mode: GaitMode, seed: u64
         dropout_probability: te.dropout_probability,
         obstacle_clearance_m: te.obstacle_clearance_m,
         seed,
-        ..TeacherParams::default()
+        ..suit_errors(config, TeacherParams::default())
+    }
+}
+
+/// The suit's soft-tissue artefact and orientation drift from
+/// [sim.interface] on top of `t` (none with `suit_errors` off).
+fn suit_errors(config: &Config, t: TeacherParams) -> TeacherParams {
+    let i = &config.sim.interface;
+    if !i.suit_errors {
+        return t;
+    }
+    TeacherParams {
+        soft_tissue_artefact_rad: i.suit_artefact_deg.map(f64::to_radians),
+        orientation_drift_rad: i.suit_drift_deg.to_radians(),
+        orientation_drift_time_s: i.suit_drift_time_s,
+        ..t
     }
 }
 
@@ -150,7 +195,7 @@ pub fn sim_device(
 ) -> Result<Device, String> {
     Device::new(
         mc_params(config),
-        PlantParams::default(),
+        plant_params(config),
         student_params(config, speed_kmh),
         teacher_params(config, speed_kmh, mode, seed),
         seed,
@@ -416,6 +461,7 @@ mod config_tests {
     fn the_simulation_parameters_are_ones_the_simulator_accepts() {
         let c = Config::embedded();
         student_params(&c, 1.1).validate().unwrap();
+        plant_params(&c).validate().unwrap();
         teacher_params(&c, 0.7, GaitMode::Obstacles, 3)
             .validate()
             .unwrap();

@@ -425,6 +425,9 @@ impl Default for ImuUdp {
     }
 }
 
+/// `[sim.student]`: the simulated student. The keys after `cadence_sd`
+/// switch and set the mechanisms of a person (the simulator's student
+/// module docs); an older config without them gets these defaults.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimStudent {
@@ -434,6 +437,123 @@ pub struct SimStudent {
     pub adaptation_time_s: f64,
     pub adaptation_fraction: f64,
     pub cadence_sd: f64,
+    /// Long-range correlated stride-to-stride fluctuations (default true).
+    #[serde(default = "yes")]
+    pub rhythm: bool,
+    /// Stride time CV (default 0.03).
+    #[serde(default = "default_stride_cv")]
+    pub stride_cv: f64,
+    /// DFA exponent of the stride time (default 0.85).
+    #[serde(default = "default_stride_dfa_alpha")]
+    pub stride_dfa_alpha: f64,
+    /// Amplitude CV per joint (default 0.03).
+    #[serde(default = "default_amplitude_cv")]
+    pub amplitude_cv: f64,
+    /// The pull's largest change of the stride frequency, fraction; 0 = no
+    /// limit (default 0.04).
+    #[serde(default = "default_entrainment_range")]
+    pub entrainment_range: f64,
+    /// The walker's pull, 1/s, with entrainment_range > 0 (default 0.2).
+    #[serde(default = "default_entrainment_pull_per_s")]
+    pub entrainment_pull_per_s: f64,
+    /// Voluntary corrections (default true).
+    #[serde(default = "yes")]
+    pub corrections: bool,
+    /// Share of the felt deflection yielded (default 0.5).
+    #[serde(default = "default_correction_gain")]
+    pub correction_gain: f64,
+    /// Reaction delay, s (default 0.15).
+    #[serde(default = "default_correction_delay_s")]
+    pub correction_delay_s: f64,
+    /// Time constant of a correction, s (default 0.08).
+    #[serde(default = "default_correction_time_s")]
+    pub correction_time_s: f64,
+    /// Signal-dependent noise, SD per unit of correction (default 0.5).
+    #[serde(default = "default_correction_noise")]
+    pub correction_noise: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_stride_cv() -> f64 {
+    0.03
+}
+fn default_stride_dfa_alpha() -> f64 {
+    0.85
+}
+fn default_amplitude_cv() -> f64 {
+    0.03
+}
+fn default_entrainment_range() -> f64 {
+    0.04
+}
+fn default_entrainment_pull_per_s() -> f64 {
+    0.2
+}
+fn default_correction_gain() -> f64 {
+    0.5
+}
+fn default_correction_delay_s() -> f64 {
+    0.15
+}
+fn default_correction_time_s() -> f64 {
+    0.08
+}
+fn default_correction_noise() -> f64 {
+    0.5
+}
+
+/// `[sim.interface]`: between the exoskeleton and the student (cuffs,
+/// strain gauges) and between the teacher and the suit. Each mechanism has
+/// its switch; off is the ideal interface. An older config without the
+/// section gets [`SimInterface::default`].
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimInterface {
+    /// Cuff slack over soft tissue.
+    pub cuff_slack: bool,
+    /// Half-width of the slack per joint kind, deg.
+    pub cuff_slack_deg: PerKind,
+    /// Strain-gauge offset, drift and noise.
+    pub gauge_errors: bool,
+    /// SD of each gauge's residual offset after taring, Nm.
+    pub gauge_offset_sd_nm: f64,
+    /// SD of each gauge's slow drift, Nm, and its time constant, s.
+    pub gauge_drift_sd_nm: f64,
+    pub gauge_drift_time_s: f64,
+    /// White noise of each gauge, Nm (SD).
+    pub gauge_noise_sd_nm: f64,
+    /// The suit's soft-tissue artefact and orientation drift.
+    pub suit_errors: bool,
+    /// Amplitude of the soft-tissue artefact per segment (thigh, shank,
+    /// foot), deg.
+    pub suit_artefact_deg: [f64; 3],
+    /// SD of each IMU's slow pitch drift, deg, and its time constant, s.
+    pub suit_drift_deg: f64,
+    pub suit_drift_time_s: f64,
+}
+
+impl Default for SimInterface {
+    fn default() -> Self {
+        SimInterface {
+            cuff_slack: true,
+            cuff_slack_deg: PerKind {
+                hip: 1.5,
+                knee: 1.5,
+                ankle: 1.0,
+            },
+            gauge_errors: true,
+            gauge_offset_sd_nm: 0.3,
+            gauge_drift_sd_nm: 0.3,
+            gauge_drift_time_s: 120.0,
+            gauge_noise_sd_nm: 0.1,
+            suit_errors: true,
+            suit_artefact_deg: [2.0, 1.5, 1.0],
+            suit_drift_deg: 1.0,
+            suit_drift_time_s: 30.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -462,6 +582,9 @@ pub struct Sim {
     pub student: SimStudent,
     pub teacher: SimTeacher,
     pub device: SimDevice,
+    /// `[sim.interface]` (default: [`SimInterface::default`]).
+    #[serde(default)]
+    pub interface: SimInterface,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -679,3 +679,80 @@ fn imu_mounting_is_read_in_segment_order_and_defaults_when_omitted() {
     assert_eq!(m.axes()[5], [0.0, 1.0, 0.5]);
     assert_eq!(m.axes()[2], [1.0, 0.0, 0.0]);
 }
+
+#[test]
+fn a_persons_mechanisms_and_the_interface_default_when_an_older_config_omits_them() {
+    let c = Config::embedded();
+    // The file's values are the defaults an older file gets.
+    let mut text = EMBEDDED_DEFAULT.to_string();
+    let start = text.find("# A person, not a follower").unwrap();
+    let end = text.find("\n[sim.teacher]").unwrap();
+    text.replace_range(start..end, "");
+    let start = text.find("[sim.interface]").unwrap();
+    let end = text.find("[sim.device]").unwrap();
+    text.replace_range(start..end, "");
+    assert!(!text.contains("stride_cv") && !text.contains("cuff_slack"));
+    let old = Config::parse(&text, "old.toml").unwrap();
+    assert_eq!(old.sim.student, c.sim.student);
+    assert_eq!(old.sim.interface, c.sim.interface);
+    assert_eq!(old.sim.interface, SimInterface::default());
+    assert!(c.sim.student.rhythm && c.sim.student.corrections);
+    // Each switch reads as written.
+    let c = Config::parse(&edited("rhythm = true", "rhythm = false"), "t.toml").unwrap();
+    assert!(!c.sim.student.rhythm);
+    let c = Config::parse(
+        &edited("suit_errors = true", "suit_errors = false"),
+        "t.toml",
+    )
+    .unwrap();
+    assert!(!c.sim.interface.suit_errors && c.sim.interface.gauge_errors);
+}
+
+#[test]
+fn a_persons_mechanisms_out_of_range_are_refused_naming_key_value_and_fix() {
+    for (from, to, key) in [
+        ("@stride_cv", "stride_cv = 0.5", "sim.student.stride_cv"),
+        (
+            "@stride_dfa_alpha",
+            "stride_dfa_alpha = 1.5",
+            "sim.student.stride_dfa_alpha",
+        ),
+        (
+            "@entrainment_range",
+            "entrainment_range = -0.1",
+            "sim.student.entrainment_range",
+        ),
+        (
+            "@correction_delay_s",
+            "correction_delay_s = 2.0",
+            "sim.student.correction_delay_s",
+        ),
+        (
+            "@gauge_drift_time_s",
+            "gauge_drift_time_s = 0.0",
+            "sim.interface.gauge_drift_time_s",
+        ),
+        (
+            "@suit_artefact_deg",
+            "suit_artefact_deg = [2.0, 30.0, 1.0]",
+            "sim.interface.suit_artefact_deg[1]",
+        ),
+    ] {
+        let e = refused(from, to);
+        let s = assert_one_line(&e);
+        let value = to.split(" = ").nth(1).unwrap();
+        let shown = value
+            .trim_start_matches('[')
+            .split(',')
+            .nth(if key.ends_with("[1]") { 1 } else { 0 })
+            .unwrap()
+            .trim()
+            .trim_end_matches(']');
+        assert!(s.contains(key), "{s}");
+        assert!(
+            s.contains(&shown.parse::<f64>().unwrap().to_string()),
+            "value in {s}"
+        );
+        assert!(s.contains("set it within"), "{s}");
+    }
+}

@@ -6,7 +6,7 @@ use tandem_contract::JointKind;
 
 use crate::{
     Audit, Can, Config, EnvelopeSection, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind,
-    Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Supervisor,
+    Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Sim, Supervisor,
     WeccSection,
 };
 
@@ -31,9 +31,139 @@ impl Config {
         self.wecc.validate()?;
         self.can.validate()?;
         self.imu.validate()?;
+        self.sim.validate()?;
         self.supervisor.validate()?;
         self.audit.validate()?;
         self.realtime.validate()
+    }
+}
+
+impl Sim {
+    /// The keys of a person's mechanisms and of the interface; the rest of
+    /// `[sim]` the simulator checks when it builds its models.
+    fn validate(&self) -> Result<(), Invalid> {
+        let st = &self.student;
+        within(
+            "sim.student.stride_cv",
+            st.stride_cv,
+            0.0,
+            0.1,
+            "(a coefficient of variation; healthy gait 0.02-0.04)",
+        )?;
+        within(
+            "sim.student.stride_dfa_alpha",
+            st.stride_dfa_alpha,
+            0.7,
+            1.1,
+            "(a DFA exponent; healthy gait 0.75-1.0)",
+        )?;
+        within(
+            "sim.student.amplitude_cv",
+            st.amplitude_cv,
+            0.0,
+            0.1,
+            "(a coefficient of variation)",
+        )?;
+        within(
+            "sim.student.entrainment_range",
+            st.entrainment_range,
+            0.0,
+            0.5,
+            "(a fraction of the own cadence; 0 = no limit)",
+        )?;
+        within(
+            "sim.student.entrainment_pull_per_s",
+            st.entrainment_pull_per_s,
+            0.0,
+            20.0,
+            "1/s",
+        )?;
+        within(
+            "sim.student.correction_gain",
+            st.correction_gain,
+            0.0,
+            1.0,
+            "(a share of the felt deflection)",
+        )?;
+        within(
+            "sim.student.correction_delay_s",
+            st.correction_delay_s,
+            0.02,
+            0.31,
+            "s",
+        )?;
+        within(
+            "sim.student.correction_time_s",
+            st.correction_time_s,
+            0.02,
+            1.0,
+            "s",
+        )?;
+        within(
+            "sim.student.correction_noise",
+            st.correction_noise,
+            0.0,
+            2.0,
+            "(SD per unit of correction)",
+        )?;
+        let i = &self.interface;
+        for (k, v) in [
+            ("sim.interface.cuff_slack_deg.hip", i.cuff_slack_deg.hip),
+            ("sim.interface.cuff_slack_deg.knee", i.cuff_slack_deg.knee),
+            ("sim.interface.cuff_slack_deg.ankle", i.cuff_slack_deg.ankle),
+        ] {
+            within(k, v, 0.0, 10.0, "deg")?;
+        }
+        within(
+            "sim.interface.gauge_offset_sd_nm",
+            i.gauge_offset_sd_nm,
+            0.0,
+            5.0,
+            "Nm",
+        )?;
+        within(
+            "sim.interface.gauge_drift_sd_nm",
+            i.gauge_drift_sd_nm,
+            0.0,
+            5.0,
+            "Nm",
+        )?;
+        within(
+            "sim.interface.gauge_drift_time_s",
+            i.gauge_drift_time_s,
+            1.0,
+            3600.0,
+            "s",
+        )?;
+        within(
+            "sim.interface.gauge_noise_sd_nm",
+            i.gauge_noise_sd_nm,
+            0.0,
+            5.0,
+            "Nm",
+        )?;
+        for (k, v) in [
+            ("sim.interface.suit_artefact_deg[0]", i.suit_artefact_deg[0]),
+            ("sim.interface.suit_artefact_deg[1]", i.suit_artefact_deg[1]),
+            ("sim.interface.suit_artefact_deg[2]", i.suit_artefact_deg[2]),
+        ] {
+            within(k, v, 0.0, 10.0, "deg")?;
+        }
+        within(
+            "sim.interface.suit_drift_deg",
+            i.suit_drift_deg,
+            0.0,
+            10.0,
+            "deg",
+        )?;
+        within(
+            "sim.interface.suit_drift_time_s",
+            i.suit_drift_time_s,
+            1.0,
+            3600.0,
+            "s",
+        )?;
+        Ok(())
     }
 }
 

@@ -224,3 +224,52 @@ fn the_envelope_stays_out_of_the_way_of_nominal_gait() {
         }
     }
 }
+
+/// The config with every mechanism of a person and of the interface
+/// switched off: the earlier, fully following student behind an ideal
+/// interface.
+fn follower_config() -> Config {
+    let mut c = Config::embedded();
+    let st = &mut c.sim.student;
+    st.rhythm = false;
+    st.entrainment_range = 0.0;
+    st.corrections = false;
+    let i = &mut c.sim.interface;
+    i.cuff_slack = false;
+    i.gauge_errors = false;
+    i.suit_errors = false;
+    c
+}
+
+/// FNV-1a, 64 bit.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// With every new mechanism off, a run is the run of the model before they
+/// existed, to the bit: the CSV of `tandem experiment coupling --profile
+/// Z_stiff --duration 6 --seed 3` as that model wrote it (930827 bytes,
+/// FNV-1a 0x6b05fbb1c4d1c885). A change of libm's last bits on another
+/// platform could move it; on the project's own it must not.
+#[test]
+fn every_mechanism_off_reproduces_the_earlier_model() {
+    let config = follower_config();
+    let mut text = format!("{}\n", csv::header()).into_bytes();
+    run(&config, &scenario(Experiment::Coupling, 3, 6.0), |r| {
+        csv::write_row(&mut text, r).unwrap()
+    })
+    .unwrap();
+    assert_eq!(text.len(), 930_827);
+    assert_eq!(fnv1a(&text), 0x6b05_fbb1_c4d1_c885);
+    // The person differs from it.
+    let mut person = format!("{}\n", csv::header()).into_bytes();
+    run(
+        &Config::embedded(),
+        &scenario(Experiment::Coupling, 3, 6.0),
+        |r| csv::write_row(&mut person, r).unwrap(),
+    )
+    .unwrap();
+    assert_ne!(fnv1a(&person), fnv1a(&text));
+}

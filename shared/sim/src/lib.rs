@@ -5,6 +5,7 @@ pub mod device;
 pub mod gait;
 pub mod mc;
 pub mod plant;
+pub mod rhythm;
 pub mod rng;
 pub mod student;
 pub mod teacher;

@@ -26,7 +26,21 @@
 //!   of motion (hip −30°..105°, knee −5°..105°, ankle ±30°) as stiff springs.
 //! * **Cuff**: `τ_int = k_c·(θ_exo − θ_student) + b_c·(ω_exo − ω_student)`,
 //!   the torque the exo applies to the wearer's limb, positive towards
-//!   flexion; the exo link feels −τ_int.
+//!   flexion; the exo link feels −τ_int. With slack s
+//!   ([`PlantParams::cuff_slack_rad`]) the spring acts on
+//!   `x − s·tanh(x/s)` of the relative rotation x and the damper is scaled
+//!   by the spring's slope tanh²(x/s): straps over soft tissue take up a
+//!   little rotation with almost no torque, then stiffen to k_c. Cuffs and
+//!   the soft tissue under them are compliant, nonlinear and dissipative
+//!   (e.g. Yandell, Quinlivan, Popov, Walsh & Zelik 2017, J NeuroEng
+//!   Rehabil 14:40, the physical interface of an exosuit); a slack of the
+//!   order of a degree or two is an estimate for strapped rigid cuffs.
+//!
+//! The strain gauge carries, besides its white noise, a residual offset
+//! per joint (after the device's taring) and a slow drift (an
+//! Ornstein–Uhlenbeck process), when [`PlantParams::gauge_offset_sd_nm`]
+//! and [`PlantParams::gauge_drift_sd_nm`] are set; the main controller then
+//! quantises the reading to the device's 0.1 Nm ([`crate::mc`]).
 //!
 //! # What the strain gauge measures (`tau_joint_nm`)
 //!
@@ -416,6 +430,17 @@ pub struct PlantParams {
     pub battery_v: f64,
     /// Strain-gauge noise SD, Nm (the device resolves 0.1 Nm).
     pub gauge_noise_sd_nm: f64,
+    /// Cuff slack per kind, rad, ≥ 0 (module docs, "Cuff"): half-width of
+    /// the relative rotation the straps and soft tissue take up before the
+    /// cuff carries its stiffness; 0 = a linear cuff.
+    pub cuff_slack_rad: [f64; 3],
+    /// SD of each gauge's residual offset after taring, Nm, drawn once
+    /// per joint from the seed (0: none).
+    pub gauge_offset_sd_nm: f64,
+    /// SD of each gauge's slow drift (an Ornstein–Uhlenbeck process), Nm
+    /// (0: none), and its time constant, s.
+    pub gauge_drift_sd_nm: f64,
+    pub gauge_drift_time_s: f64,
     /// Foot pressure noise SD, normalized units.
     pub pressure_noise_sd: f64,
     /// The MC's position hold ([`JointDriveInput::Hold`]): duty % per rad
@@ -444,6 +469,10 @@ impl Default for PlantParams {
             stop_damping_nm_s_per_rad: 5.0,
             battery_v: 18.5,
             gauge_noise_sd_nm: 0.05,
+            cuff_slack_rad: [0.0; 3],
+            gauge_offset_sd_nm: 0.0,
+            gauge_drift_sd_nm: 0.0,
+            gauge_drift_time_s: 120.0,
             pressure_noise_sd: 0.02,
             hold_kp_pct_per_rad: 300.0,
             hold_kd_pct_s_per_rad: 5.0,
@@ -523,6 +552,36 @@ impl PlantParams {
             5.0,
             "a noise SD in Nm within 0..5",
         )?;
+        for k in 0..3 {
+            check_range(
+                "plant.cuff_slack_rad",
+                self.cuff_slack_rad[k],
+                0.0,
+                0.2,
+                "a slack in rad within 0..0.2 (e.g. 0.026 = 1.5 deg)",
+            )?;
+        }
+        check_range(
+            "plant.gauge_offset_sd_nm",
+            self.gauge_offset_sd_nm,
+            0.0,
+            5.0,
+            "an offset SD in Nm within 0..5",
+        )?;
+        check_range(
+            "plant.gauge_drift_sd_nm",
+            self.gauge_drift_sd_nm,
+            0.0,
+            5.0,
+            "a drift SD in Nm within 0..5",
+        )?;
+        check_range(
+            "plant.gauge_drift_time_s",
+            self.gauge_drift_time_s,
+            1.0,
+            3600.0,
+            "a time constant in s within 1..3600",
+        )?;
         check_range(
             "plant.pressure_noise_sd",
             self.pressure_noise_sd,
@@ -592,7 +651,34 @@ pub struct Plant {
     heel: [f64; 2],
     toe: [f64; 2],
     rng: Rng,
+    /// Gauge offsets and drifts, Nm, and their own noise stream.
+    gauge_offset: JointArray,
+    gauge_drift: JointArray,
+    gauge_rng: Rng,
     rejected: u64,
+}
+
+/// The cuff's spring deflection for a relative rotation `x` with slack
+/// `s` (rad): `x − s·tanh(x/s)`, slope 0 at rest and 1 beyond the slack;
+/// `x` itself for `s` = 0. And the slope, which scales the cuff damping
+/// (slack straps carry no damping either).
+fn cuff_deflection(x: f64, s: f64) -> (f64, f64) {
+    if s <= 0.0 {
+        return (x, 1.0);
+    }
+    let t = (x / s).tanh();
+    (x - s * t, t * t)
+}
+
+/// Potential of [`cuff_deflection`] per unit stiffness, J·rad/Nm:
+/// x²/2 − s²·ln cosh(x/s).
+fn cuff_potential(x: f64, s: f64) -> f64 {
+    if s <= 0.0 {
+        return 0.5 * x * x;
+    }
+    let a = (x / s).abs();
+    // ln cosh a = a + ln(1 + e^(−2a)) − ln 2, stable for large a.
+    0.5 * x * x - s * s * (a + (-2.0 * a).exp().ln_1p() - core::f64::consts::LN_2)
 }
 
 impl Plant {
@@ -620,8 +706,17 @@ impl Plant {
             heel: [0.0; 2],
             toe: [0.0; 2],
             rng: Rng::stream(seed, 0x91a),
+            gauge_offset: [0.0; N_JOINTS],
+            gauge_drift: [0.0; N_JOINTS],
+            gauge_rng: Rng::stream(seed, 0x91b),
             rejected: 0,
         };
+        if params.gauge_offset_sd_nm > 0.0 || params.gauge_drift_sd_nm > 0.0 {
+            for i in 0..N_JOINTS {
+                p.gauge_offset[i] = params.gauge_offset_sd_nm * p.gauge_rng.normal();
+                p.gauge_drift[i] = params.gauge_drift_sd_nm * p.gauge_rng.normal();
+            }
+        }
         p.tau_gauge = p.exo_gravity_hold_nm();
         p.update_pressure();
         Ok(p)
@@ -641,8 +736,16 @@ impl Plant {
         let om_s = self.student.omega_rad_s();
         for i in 0..N_JOINTS {
             let k = i % 3;
-            self.tau_int[i] = p.cuff_stiffness_nm_per_rad[k] * (self.theta[i] - th_s[i])
-                + p.cuff_damping_nm_s_per_rad[k] * (self.omega[i] - om_s[i]);
+            let (x, slope) = cuff_deflection(self.theta[i] - th_s[i], p.cuff_slack_rad[k]);
+            self.tau_int[i] = p.cuff_stiffness_nm_per_rad[k] * x
+                + slope * p.cuff_damping_nm_s_per_rad[k] * (self.omega[i] - om_s[i]);
+        }
+        if p.gauge_drift_sd_nm > 0.0 {
+            let a = dt_s / p.gauge_drift_time_s;
+            let w = p.gauge_drift_sd_nm * (2.0 * a).sqrt();
+            for d in &mut self.gauge_drift {
+                *d += -a * *d + w * self.gauge_rng.normal();
+            }
         }
         self.student.step(dt_s, &self.tau_int);
         let g_hold = self.exo_gravity_hold_nm();
@@ -677,7 +780,9 @@ impl Plant {
             self.theta[i] += self.omega[i] * dt_s;
             self.tau_motor[i] = tau_m;
             self.tau_gauge[i] = tau_m - tau_f - a.reflected_inertia_kg_m2() * alpha
-                + p.gauge_noise_sd_nm * self.rng.normal();
+                + p.gauge_noise_sd_nm * self.rng.normal()
+                + self.gauge_offset[i]
+                + self.gauge_drift[i];
         }
         self.update_pressure();
         let finite = self
@@ -850,7 +955,8 @@ impl Plant {
         for i in 0..N_JOINTS {
             let k = i % 3;
             energy += 0.5 * self.inertia[k] * self.omega[i].powi(2);
-            energy += 0.5 * p.cuff_stiffness_nm_per_rad[k] * (self.theta[i] - th_s[i]).powi(2);
+            energy += p.cuff_stiffness_nm_per_rad[k]
+                * cuff_potential(self.theta[i] - th_s[i], p.cuff_slack_rad[k]);
             let pen = (p.rom_min_rad[k] - self.theta[i]).max(self.theta[i] - p.rom_max_rad[k]);
             if pen > 0.0 {
                 energy += 0.5 * p.stop_stiffness_nm_per_rad * pen * pen;

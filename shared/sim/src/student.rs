@@ -46,6 +46,16 @@
 //!   the treadmill speed ([`gait::stride_time_s`]) times a personal cadence
 //!   factor, with stride-to-stride variability; the left leg half a cycle
 //!   behind the right.
+//! * **Rhythm** ([`StudentParams::rhythm`]): a person's stride time is not
+//!   a metronome's. Healthy adults vary it by a CV of about 2–4 % and the
+//!   fluctuations are long-range correlated, DFA exponent α ≈ 0.75–1.0
+//!   (Hausdorff et al. 1995, J Appl Physiol 78(1) 349–358; 1996, 80(5)
+//!   1448–1457; see [`crate::rhythm`]). Each stride draws its frequency
+//!   factor and each joint's amplitude factor from long-range correlated
+//!   generators with [`StudentParams::stride_cv`] (default 0.03, the
+//!   middle of that range), [`StudentParams::stride_dfa_alpha`] (0.85,
+//!   likewise) and [`StudentParams::amplitude_cv`] (0.03). Off: independent
+//!   draws per stride (α = 0.5) with `stride_sd` and `stride_amplitude_sd`.
 //! * **Entrainment** (Kuramoto-like): the phase φ (cycles) advances at the
 //!   own stride frequency plus a pull from the interaction torque projected on
 //!   the gait direction: `dφ/dt = f_own + r·clamp(δφ*, ±0.1)`, where
@@ -54,6 +64,40 @@
 //!   (least squares) and r = [`StudentParams::phase_pull_per_s`]. Torque that
 //!   pushes along the gait speeds the phase up; a guide ahead in phase
 //!   therefore pulls the student towards it, more the stiffer the coupling.
+//!   The pull is a walker's, not a follower's: averaged over about a
+//!   stride (first-order, time constant one own stride), it saturates
+//!   (tanh) at [`StudentParams::entrainment_range`] of the own stride
+//!   frequency, so a
+//!   periodic guide entrains the gait only when its cadence lies within
+//!   that band and the coupling is strong enough to reach it; outside, the
+//!   phase slips. Humans walking under periodic ankle torque pulses
+//!   entrained only when the pulse period was close to the preferred
+//!   stride period, a narrow basin, and converged to phase locking slowly
+//!   (Ahn & Hogan 2012, PLoS ONE 7(3) e31767); the default band, 0.04, is
+//!   "a few percent" of the cadence, an estimate of that basin's width,
+//!   not a fit. The walker's gain ([`StudentParams::entrainment_pull_per_s`],
+//!   0.2/s, against the follower's 1.6/s) is weak for the same reason (the
+//!   nonlinear oscillator's contribution is "at most modest", the
+//!   convergence slow): in the model it locks a spring-coupled guide only
+//!   within about ±1 % of the own cadence, a stiff coupling farther than a
+//!   soft one (tested); beyond that the interaction still moves the legs,
+//!   but not the rhythm.
+//! * **Voluntary corrections** ([`StudentParams::corrections`]): the
+//!   paper's students were asked to keep the interaction small. The
+//!   student feels the deflection τ_int/K the torque asks of each joint
+//!   and, after a reaction delay, yields a share of it
+//!   ([`StudentParams::correction_gain`], default 0.5) through a
+//!   first-order lag, with signal-dependent noise (motor noise grows with
+//!   the command: Harris & Wolpert 1998, Nature 394 780–784). The delay,
+//!   0.15 s, is that of voluntary responses to a limb perturbation (about
+//!   0.1–0.15 s after it, past the long-latency reflexes: Pruszynski &
+//!   Scott 2012, Exp Brain Res 218(3) 341–359) and of a human operator in
+//!   a tracking loop (effective delay 0.1–0.2 s: McRuer & Jex 1967, IEEE
+//!   Trans HFE 8(3) 231–249); the lag, 0.08 s, passes corrections up to
+//!   about 2 Hz. A delayed loop that yields to the torque corrects most
+//!   around 1–3 Hz, so these corrections put the teacher−student angle
+//!   θ_e's power near and above the impedance's f_cut (1 Hz). The
+//!   correction is added to the intended trajectory (angle and rate).
 //! * **Adaptation**: per joint an offset and an amplitude correction follow
 //!   the deviation the guidance asks for (τ_int/K projected on a constant and
 //!   on the joint's own cycle shape) with a slow first-order lag, so a
@@ -74,10 +118,19 @@ use core::fmt;
 use tandem_contract::{Joint, JointArray, Leg, N_JOINTS};
 
 use crate::gait::{self, GaitCycle};
+use crate::rhythm::LongRangeNoise;
 use crate::rng::Rng;
 
 /// Harmonics kept of the normative cycle.
 pub const HARMONICS: usize = 10;
+
+/// Slot of the voluntary corrections' delay line, s: the felt deflection
+/// is averaged over each slot and read back `correction_delay_s` later.
+pub const CORRECTION_SLOT_S: f64 = 0.01;
+
+/// Slots of the delay line: the longest delay is `CORRECTION_SLOTS − 1`
+/// slots (0.31 s).
+pub const CORRECTION_SLOTS: usize = 32;
 
 /// Gravitational acceleration, m/s².
 pub const G_M_S2: f64 = 9.81;
@@ -176,6 +229,44 @@ pub struct StudentParams {
     /// Whether the feet reach the treadmill. False: the wearer is lifted
     /// (exoskeleton on a frame), no leg is ever in stance.
     pub ground_contact: bool,
+    /// The own rhythm (module docs, "Rhythm"): stride time and amplitude
+    /// fluctuate from stride to stride with long-range correlation
+    /// ([`crate::rhythm::LongRangeNoise`]) at `stride_cv`,
+    /// `stride_dfa_alpha` and `amplitude_cv`. False: independent draws per
+    /// stride with `stride_sd` and `stride_amplitude_sd`.
+    pub rhythm: bool,
+    /// Coefficient of variation of the stride time, [0, 0.1] (`rhythm`).
+    pub stride_cv: f64,
+    /// DFA exponent of the stride-time fluctuations, [0.7, 1.1] (`rhythm`).
+    pub stride_dfa_alpha: f64,
+    /// Coefficient of variation of each joint's amplitude from stride to
+    /// stride, [0, 0.1] (`rhythm`; the same exponent as the stride time).
+    pub amplitude_cv: f64,
+    /// Largest change of the stride frequency the interaction's pull can
+    /// make, fraction of the own stride frequency, [0, 0.5]: the pull
+    /// saturates smoothly (tanh) at it, so the gait locks to a periodic
+    /// guide only within this band around the own cadence and slips phase
+    /// outside it (module docs, "Entrainment"). 0: no such limit (the pull
+    /// bounded only by the ±0.1 cycle clamp of δφ*).
+    pub entrainment_range: f64,
+    /// Gain of the walker's pull, 1/s, [0, 20], used with
+    /// `entrainment_range` > 0 in place of `phase_pull_per_s` (the
+    /// follower's): weak, so that the gait converges to a guide slowly and
+    /// only a strong coupling holds it against a detuning.
+    pub entrainment_pull_per_s: f64,
+    /// Voluntary corrections (module docs): the student yields to the
+    /// interaction torque they feel, after a reaction delay, to keep it
+    /// small. False: none.
+    pub corrections: bool,
+    /// Share of the felt deflection τ_int/K yielded, [0, 1].
+    pub correction_gain: f64,
+    /// Reaction delay of the corrections, s, [0.02, 0.3].
+    pub correction_delay_s: f64,
+    /// Time constant of a correction, s, [0.02, 1].
+    pub correction_time_s: f64,
+    /// Signal-dependent noise of the corrections: SD as a fraction of the
+    /// correction, drawn afresh every [`CORRECTION_SLOT_S`], [0, 2].
+    pub correction_noise: f64,
 }
 
 impl Default for StudentParams {
@@ -214,6 +305,31 @@ impl Default for StudentParams {
             adaptation_time_s: 20.0,
             adaptation_fraction: 0.5,
             ground_contact: true,
+            rhythm: true,
+            stride_cv: 0.03,
+            stride_dfa_alpha: 0.85,
+            amplitude_cv: 0.03,
+            entrainment_range: 0.04,
+            entrainment_pull_per_s: 0.2,
+            corrections: true,
+            correction_gain: 0.5,
+            correction_delay_s: 0.15,
+            correction_time_s: 0.08,
+            correction_noise: 0.5,
+        }
+    }
+}
+
+impl StudentParams {
+    /// The earlier simulated student, a follower: every mechanism of a
+    /// person off (independent stride draws, a pull without a locking
+    /// band, no voluntary corrections), the rest as [`Default`].
+    pub fn follower() -> StudentParams {
+        StudentParams {
+            rhythm: false,
+            entrainment_range: 0.0,
+            corrections: false,
+            ..StudentParams::default()
         }
     }
 }
@@ -364,6 +480,69 @@ impl StudentParams {
             0.0,
             1.0,
             "a fraction within 0..1",
+        )?;
+        check_range(
+            "student.stride_cv",
+            self.stride_cv,
+            0.0,
+            0.1,
+            "a coefficient of variation within 0..0.1 (healthy gait about 0.02-0.04)",
+        )?;
+        check_range(
+            "student.stride_dfa_alpha",
+            self.stride_dfa_alpha,
+            crate::rhythm::ALPHA_RANGE.0,
+            crate::rhythm::ALPHA_RANGE.1,
+            "a DFA exponent within 0.7..1.1 (healthy gait about 0.75-1.0)",
+        )?;
+        check_range(
+            "student.amplitude_cv",
+            self.amplitude_cv,
+            0.0,
+            0.1,
+            "a coefficient of variation within 0..0.1",
+        )?;
+        check_range(
+            "student.entrainment_range",
+            self.entrainment_range,
+            0.0,
+            0.5,
+            "a fraction of the own cadence within 0..0.5 (0 = no limit)",
+        )?;
+        check_range(
+            "student.entrainment_pull_per_s",
+            self.entrainment_pull_per_s,
+            0.0,
+            20.0,
+            "a rate in 1/s within 0..20",
+        )?;
+        check_range(
+            "student.correction_gain",
+            self.correction_gain,
+            0.0,
+            1.0,
+            "a share within 0..1",
+        )?;
+        check_range(
+            "student.correction_delay_s",
+            self.correction_delay_s,
+            0.02,
+            (CORRECTION_SLOTS - 1) as f64 * CORRECTION_SLOT_S,
+            "a reaction delay in s within 0.02..0.31",
+        )?;
+        check_range(
+            "student.correction_time_s",
+            self.correction_time_s,
+            0.02,
+            1.0,
+            "a time constant in s within 0.02..1",
+        )?;
+        check_range(
+            "student.correction_noise",
+            self.correction_noise,
+            0.0,
+            2.0,
+            "a fraction of the correction within 0..2",
         )?;
         Ok(())
     }
@@ -626,6 +805,23 @@ pub struct Student {
     damping: JointArray,
     last_tau_int: JointArray,
     rng: Rng,
+    /// The interaction's pull on the phase, averaged over a stride, Hz.
+    pull_hz: f64,
+    /// The own rhythm: stride-time and per-joint amplitude fluctuations.
+    stride_noise: LongRangeNoise,
+    amp_noise: [LongRangeNoise; N_JOINTS],
+    rhythm_rng: Rng,
+    /// Voluntary corrections: offset (rad) and its rate (rad/s) per joint,
+    /// the delay line of the felt deflection (rad, one slot per
+    /// [`CORRECTION_SLOT_S`]), the slot being filled and its noise.
+    correction: JointArray,
+    correction_rate: JointArray,
+    felt: [JointArray; CORRECTION_SLOTS],
+    felt_head: usize,
+    felt_sum: JointArray,
+    felt_time_s: f64,
+    correction_noise: JointArray,
+    correction_rng: Rng,
     rejected: u64,
     time_s: f64,
 }
@@ -651,6 +847,11 @@ impl Student {
             }
         }
         let cadence = (1.0 + params.cadence_sd * personal.normal()).clamp(0.7, 1.3);
+        // Own streams, so that the earlier draws stay as they were.
+        let mut rhythm_rng = Rng::stream(seed, 0x5_7f);
+        let stride_noise = LongRangeNoise::new(params.stride_dfa_alpha, &mut rhythm_rng);
+        let amp_noise =
+            [(); N_JOINTS].map(|_| LongRangeNoise::new(params.stride_dfa_alpha, &mut rhythm_rng));
         let stride_s = gait::stride_time_s(gait::kmh_to_m_s(params.speed_kmh));
         let mut s = Student {
             params,
@@ -678,10 +879,27 @@ impl Student {
             damping: [0.0; N_JOINTS],
             last_tau_int: [0.0; N_JOINTS],
             rng: Rng::stream(seed, 0x5_7e),
+            pull_hz: 0.0,
+            stride_noise,
+            amp_noise,
+            rhythm_rng,
+            correction: [0.0; N_JOINTS],
+            correction_rate: [0.0; N_JOINTS],
+            felt: [[0.0; N_JOINTS]; CORRECTION_SLOTS],
+            felt_head: 0,
+            felt_sum: [0.0; N_JOINTS],
+            felt_time_s: 0.0,
+            correction_noise: [0.0; N_JOINTS],
+            correction_rng: Rng::stream(seed, 0x5_80),
             rejected: 0,
             time_s: 0.0,
         };
-        s.new_stride();
+        if params.rhythm {
+            // The stationary state the generators start in is this stride's.
+            s.set_stride(s.stride_noise.value(), s.amp_noise.map(|n| n.value()));
+        } else {
+            s.new_stride();
+        }
         s.amp_stride = s.amp_stride_target;
         s.update_impedance();
         s.update_intended();
@@ -692,9 +910,29 @@ impl Student {
 
     fn new_stride(&mut self) {
         let p = &self.params;
+        if p.rhythm {
+            let x = self.stride_noise.next(&mut self.rhythm_rng);
+            let mut a = [0.0; N_JOINTS];
+            for (ai, n) in a.iter_mut().zip(&mut self.amp_noise) {
+                *ai = n.next(&mut self.rhythm_rng);
+            }
+            self.set_stride(x, a);
+            return;
+        }
         self.stride_factor = (1.0 + p.stride_sd * self.rng.normal()).clamp(0.7, 1.3);
         for a in &mut self.amp_stride_target {
             *a = (1.0 + p.stride_amplitude_sd * self.rng.normal()).clamp(0.7, 1.3);
+        }
+    }
+
+    /// This stride's frequency factor and amplitude targets from the
+    /// rhythm's unit-variance values: the stride time is 1/factor of the
+    /// own, so its CV is `stride_cv` to first order.
+    fn set_stride(&mut self, x: f64, a: JointArray) {
+        let p = &self.params;
+        self.stride_factor = (1.0 + p.stride_cv * x).clamp(0.7, 1.3);
+        for (t, ai) in self.amp_stride_target.iter_mut().zip(a) {
+            *t = (1.0 + p.amplitude_cv * ai).clamp(0.7, 1.3);
         }
     }
 
@@ -707,10 +945,13 @@ impl Student {
             let k = j.kind() as usize;
             let [d, d1, d2] = self.cycle.eval(k, self.leg_phase(j.leg()));
             let amp = self.amp_personal[i] * self.amp_stride[i] * (1.0 + self.amp_adapt[i]);
-            self.theta_int[i] =
-                self.cycle.mean[k] + amp * d + self.offset_personal[i] + self.offset_adapt[i];
+            self.theta_int[i] = self.cycle.mean[k]
+                + amp * d
+                + self.offset_personal[i]
+                + self.offset_adapt[i]
+                + self.correction[i];
             self.dtheta_dphase[i] = amp * d1;
-            self.omega_int[i] = amp * d1 * rate;
+            self.omega_int[i] = amp * d1 * rate + self.correction_rate[i];
             self.alpha_int[i] = amp * d2 * rate * rate;
         }
     }
@@ -790,7 +1031,18 @@ impl Student {
         // D₀: keeps δφ* bounded where the path is momentarily still.
         let d0 = 10.0 * (p.body_mass_kg * p.swing_stiffness_nm_per_rad_kg[0]).max(1.0);
         let shift = (num / (den + d0)).clamp(-0.1, 0.1);
-        let rate = self.phase_rate_own_hz() + p.phase_pull_per_s * shift;
+        let pull = if p.entrainment_range > 0.0 {
+            // A narrow locking band: the pull, averaged over about a
+            // stride (the torque's projection swings within each), saturates
+            // at a few percent of the own stride frequency.
+            let most = p.entrainment_range * self.f_own_hz;
+            let a = (dt_s * self.f_own_hz).min(1.0);
+            self.pull_hz += a * (p.entrainment_pull_per_s * shift - self.pull_hz);
+            most * (self.pull_hz / most).tanh()
+        } else {
+            p.phase_pull_per_s * shift
+        };
+        let rate = self.phase_rate_own_hz() + pull;
         let before = [self.leg_phase(Leg::Right), self.leg_phase(Leg::Left)];
         let prev_stride = self.phase.floor();
         self.phase += rate.max(0.0) * dt_s;
@@ -826,6 +1078,9 @@ impl Student {
                     (self.amp_adapt[i] + a * (target_amp - self.amp_adapt[i])).clamp(-0.5, 0.5);
             }
         }
+        if p.corrections {
+            self.correct(dt_s, &tau);
+        }
         self.update_intended();
 
         // Limb dynamics, semi-implicit Euler.
@@ -841,6 +1096,50 @@ impl Student {
             self.theta[i] += self.omega[i] * dt_s;
         }
         self.time_s += dt_s;
+    }
+
+    /// Voluntary corrections: the deflection τ_int/K the torque asks for
+    /// is averaged per [`CORRECTION_SLOT_S`] into the delay line; the
+    /// correction follows `correction_gain` times the deflection of
+    /// `correction_delay_s` ago, with signal-dependent noise, through a
+    /// first-order lag of `correction_time_s`.
+    fn correct(&mut self, dt_s: f64, tau: &JointArray) {
+        let p = self.params;
+        for i in 0..N_JOINTS {
+            self.felt_sum[i] += dt_s * tau[i] / self.stiffness[i].max(1.0);
+        }
+        self.felt_time_s += dt_s;
+        if self.felt_time_s >= CORRECTION_SLOT_S {
+            self.felt_head = (self.felt_head + 1) % CORRECTION_SLOTS;
+            for i in 0..N_JOINTS {
+                self.felt[self.felt_head][i] =
+                    (self.felt_sum[i] / self.felt_time_s).clamp(-0.3, 0.3);
+                self.correction_noise[i] = self.correction_rng.normal();
+            }
+            self.felt_sum = [0.0; N_JOINTS];
+            self.felt_time_s = 0.0;
+        }
+        let lag = ((p.correction_delay_s / CORRECTION_SLOT_S).round() as usize)
+            .clamp(1, CORRECTION_SLOTS - 1);
+        let felt = self.felt[(self.felt_head + CORRECTION_SLOTS - lag) % CORRECTION_SLOTS];
+        let a = (dt_s / p.correction_time_s).min(1.0);
+        for i in 0..N_JOINTS {
+            let target =
+                p.correction_gain * felt[i] * (1.0 + p.correction_noise * self.correction_noise[i]);
+            let next = (self.correction[i] + a * (target - self.correction[i])).clamp(-0.3, 0.3);
+            self.correction_rate[i] = (next - self.correction[i]) / dt_s;
+            self.correction[i] = next;
+        }
+    }
+
+    /// The voluntary correction per joint now, rad (0 with corrections off).
+    pub fn correction_rad(&self) -> JointArray {
+        self.correction
+    }
+
+    /// This stride's frequency factor (own rhythm), 1 = the own cadence.
+    pub fn stride_factor(&self) -> f64 {
+        self.stride_factor
     }
 
     /// Gravity holding torque of each joint at the actual pose, Nm (zero

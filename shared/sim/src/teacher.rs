@@ -158,6 +158,22 @@ pub struct TeacherParams {
     /// Stride-to-stride coefficient of variation of each joint's excursion
     /// (default 0.03).
     pub amplitude_cv: f64,
+    /// Soft-tissue artefact per segment kind (thigh, shank, foot), rad
+    /// (default 0: none): skin and muscle move under each IMU with the
+    /// gait, so its orientation's pitch errs by this amplitude in a pattern
+    /// of the leg's gait phase (first and second harmonic, phases drawn per
+    /// IMU from the seed), faded in with the walk. Largest on the thigh:
+    /// soft-tissue artefacts reach several degrees on the thigh, less on
+    /// the shank (Leardini, Chiari, Della Croce & Cappozzo 2005, Gait &
+    /// Posture 21(2) 212–225).
+    pub soft_tissue_artefact_rad: [f64; 3],
+    /// SD of each fused orientation's slow pitch drift, rad (default 0:
+    /// none), an Ornstein–Uhlenbeck process per IMU started from its
+    /// stationary spread (the standing calibration removes its value at
+    /// the time, not what it wanders to later).
+    pub orientation_drift_rad: f64,
+    /// Time constant of that drift, s (default 30).
+    pub orientation_drift_time_s: f64,
     /// Seed of every random draw (default 1).
     pub seed: u64,
 }
@@ -185,6 +201,9 @@ impl Default for TeacherParams {
             asymmetry_peak_diff_rad: [40f64.to_radians(), 16f64.to_radians(), 23f64.to_radians()],
             stride_time_cv: 0.02,
             amplitude_cv: 0.03,
+            soft_tissue_artefact_rad: [0.0; 3],
+            orientation_drift_rad: 0.0,
+            orientation_drift_time_s: 30.0,
             seed: 1,
         }
     }
@@ -364,6 +383,33 @@ impl TeacherParams {
             0.2,
             "use a coefficient of variation from 0 to 0.2, e.g. 0.03",
         )?;
+        for (k, &a) in self.soft_tissue_artefact_rad.iter().enumerate() {
+            check(
+                [
+                    "soft_tissue_artefact_rad.thigh",
+                    "soft_tissue_artefact_rad.shank",
+                    "soft_tissue_artefact_rad.foot",
+                ][k],
+                a,
+                0.0,
+                0.2,
+                "use an artefact amplitude from 0 to 0.2 rad, e.g. 0.035 (2°) on the thigh",
+            )?;
+        }
+        check(
+            "orientation_drift_rad",
+            self.orientation_drift_rad,
+            0.0,
+            0.2,
+            "use a drift SD from 0 to 0.2 rad, e.g. 0.017 (1°)",
+        )?;
+        check(
+            "orientation_drift_time_s",
+            self.orientation_drift_time_s,
+            1.0,
+            3600.0,
+            "use a time constant from 1 to 3600 s, e.g. 30",
+        )?;
         Ok(())
     }
 
@@ -538,6 +584,11 @@ pub struct Teacher {
     obstacle_log_len: usize,
     obstacle_log_dropped: u64,
     rejected_steps: u64,
+    /// Suit errors: the artefact's harmonic phases per IMU (rad), each
+    /// IMU's pitch drift (rad), and their noise stream.
+    artefact_phase: [[f64; 2]; N_IMUS],
+    drift: [f64; N_IMUS],
+    rng_suit: Rng,
 }
 
 fn smoothstep(x: f64) -> f64 {
@@ -683,7 +734,20 @@ impl Teacher {
             obstacle_log_len: 0,
             obstacle_log_dropped: 0,
             rejected_steps: 0,
+            artefact_phase: [[0.0; 2]; N_IMUS],
+            drift: [0.0; N_IMUS],
+            rng_suit: Rng::stream(params.seed, 6),
         };
+        if params.soft_tissue_artefact_rad.iter().any(|&a| a > 0.0) {
+            for s in 0..N_IMUS {
+                t.artefact_phase[s] = [0, 1].map(|_| t.rng_suit.range(0.0, 2.0 * PI));
+            }
+        }
+        if params.orientation_drift_rad > 0.0 {
+            for s in 0..N_IMUS {
+                t.drift[s] = params.orientation_drift_rad * t.rng_suit.normal();
+            }
+        }
         if params.mode == GaitMode::Obstacles {
             t.obstacle_gain = t.solve_obstacle_gain()?;
             let draw = t.draw_obstacle_interval();
@@ -950,6 +1014,7 @@ impl Teacher {
         let pos0 = self.world_points(&j0, true).0;
         let pos_p = self.world_points(&self.joints_at(ACCEL_H_S), true).0;
         let pos_m = self.world_points(&self.joints_at(-ACCEL_H_S), true).0;
+        let err = self.suit_errors();
 
         // Suit-wide bursts (hub link), then single-IMU losses.
         let mut mask = tandem_control::imu::ALL_SEGMENTS;
@@ -979,7 +1044,12 @@ impl Teacher {
             }
             let q_sensor = qmul(pitch_quat(pitch0[s]), self.mount_q[s]);
             let q_inv = conj(q_sensor);
-            frame.quat[s] = qmul(rotvec_quat(n_o), q_sensor);
+            let q_seen = if err[s] != 0.0 {
+                qmul(pitch_quat(pitch0[s] + err[s]), self.mount_q[s])
+            } else {
+                q_sensor
+            };
+            frame.quat[s] = qmul(rotvec_quat(n_o), q_seen);
             let rate = (pitch_p[s] - pitch_m[s]) / (2.0 * RATE_H_S);
             let w = rotate(q_inv, [0.0, -rate, 0.0]);
             frame.gyro_rad_s[s] = [w[0] + n_g[0], w[1] + n_g[1], w[2] + n_g[2]];
@@ -992,6 +1062,33 @@ impl Teacher {
         frame.present_mask = mask;
         self.last_frame = frame;
         frame
+    }
+
+    /// This sample's pitch error of each IMU's orientation, rad: the
+    /// soft-tissue artefact at the leg's gait phase plus the drift, which
+    /// advances one sample. Zero with both off.
+    fn suit_errors(&mut self) -> [f64; N_IMUS] {
+        let p = self.params;
+        let mut e = [0.0; N_IMUS];
+        if p.orientation_drift_rad > 0.0 {
+            let a = (1.0 / p.imu_rate_hz / p.orientation_drift_time_s).min(1.0);
+            let w = p.orientation_drift_rad * (2.0 * a).sqrt();
+            for (s, d) in self.drift.iter_mut().enumerate() {
+                *d += -a * *d + w * self.rng_suit.normal();
+                e[s] = *d;
+            }
+        }
+        if p.soft_tissue_artefact_rad.iter().any(|&a| a > 0.0) && self.walking() {
+            let ramp = smoothstep((self.t_s - p.standing_s) / WALK_RAMP_S);
+            for (s, es) in e.iter_mut().enumerate() {
+                let leg = s / 3;
+                let phase = (self.c + Self::leg_offset(leg)).rem_euclid(1.0);
+                let [p1, p2] = self.artefact_phase[s];
+                let shape = 0.5 * ((2.0 * PI * phase + p1).sin() + (4.0 * PI * phase + p2).sin());
+                *es += ramp * p.soft_tissue_artefact_rad[s % 3] * shape;
+            }
+        }
+        e
     }
 
     /// The parameters in use.

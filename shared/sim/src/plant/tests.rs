@@ -339,7 +339,7 @@ fn foot_pressure_follows_contact() {
 fn transparent_nm_per_kg(speed_kmh: f64, seed: u64) -> f64 {
     let sp = StudentParams {
         speed_kmh,
-        ..StudentParams::default()
+        ..StudentParams::follower()
     };
     let mut p = Plant::new(PlantParams::default(), sp, seed).unwrap();
     let mut sum = 0.0;
@@ -356,6 +356,9 @@ fn transparent_nm_per_kg(speed_kmh: f64, seed: u64) -> f64 {
     sum / n as f64 / sp.body_mass_kg
 }
 
+/// The plant's transparency with the earlier, deterministic student (the
+/// person's own rhythm and corrections add their own torque, which this
+/// test of the drive and the cuff does not ask about).
 #[test]
 fn transparent_interaction_rises_with_speed_and_is_small() {
     let t: Vec<f64> = [0.5, 1.1, 1.5]

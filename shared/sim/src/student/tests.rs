@@ -5,6 +5,7 @@ use super::*;
 
 const DT: f64 = 0.001;
 
+/// The earlier student without any spread: every stride the same.
 fn plain(speed_kmh: f64) -> StudentParams {
     StudentParams {
         speed_kmh,
@@ -14,7 +15,7 @@ fn plain(speed_kmh: f64) -> StudentParams {
         stride_sd: 0.0,
         stride_amplitude_sd: 0.0,
         adaptation_fraction: 0.0,
-        ..StudentParams::default()
+        ..StudentParams::follower()
     }
 }
 
@@ -408,4 +409,286 @@ fn stance_weight_blends_smoothly_around_heel_strike_and_toe_off() {
         let k = s.muscle_stiffness_nm_per_rad();
         assert!((k[2] - p.body_mass_kg * p.swing_stiffness_nm_per_rad_kg[2]).abs() < 1e-9);
     }
+}
+
+/// Right heel-strike times of a free walk of `strides` strides, s.
+fn free_strikes(p: StudentParams, seed: u64, strides: usize, dt: f64) -> Vec<f64> {
+    let mut s = Student::new(p, seed).unwrap();
+    let mut t = Vec::new();
+    let mut n = 0u64;
+    while t.len() <= strides {
+        s.step(dt, &[0.0; N_JOINTS]);
+        n += 1;
+        if s.heel_strike(Leg::Right) {
+            t.push(n as f64 * dt);
+        }
+    }
+    t
+}
+
+fn cv(x: &[f64]) -> f64 {
+    let m = x.iter().sum::<f64>() / x.len() as f64;
+    let v = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (x.len() - 1) as f64;
+    v.sqrt() / m
+}
+
+#[test]
+fn the_own_rhythm_has_a_healthy_stride_cv_and_long_range_correlation() {
+    // A fast walk (short strides) keeps the test short; 2 ms steps resolve
+    // a 1.4 s stride to 0.15 %.
+    let dt = 0.002;
+    let person = StudentParams {
+        speed_kmh: 3.0,
+        adaptation_fraction: 0.0,
+        ..StudentParams::default()
+    };
+    let earlier = StudentParams {
+        rhythm: false,
+        ..person
+    };
+    let mut alpha = [Vec::new(), Vec::new()];
+    let mut cvs = [Vec::new(), Vec::new()];
+    for seed in [11, 12] {
+        for (w, p) in [person, earlier].into_iter().enumerate() {
+            let t = free_strikes(p, seed, 256, dt);
+            let stride: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+            alpha[w].push(crate::rhythm::dfa_alpha(&stride));
+            cvs[w].push(cv(&stride));
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // CV near the configured 3 % (Hausdorff's 2-4 %).
+    for c in &cvs[0] {
+        assert!((0.018..=0.045).contains(c), "stride CV {:?}", cvs[0]);
+    }
+    // Long-range correlated with the rhythm, independent without it.
+    assert!(
+        mean(&alpha[0]) > 0.68 && mean(&alpha[0]) < 1.1,
+        "α with rhythm {:?}",
+        alpha[0]
+    );
+    assert!(mean(&alpha[1]) < 0.65, "α without {:?}", alpha[1]);
+    assert!(mean(&alpha[0]) > mean(&alpha[1]) + 0.15);
+}
+
+#[test]
+fn the_amplitude_varies_from_stride_to_stride_by_its_cv() {
+    let p = StudentParams {
+        speed_kmh: 3.0,
+        adaptation_fraction: 0.0,
+        amplitude_sd: 0.0,
+        ..StudentParams::default()
+    };
+    let mut s = Student::new(p, 21).unwrap();
+    let hip = Joint::RightHip.index();
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    let mut ranges = Vec::new();
+    while ranges.len() < 120 {
+        s.step(0.002, &[0.0; N_JOINTS]);
+        let th = s.intended_rad()[hip];
+        lo = lo.min(th);
+        hi = hi.max(th);
+        if s.heel_strike(Leg::Right) {
+            ranges.push(hi - lo);
+            (lo, hi) = (f64::MAX, f64::MIN);
+        }
+    }
+    // The first stride is partial; the amplitude eases over 0.3 s, so the
+    // range of a stride is a little smoother than the draw.
+    let c = cv(&ranges[2..]);
+    assert!(c > 0.5 * p.amplitude_cv && c < 2.0 * p.amplitude_cv, "{c}");
+}
+
+/// Drift of the phase lag behind a guide pulling with a joint spring of
+/// `k` Nm/rad towards the normative pose at `1 + detuning` times the own
+/// cadence, between 40 s and 160 s, cycles: ≈ 0 locked, ≈ 120 s times the
+/// frequency difference free.
+fn lag_drift(p: StudentParams, k: f64, detuning: f64, seed: u64) -> f64 {
+    let g = GaitCycle::normative();
+    let mut s = Student::new(p, seed).unwrap();
+    let f_guide = (1.0 + detuning) * s.own_stride_hz();
+    let mut at40 = 0.0;
+    let mut lag = 0.0;
+    for n in 1..=80_000 {
+        let t = n as f64 * 0.002;
+        let phi = f_guide * t;
+        let th = s.theta_rad();
+        let mut tau = [0.0; N_JOINTS];
+        for leg in [Leg::Right, Leg::Left] {
+            let ph = if leg == Leg::Right { phi } else { phi + 0.5 };
+            let r = g.sample(ph);
+            for kind in 0..3 {
+                let i = leg as usize * 3 + kind;
+                tau[i] = k * (r[kind] - th[i]);
+            }
+        }
+        s.step(0.002, &tau);
+        lag = phi - s.phase_unwrapped();
+        if n == 20_000 {
+            at40 = lag;
+        }
+    }
+    lag - at40
+}
+
+#[test]
+fn entrainment_is_partial_it_depends_on_detuning_and_strength() {
+    let p = StudentParams {
+        rhythm: false,
+        corrections: false,
+        adaptation_fraction: 0.0,
+        ..plain(1.1)
+    };
+    let p = StudentParams {
+        entrainment_range: 0.04,
+        entrainment_pull_per_s: 0.2,
+        ..p
+    };
+    let f = Student::new(p, 4).unwrap().own_stride_hz();
+    // Drift of the lag as a share of the uncoupled drift: 0 locked, about 1 free.
+    let share = |k: f64, d: f64| lag_drift(p, k, d, 4) / (120.0 * d * f);
+    // Close to the own cadence: locked.
+    let near = share(100.0, 0.005);
+    assert!(near < 0.3, "0.5 %, 100 Nm/rad: {near}");
+    // Farther: the phase slips, however stiff the pull.
+    let far = share(200.0, 0.04);
+    assert!(far > 0.6, "4 %, 200 Nm/rad: {far}");
+    // In between, strength decides: a weak pull slips, a strong one holds.
+    let (weak, strong) = (share(25.0, 0.01), share(200.0, 0.01));
+    assert!(
+        weak > 0.6 && strong < 0.45,
+        "1 %: weak {weak}, strong {strong}"
+    );
+    // The earlier follower locks where the walker slips.
+    let follower = lag_drift(
+        StudentParams {
+            entrainment_range: 0.0,
+            ..p
+        },
+        200.0,
+        0.04,
+        4,
+    );
+    assert!(follower.abs() < 0.1, "follower at 4 %: drift {follower}");
+}
+
+/// θ_e = guide − student at the right hip under a spring `k` towards a
+/// guide at the own cadence, 0.5 s to 60 s at 100 Hz.
+fn theta_e(p: StudentParams, k: f64) -> Vec<f64> {
+    let g = GaitCycle::normative();
+    let mut s = Student::new(p, 8).unwrap();
+    let f = 1.03 * s.own_stride_hz();
+    let mut out = Vec::new();
+    for n in 1..=60_000 {
+        let phi = f * n as f64 * DT;
+        let th = s.theta_rad();
+        let mut tau = [0.0; N_JOINTS];
+        let mut e = 0.0;
+        for leg in [Leg::Right, Leg::Left] {
+            let r = g.sample(if leg == Leg::Right { phi } else { phi + 0.5 });
+            for kind in 0..3 {
+                let i = leg as usize * 3 + kind;
+                tau[i] = k * (r[kind] - th[i]);
+                if i == 0 {
+                    e = r[kind] - th[i];
+                }
+            }
+        }
+        s.step(DT, &tau);
+        if n >= 500 && n % 10 == 0 {
+            out.push(e);
+        }
+    }
+    out
+}
+
+/// Share of the power of `x` (100 Hz samples) above `f_hz`, by a plain DFT
+/// over the band up to 10 Hz.
+fn share_above(x: &[f64], f_hz: f64) -> f64 {
+    let n = x.len();
+    let m = x.iter().sum::<f64>() / n as f64;
+    let df = 100.0 / n as f64;
+    let (mut above, mut total) = (0.0, 0.0);
+    let mut bin = 1;
+    while bin as f64 * df <= 10.0 {
+        let w = core::f64::consts::TAU * bin as f64 / n as f64;
+        let (mut re, mut im) = (0.0, 0.0);
+        for (t, v) in x.iter().enumerate() {
+            let (s, c) = (w * t as f64).sin_cos();
+            re += (v - m) * c;
+            im += (v - m) * s;
+        }
+        let pw = re * re + im * im;
+        total += pw;
+        if bin as f64 * df > f_hz {
+            above += pw;
+        }
+        bin += 1;
+    }
+    above / total
+}
+
+#[test]
+fn voluntary_corrections_yield_to_the_torque_after_a_delay() {
+    let p = StudentParams {
+        correction_delay_s: 0.15,
+        correction_noise: 0.0,
+        adaptation_fraction: 0.0,
+        ..StudentParams::default()
+    };
+    let mut s = Student::new(p, 5).unwrap();
+    let mut tau = [0.0; N_JOINTS];
+    tau[Joint::LeftKnee.index()] = 5.0;
+    let mut first_move = None;
+    for n in 1..=1_000 {
+        s.step(DT, &tau);
+        let c = s.correction_rad();
+        if first_move.is_none() && c[Joint::LeftKnee.index()].abs() > 1e-6 {
+            first_move = Some(n as f64 * DT);
+        }
+        assert_eq!(c[Joint::RightKnee.index()], 0.0, "only the pushed joint");
+    }
+    let at = first_move.expect("the knee corrected");
+    assert!((0.14..0.2).contains(&at), "first correction after {at} s");
+    // Towards the push, a share of the deflection it asks for.
+    let c = s.correction_rad()[Joint::LeftKnee.index()];
+    let k = s.muscle_stiffness_nm_per_rad()[Joint::LeftKnee.index()];
+    assert!(c > 0.0 && c < 5.0 / k, "{c} vs {}", 5.0 / k);
+    // Off: none.
+    let mut off = Student::new(
+        StudentParams {
+            corrections: false,
+            ..p
+        },
+        5,
+    )
+    .unwrap();
+    for _ in 0..1_000 {
+        off.step(DT, &tau);
+    }
+    assert_eq!(off.correction_rad(), [0.0; N_JOINTS]);
+}
+
+#[test]
+fn voluntary_corrections_put_theta_e_power_above_f_cut() {
+    let base = StudentParams {
+        rhythm: false,
+        adaptation_fraction: 0.0,
+        ..StudentParams::default()
+    };
+    let on = share_above(&theta_e(base, 100.0), 1.0);
+    let off = share_above(
+        &theta_e(
+            StudentParams {
+                corrections: false,
+                ..base
+            },
+            100.0,
+        ),
+        1.0,
+    );
+    assert!(
+        on > 1.3 * off,
+        "θ_e power above 1 Hz: {on} with, {off} without"
+    );
 }
