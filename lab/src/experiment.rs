@@ -14,8 +14,9 @@ use tandem_lockstep::{Experiment, Scenario, virtual_teacher};
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// transparency, playback, coupling, asymmetric, obstacles, or `all`
-    /// (every protocol of the paper, one report).
+    /// transparency, playback, coupling, asymmetric, obstacles, `all`
+    /// (every protocol of the paper, one report) or `sweep` (the coupling's
+    /// dose-response over `--profile-k`).
     name: String,
     /// Treadmill speed, km/h (the paper: 0.5, 0.7, 1.1, 1.5).
     #[arg(long, default_value_t = 1.1)]
@@ -35,6 +36,85 @@ pub struct ExperimentArgs {
     /// same speed and seed is recorded first and its average cycle is used.
     #[arg(long)]
     virtual_teacher: Option<PathBuf>,
+    /// Runs every experiment with this many seeds (`--seed` and the ones
+    /// after it) and reports mean ± SD over them.
+    #[arg(long, default_value_t = 1)]
+    seeds: u64,
+    /// `sweep`: the coupling stiffnesses k_low, Nm/rad (k_high = k_low / 2,
+    /// f_cut = 1 Hz, as Z_soft and Z_stiff), e.g. 0,25,50,100,150,200.
+    #[arg(long, value_delimiter = ',')]
+    profile_k: Vec<f64>,
+    /// `all`: seeds of the sensitivity table (each mechanism switched off in
+    /// turn); 0 leaves the table out.
+    #[arg(long, default_value_t = 1)]
+    sensitivity_seeds: u64,
+}
+
+/// Runs `f` on every job on all cores (std threads, one queue); the
+/// results in the jobs' order, or the first error.
+pub fn parallel<J: Sync, T: Send>(
+    jobs: &[J],
+    f: impl Fn(&J) -> Result<T, String> + Sync,
+) -> Result<Vec<T>, String> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len().max(1));
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<Result<T, String>>>> =
+        Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let tty = progress_on();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= jobs.len() {
+                        break;
+                    }
+                    let r = f(&jobs[i]);
+                    let failed = r.is_err();
+                    out.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
+                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if tty {
+                        eprint!("\r[{n:>3}/{}]", jobs.len());
+                    }
+                    if failed {
+                        // Stop handing out work; the error is reported below.
+                        next.store(jobs.len(), Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    });
+    if tty {
+        eprintln!();
+    }
+    let mut results = Vec::with_capacity(jobs.len());
+    for r in out.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        match r {
+            Some(Ok(v)) => results.push(v),
+            Some(Err(e)) => return Err(e),
+            None => return Err("a run was not done (an earlier one failed)".into()),
+        }
+    }
+    Ok(results)
+}
+
+/// Mean and sample SD of the finite values (NaN when none; SD 0 of one).
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let x: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if x.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = x.iter().sum::<f64>() / x.len() as f64;
+    if x.len() < 2 {
+        return (m, 0.0);
+    }
+    let var = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (x.len() - 1) as f64;
+    (m, var.sqrt())
 }
 
 /// Seconds of a run skipped when averaging a virtual teacher: the teacher
@@ -143,13 +223,40 @@ fn virtual_teacher_from_run(
 }
 
 pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
+    if !(1..=100).contains(&a.seeds) {
+        return Err(format!("--seeds {}: give 1 to 100 seeds", a.seeds));
+    }
     if a.name == "all" {
-        return crate::paper::run_all(config, a.duration.unwrap_or(180.0), a.seed, &a.out);
+        return crate::paper::run_all(
+            config,
+            &crate::paper::AllOptions {
+                duration_s: a.duration.unwrap_or(180.0),
+                seed: a.seed,
+                seeds: a.seeds,
+                sensitivity_seeds: a.sensitivity_seeds.min(100),
+            },
+            &a.out,
+        );
+    }
+    if a.name == "sweep" {
+        return crate::sweep::run(
+            config,
+            &a.profile_k,
+            a.duration.unwrap_or(180.0),
+            a.seed,
+            a.seeds,
+            &a.out,
+        );
+    }
+    if !a.profile_k.is_empty() {
+        return Err(
+            "--profile-k is for `tandem experiment sweep`; drop it or run the sweep".into(),
+        );
     }
     let duration = a.duration.unwrap_or(60.0);
     let experiment = Experiment::from_name(&a.name).ok_or_else(|| {
         format!(
-            "unknown experiment `{}`; choose transparency, playback, coupling, asymmetric, obstacles or all",
+            "unknown experiment `{}`; choose transparency, playback, coupling, asymmetric, obstacles, all or sweep",
             a.name
         )
     })?;
@@ -188,6 +295,9 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
         seed: a.seed,
         virtual_teacher,
     };
+    if a.seeds > 1 {
+        return over_seeds(config, &s, a.seeds, &a.out);
+    }
     let path = a.out.join(format!("{}.csv", experiment.name()));
     let mcap = a.out.join(format!("{}.mcap", experiment.name()));
     let world = write_run(config, &s, Some(&path), Some(&mcap))?;
@@ -213,6 +323,93 @@ pub fn run(config: &Config, a: &ExperimentArgs) -> Result<(), String> {
         a.out.join("report.md").display()
     );
     Ok(())
+}
+
+/// One experiment with `seeds` seeds from `s.seed` on, each into
+/// `out/seed<N>/` (on all cores), and `out/seeds.md`: every scalar metric
+/// as mean ± SD over the seeds.
+fn over_seeds(config: &Config, s: &Scenario, seeds: u64, out: &Path) -> Result<(), String> {
+    let jobs: Vec<Scenario> = (0..seeds)
+        .map(|i| Scenario {
+            seed: s.seed + i,
+            ..s.clone()
+        })
+        .collect();
+    let res = parallel(&jobs, |j| {
+        run_one(config, j, &out.join(format!("seed{}", j.seed)))
+    })?;
+    let per: Vec<Vec<(String, f64)>> = res.iter().map(scalar_metrics).collect();
+    let mut md = format!(
+        "# {} over {seeds} seeds\n\n{} s at {} km/h with {}, seeds {}..{}; each run in `seed<N>/`.\n\n| metric | mean ± SD | per seed |\n|---|---|---|\n",
+        s.experiment.name(),
+        s.duration_s,
+        s.speed_kmh,
+        s.profile,
+        s.seed,
+        s.seed + seeds - 1
+    );
+    for (i, (name, _)) in per[0].iter().enumerate() {
+        let v: Vec<f64> = per.iter().map(|p| p[i].1).collect();
+        let (m, sd) = mean_sd(&v);
+        md.push_str(&format!(
+            "| {name} | {m:.3} ± {sd:.3} | {} |\n",
+            v.iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        ));
+    }
+    let path = out.join("seeds.md");
+    std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    println!(
+        "{}: {seeds} seeds of {} s -> {}",
+        s.experiment.name(),
+        s.duration_s,
+        path.display()
+    );
+    Ok(())
+}
+
+/// The scalar metrics of one run, named (NaN where the run lacks one).
+pub fn scalar_metrics(m: &tandem_analysis::Metrics) -> Vec<(String, f64)> {
+    let mut v = Vec::new();
+    for (k, name) in tandem_analysis::JOINT_NAMES.iter().enumerate() {
+        v.push((
+            format!("ρ {name}"),
+            m.correlation.map_or(f64::NAN, |c| c[k].mean),
+        ));
+        v.push((
+            format!("transparency {name}, Nm/kg"),
+            m.transparency.map_or(f64::NAN, |c| c[k].mean),
+        ));
+        v.push((
+            format!("effective stiffness {name}, Nm/rad"),
+            m.effective_stiffness_nm_per_rad.map_or(f64::NAN, |c| c[k]),
+        ));
+        v.push((
+            format!("max torque rate {name}, Nm/(kg·s)"),
+            m.max_torque_rate_nm_per_kg_s.map_or(f64::NAN, |c| c[k]),
+        ));
+    }
+    v.push((
+        "stride student, s".into(),
+        m.student_stride_s.map_or(f64::NAN, |x| x.mean),
+    ));
+    v.push((
+        "stride teacher, s".into(),
+        m.teacher_stride_s.map_or(f64::NAN, |x| x.mean),
+    ));
+    for (who, c) in [
+        ("teacher", &m.clearance_teacher),
+        ("student", &m.clearance_student),
+    ] {
+        v.push((
+            format!("{who} right foot clearance increase, m"),
+            c.as_ref()
+                .map_or(f64::NAN, |c| c[0].obstacle.mean - c[0].normal.mean),
+        ));
+    }
+    v
 }
 
 /// One run of `experiment all`: into `out`, analysed there.
@@ -271,4 +468,46 @@ pub fn make_virtual_teacher(a: &VirtualTeacherArgs) -> Result<(), String> {
         a.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parallel_keeps_the_jobs_order_and_reports_the_first_error() {
+        let jobs: Vec<u64> = (0..40).collect();
+        let out = parallel(&jobs, |&j| Ok(j * j)).unwrap();
+        assert_eq!(out, jobs.iter().map(|j| j * j).collect::<Vec<_>>());
+        let e = parallel(&jobs, |&j| {
+            if j == 7 {
+                Err(format!("job {j} failed"))
+            } else {
+                Ok(j)
+            }
+        })
+        .unwrap_err();
+        assert_eq!(e, "job 7 failed");
+    }
+
+    #[test]
+    fn mean_sd_is_over_the_finite_values() {
+        let (m, sd) = mean_sd(&[1.0, 3.0, f64::NAN]);
+        assert_eq!(m, 2.0);
+        assert!((sd - 2f64.sqrt()).abs() < 1e-12);
+        assert_eq!(mean_sd(&[5.0]), (5.0, 0.0));
+        assert!(mean_sd(&[f64::NAN]).0.is_nan());
+    }
+
+    #[test]
+    fn a_sweep_and_seeds_are_refused_with_the_fix() {
+        let config = Config::embedded();
+        let out = std::env::temp_dir().join(format!("tandem_sweep_refused_{}", std::process::id()));
+        let e = crate::sweep::run(&config, &[], 10.0, 1, 1, &out).unwrap_err();
+        assert!(e.contains("--profile-k") && !e.contains('\n'), "{e}");
+        let e = crate::sweep::run(&config, &[50.0, -3.0], 10.0, 1, 1, &out).unwrap_err();
+        assert!(e.contains("--profile-k -3") && !e.contains('\n'), "{e}");
+        let p = crate::sweep::profile(150.0);
+        assert_eq!((p.k_low, p.k_high, p.f_cut_hz), (150.0, 75.0, 1.0));
+    }
 }

@@ -12,3 +12,4 @@ pub mod filter;
 pub mod gravity;
 pub mod paper;
 pub mod record;
+pub mod sweep;

@@ -10,7 +10,7 @@ use tandem_analysis::Metrics;
 use tandem_config::Config;
 use tandem_lockstep::{Experiment, Scenario};
 
-use crate::experiment::{progress_on, run_one};
+use crate::experiment::run_one;
 use crate::figures::{Panel, Series, draw};
 
 const SPEEDS: [f64; 3] = [0.5, 1.1, 1.5];
@@ -172,7 +172,56 @@ fn dir_name(r: &Run) -> String {
     format!("{}_{}_{}kmh", r.experiment.name(), r.profile, r.speed)
 }
 
-pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Result<(), String> {
+/// What `experiment all` runs: each of the paper's runs for `seeds` seeds
+/// from `seed` on, and the sensitivity table over the first
+/// `sensitivity_seeds` of them (0: none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AllOptions {
+    pub duration_s: f64,
+    pub seed: u64,
+    pub seeds: u64,
+    pub sensitivity_seeds: u64,
+}
+
+fn scenario(r: &Run, seed: u64, duration_s: f64) -> Scenario {
+    Scenario {
+        experiment: r.experiment,
+        speed_kmh: r.speed,
+        profile: r.profile.to_string(),
+        duration_s,
+        seed,
+        virtual_teacher: None,
+    }
+}
+
+/// Every run of `list` for each of `seeds`, on all cores, each into
+/// `dir(seed, run)`; the metrics per seed, in `list`'s order.
+fn run_seeds(
+    config: &Config,
+    list: &[Run],
+    seeds: &[u64],
+    duration_s: f64,
+    dir: &(dyn Fn(u64, &Run) -> std::path::PathBuf + Sync),
+) -> Result<Vec<Vec<Metrics>>, String> {
+    let jobs: Vec<(u64, usize)> = seeds
+        .iter()
+        .flat_map(|&s| (0..list.len()).map(move |i| (s, i)))
+        .collect();
+    let flat = crate::experiment::parallel(&jobs, |&(seed, i)| {
+        let r = &list[i];
+        run_one(config, &scenario(r, seed, duration_s), &dir(seed, r))
+            .map_err(|e| format!("{} (seed {seed}): {e}", dir_name(r)))
+    })?;
+    let mut out = Vec::new();
+    let mut it = flat.into_iter();
+    for _ in seeds {
+        out.push(it.by_ref().take(list.len()).collect());
+    }
+    Ok(out)
+}
+
+pub fn run_all(config: &Config, o: &AllOptions, out: &Path) -> Result<(), String> {
+    let duration_s = o.duration_s;
     if !(duration_s > 0.0 && duration_s <= 3600.0) {
         return Err(format!(
             "--duration {duration_s} s: give 0 < duration <= 3600"
@@ -184,40 +233,356 @@ pub fn run_all(config: &Config, duration_s: f64, seed: u64, out: &Path) -> Resul
         config.profile(r.profile)?;
     }
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let tty = progress_on();
-    let mut results = Vec::new();
-    for (i, r) in list.iter().enumerate() {
-        if tty {
-            eprint!("\r[{:>2}/{}] {:<40}", i + 1, list.len(), dir_name(r));
+    let started = std::time::Instant::now();
+    let seeds: Vec<u64> = (0..o.seeds).map(|i| o.seed + i).collect();
+    let many = seeds.len() > 1;
+    let per_seed = run_seeds(config, &list, &seeds, duration_s, &|seed, r| {
+        if many {
+            out.join(format!("seed{seed}")).join(dir_name(r))
+        } else {
+            out.join(dir_name(r))
         }
-        let s = Scenario {
-            experiment: r.experiment,
-            speed_kmh: r.speed,
-            profile: r.profile.to_string(),
-            duration_s,
-            seed,
-            virtual_teacher: None,
-        };
-        let m = run_one(config, &s, &out.join(dir_name(r)))
-            .map_err(|e| format!("{}: {e}", dir_name(r)))?;
-        results.push(m);
+    })?;
+    let mut simulated = duration_s * (list.len() * seeds.len()) as f64;
+    let results = &per_seed[0];
+    let mut md = report(config, &paper, &list, results, duration_s, o.seed);
+    if many {
+        md.push_str(&seeds_section(&paper, &list, &per_seed, &seeds));
     }
-    if tty {
-        eprintln!("\r[{0}/{0}] done{1:<40}", list.len(), "");
+    let sens: Vec<u64> = seeds
+        .iter()
+        .copied()
+        .take(o.sensitivity_seeds as usize)
+        .collect();
+    if !sens.is_empty() {
+        let mut table = Vec::new();
+        for (name, variant) in mechanisms_off(config) {
+            let dir_of = |seed: u64, r: &Run| {
+                out.join("sensitivity")
+                    .join(name.replace(' ', "_"))
+                    .join(format!("seed{seed}"))
+                    .join(dir_name(r))
+            };
+            let res = run_seeds(&variant, &list, &sens, duration_s, &dir_of)?;
+            simulated += duration_s * (list.len() * sens.len()) as f64;
+            table.push((name, res));
+        }
+        md.push_str(&sensitivity_section(
+            &paper,
+            &list,
+            &per_seed[..sens.len()],
+            &table,
+        ));
     }
-    let md = report(config, &paper, &list, &results, duration_s, seed);
-    figures(config, &list, &results, out)?;
-    let table = correlation_csv(&paper.correlation, &list, &results);
+    let wall = started.elapsed().as_secs_f64();
+    md.push_str(&format!(
+        "\nSimulated {simulated:.0} s in {wall:.1} s of wall time on {} threads ({:.0}× realtime, recording and analysis included).\n",
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        simulated / wall
+    ));
+    figures(config, &list, results, out)?;
+    let table = correlation_csv(&paper.correlation, &list, results);
     let tpath = out.join("table_correlation.csv");
     std::fs::write(&tpath, table).map_err(|e| format!("cannot write {}: {e}", tpath.display()))?;
     let path = out.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     println!(
-        "{} runs of {duration_s} s -> {}",
+        "{} runs of {duration_s} s ({} seeds) in {wall:.1} s ({:.0}× realtime) -> {}",
         list.len(),
+        seeds.len(),
+        simulated / wall,
         path.display()
     );
     Ok(())
+}
+
+/// The config with one mechanism of the simulated person or interface
+/// switched off, for each of them, and with all of them off.
+fn mechanisms_off(config: &Config) -> Vec<(&'static str, Config)> {
+    type Edit = fn(&mut Config);
+    let edits: [(&'static str, Edit); 7] = [
+        ("rhythm off", |c| c.sim.student.rhythm = false),
+        ("entrainment band off", |c| {
+            c.sim.student.entrainment_range = 0.0
+        }),
+        ("corrections off", |c| c.sim.student.corrections = false),
+        ("cuff slack off", |c| c.sim.interface.cuff_slack = false),
+        ("gauge errors off", |c| c.sim.interface.gauge_errors = false),
+        ("suit errors off", |c| c.sim.interface.suit_errors = false),
+        ("all off", |c| {
+            c.sim.student.rhythm = false;
+            c.sim.student.entrainment_range = 0.0;
+            c.sim.student.corrections = false;
+            c.sim.interface.cuff_slack = false;
+            c.sim.interface.gauge_errors = false;
+            c.sim.interface.suit_errors = false;
+        }),
+    ];
+    edits
+        .into_iter()
+        .map(|(name, edit)| {
+            let mut c = config.clone();
+            edit(&mut c);
+            (name, c)
+        })
+        .collect()
+}
+
+/// The headline metrics of the report, in [`key_metrics`]' order.
+const KEYS: [&str; 20] = [
+    "hip ρ, Z_zero",
+    "hip ρ, Z_soft",
+    "hip ρ, Z_stiff",
+    "knee ρ, Z_soft",
+    "knee ρ, Z_stiff",
+    "ankle ρ, Z_soft",
+    "ankle ρ, Z_stiff",
+    "stride student / teacher, Z_zero",
+    "stride student / teacher, Z_soft",
+    "Z_designed k hip 0.5 km/h, Nm/rad",
+    "Z_designed k hip 1.1 km/h, Nm/rad",
+    "Z_designed k hip 1.5 km/h, Nm/rad",
+    "transparency hip 0.5 km/h, Nm/kg",
+    "transparency hip 1.1 km/h, Nm/kg",
+    "transparency hip 1.5 km/h, Nm/kg",
+    "Z_designed rate reduction 0.5 km/h, %",
+    "Z_designed rate reduction 1.1 km/h, %",
+    "Z_designed rate reduction 1.5 km/h, %",
+    "teacher obstacle clearance increase, m",
+    "student obstacle clearance increase, m",
+];
+
+/// [`KEYS`] of one seed's runs.
+fn key_metrics(list: &[Run], res: &[Metrics]) -> [f64; 20] {
+    let rho = |p: &str, k: usize| {
+        find(list, res, Experiment::Coupling, 1.1, p)
+            .correlation
+            .map_or(f64::NAN, |c| c[k].mean)
+    };
+    let ratio = |p: &str| {
+        let (a, b) = stride(find(list, res, Experiment::Coupling, 1.1, p));
+        a / b
+    };
+    let play = |sp: f64, p: &str| find(list, res, Experiment::Playback, sp, p);
+    let k_des = |sp: f64| {
+        play(sp, "Z_designed")
+            .effective_stiffness_nm_per_rad
+            .map_or(f64::NAN, |k| k[0])
+    };
+    let transp = |sp: f64| {
+        find(list, res, Experiment::Transparency, sp, "Z_zero")
+            .transparency
+            .map_or(f64::NAN, |t| t[0].mean)
+    };
+    let reduction = |sp: f64| {
+        let r = |p: &str| {
+            play(sp, p)
+                .max_torque_rate_nm_per_kg_s
+                .map_or(f64::NAN, |k| k[0])
+        };
+        100.0 * (1.0 - r("Z_designed") / r("Z_constant"))
+    };
+    let obstacles = find(list, res, Experiment::Obstacles, 0.7, "Z_stiff");
+    let inc = |c: &Option<[tandem_analysis::Clearance; 2]>| {
+        c.as_ref()
+            .map_or(f64::NAN, |c| c[0].obstacle.mean - c[0].normal.mean)
+    };
+    [
+        rho("Z_zero", 0),
+        rho("Z_soft", 0),
+        rho("Z_stiff", 0),
+        rho("Z_soft", 1),
+        rho("Z_stiff", 1),
+        rho("Z_soft", 2),
+        rho("Z_stiff", 2),
+        ratio("Z_zero"),
+        ratio("Z_soft"),
+        k_des(0.5),
+        k_des(1.1),
+        k_des(1.5),
+        transp(0.5),
+        transp(1.1),
+        transp(1.5),
+        reduction(0.5),
+        reduction(1.1),
+        reduction(1.5),
+        inc(&obstacles.clearance_teacher),
+        inc(&obstacles.clearance_student),
+    ]
+}
+
+/// The paper's value of each of [`KEYS`] (NaN where it reports none).
+fn paper_keys(p: &PaperNumbers) -> [f64; 20] {
+    let c = &p.correlation.mean;
+    let d = &p.playback.designed_stiffness_nm_per_rad;
+    let t = &p.transparency.mean_nm_per_kg;
+    let r = &p.playback.rate_reduction_pct;
+    let o = &p.obstacles;
+    let two = |x: [f64; 2]| 0.5 * (x[0] + x[1]);
+    [
+        c[0][0],
+        c[0][1],
+        c[0][2],
+        c[1][1],
+        c[1][2],
+        c[2][1],
+        c[2][2],
+        f64::NAN,
+        f64::NAN,
+        d[0],
+        d[1],
+        d[2],
+        t[0][0],
+        t[1][0],
+        t[2][0],
+        r[0],
+        r[1],
+        r[2],
+        two(o.teacher_clearance_increase_m),
+        two(o.student_clearance_increase_m),
+    ]
+}
+
+/// Mean ± SD over seeds of each key metric, [key][seed] in.
+fn over(per_seed: &[[f64; 20]]) -> Vec<(f64, f64, Vec<f64>)> {
+    (0..KEYS.len())
+        .map(|k| {
+            let v: Vec<f64> = per_seed.iter().map(|s| s[k]).collect();
+            let (m, sd) = crate::experiment::mean_sd(&v);
+            (m, sd, v)
+        })
+        .collect()
+}
+
+fn pm(m: f64, sd: f64) -> String {
+    format!("{} ± {}", f(m, 3), f(sd, 3))
+}
+
+/// The headline metrics over every seed, and what they say against the
+/// paper's trends.
+fn seeds_section(
+    paper: &PaperNumbers,
+    list: &[Run],
+    per_seed: &[Vec<Metrics>],
+    seeds: &[u64],
+) -> String {
+    let keys: Vec<[f64; 20]> = per_seed.iter().map(|r| key_metrics(list, r)).collect();
+    let o = over(&keys);
+    let pk = paper_keys(paper);
+    let mut s = format!(
+        "\n## Over {} seeds ({}..{})\n\nThe sections above are seed {}'s; here every headline metric as mean ± SD over the seeds (each seed is another student and teacher: cadence, amplitudes, offsets, noise), runs in `seed<N>/`.\n\n| metric | ours, mean ± SD | per seed | paper |\n|---|---|---|---|\n",
+        seeds.len(),
+        seeds[0],
+        seeds[seeds.len() - 1],
+        seeds[0]
+    );
+    for (k, name) in KEYS.iter().enumerate() {
+        let (m, sd, v) = &o[k];
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} |",
+            pm(*m, *sd),
+            v.iter().map(|x| f(*x, 3)).collect::<Vec<_>>().join(" / "),
+            f(pk[k], 2)
+        );
+    }
+    let mut v = Vec::new();
+    let (z, so, st) = (o[0].clone(), o[1].clone(), o[2].clone());
+    let step = |a: &(f64, f64, Vec<f64>), b: &(f64, f64, Vec<f64>)| b.0 - a.0 > a.1.max(b.1);
+    v.push(format!(
+        "Hip ρ over seeds: Z_zero {} → Z_soft {} → Z_stiff {}: {} (paper ≈0 → 0.41 → 0.61).",
+        pm(z.0, z.1),
+        pm(so.0, so.1),
+        pm(st.0, st.1),
+        match (step(&z, &so), step(&so, &st)) {
+            (true, true) => "each step rises by more than the seeds' SD",
+            (true, false) => "it rises from Z_zero to Z_soft by more than the seeds' SD, from Z_soft to Z_stiff by less",
+            (false, true) => "it rises from Z_soft to Z_stiff by more than the seeds' SD, from Z_zero to Z_soft by less",
+            (false, false) => "neither step rises by more than the seeds' SD",
+        }
+    ));
+    v.push(format!(
+        "Saturation: mean hip ρ with Z_soft {} and Z_stiff {}, knee {} and {}: {}.",
+        f(so.0, 2),
+        f(st.0, 2),
+        f(o[3].0, 2),
+        f(o[4].0, 2),
+        if [so.0, st.0, o[3].0, o[4].0].iter().all(|x| *x < 0.95) {
+            "no coupled profile saturates (all below 0.95)"
+        } else {
+            "a coupled profile saturates (0.95 or above); the paper's stay below 0.65"
+        }
+    ));
+    let locked = o[8].2.iter().filter(|r| (*r - 1.0).abs() < 0.005).count();
+    v.push(format!(
+        "Stride with Z_soft: student / teacher {} over seeds; {locked} of {} seeds within 0.5 % (locked) — {}.",
+        pm(o[8].0, o[8].1),
+        seeds.len(),
+        if locked * 2 <= seeds.len() {
+            "the student's stride is not locked to the teacher's, as in the paper"
+        } else {
+            "most seeds lock, where the paper's student did not"
+        }
+    ));
+    let kd = [o[9].0, o[10].0, o[11].0];
+    v.push(format!(
+        "Z_designed's effective hip stiffness over seeds {} / {} / {} Nm/rad at 0.5 / 1.1 / 1.5 km/h: {} (paper 69 / 60 / 57, falling); \
+         the paper's lower values need θ_e power around and above f_cut, which the simulated students hold less of.",
+        f(kd[0], 1),
+        f(kd[1], 1),
+        f(kd[2], 1),
+        if kd[1] < kd[0] && kd[2] < kd[1] { "falling with speed" } else { "not falling monotonically with speed" }
+    ));
+    s.push('\n');
+    for line in v {
+        let _ = writeln!(s, "- {line}");
+    }
+    s
+}
+
+/// Each headline metric with every mechanism on and with each switched off.
+fn sensitivity_section(
+    paper: &PaperNumbers,
+    list: &[Run],
+    on: &[Vec<Metrics>],
+    off: &[(&str, Vec<Vec<Metrics>>)],
+) -> String {
+    let cell = |per: &[Vec<Metrics>]| {
+        let keys: Vec<[f64; 20]> = per.iter().map(|r| key_metrics(list, r)).collect();
+        over(&keys)
+    };
+    let all_on = cell(on);
+    let cols: Vec<Vec<(f64, f64, Vec<f64>)>> = off.iter().map(|(_, r)| cell(r)).collect();
+    let pk = paper_keys(paper);
+    let mut s = format!(
+        "\n## Sensitivity: each mechanism on and off\n\nEvery headline metric with all of the simulated person's and interface's mechanisms on, then with one switched off (`[sim.student]`, `[sim.interface]`), and all off (the earlier, fully following student behind an ideal interface); mean{} over seed{} {}; runs in `sensitivity/`.\n\n| metric | all on |",
+        if on.len() > 1 { " ± SD" } else { "" },
+        if on.len() > 1 { "s" } else { "" },
+        on.len()
+    );
+    for (name, _) in off {
+        let _ = write!(s, " {name} |");
+    }
+    s.push_str(" paper |\n|---|---|");
+    for _ in off {
+        s.push_str("---|");
+    }
+    s.push_str("---|\n");
+    let show = |c: &(f64, f64, Vec<f64>)| {
+        if on.len() > 1 {
+            pm(c.0, c.1)
+        } else {
+            f(c.0, 3)
+        }
+    };
+    for (k, name) in KEYS.iter().enumerate() {
+        let _ = write!(s, "| {name} | {} |", show(&all_on[k]));
+        for c in &cols {
+            let _ = write!(s, " {} |", show(&c[k]));
+        }
+        let _ = writeln!(s, " {} |", f(pk[k], 2));
+    }
+    s
 }
 
 fn find<'a>(
