@@ -369,3 +369,75 @@ fn transparent_interaction_rises_with_speed_and_is_small() {
     assert!(t[0] < t[1] && t[1] < t[2], "{t:?}");
     assert!(t.iter().all(|&x| x > 0.001 && x < 0.3), "{t:?}");
 }
+
+#[test]
+fn cuff_slack_carries_almost_nothing_at_rest_then_the_cuff_stiffness() {
+    let s = 0.026;
+    for x in [-0.2, -0.05, 0.003, 0.01, 0.08, 0.3] {
+        let (d, slope) = cuff_deflection(x, s);
+        // Within the slack far less than a linear cuff; beyond it the
+        // linear cuff shifted by the slack, with its full slope.
+        if x.abs() < 0.5 * s {
+            assert!(d.abs() < 0.1 * x.abs(), "{x}: {d}");
+            assert!(slope < 0.25, "{x}: {slope}");
+        }
+        if x.abs() > 3.0 * s {
+            assert!((d - (x - s * x.signum())).abs() < 0.01 * s, "{x}: {d}");
+            assert!(slope > 0.98, "{x}: {slope}");
+        }
+        assert_eq!(d.signum(), x.signum());
+        // The potential's gradient is the deflection (energy bookkeeping).
+        let h = 1e-6;
+        let fd = (cuff_potential(x + h, s) - cuff_potential(x - h, s)) / (2.0 * h);
+        assert!((fd - d).abs() < 1e-6, "{x}: {fd} vs {d}");
+    }
+    assert_eq!(cuff_deflection(0.1, 0.0), (0.1, 1.0));
+    assert_eq!(cuff_potential(0.1, 0.0), 0.5 * 0.1 * 0.1);
+}
+
+#[test]
+fn gauge_offset_and_drift_have_their_configured_spread_and_time_scale() {
+    // The gauge is a readout: the same seed with and without its errors
+    // moves identically, so the readings differ by offset + drift alone.
+    let errs = PlantParams {
+        gauge_offset_sd_nm: 0.3,
+        gauge_drift_sd_nm: 0.3,
+        gauge_drift_time_s: 2.0,
+        ..PlantParams::default()
+    };
+    let (mut at_start, mut late, mut step) = (Vec::new(), Vec::new(), 0.0f64);
+    for seed in 1..=4 {
+        let mut a = Plant::new(errs, passive_student(), seed).unwrap();
+        let mut b = Plant::new(PlantParams::default(), passive_student(), seed).unwrap();
+        let mut first = [0.0; N_JOINTS];
+        let mut last = [0.0; N_JOINTS];
+        for n in 0..8_000 {
+            a.step(DT, &FREE);
+            b.step(DT, &FREE);
+            let (ga, gb) = (a.readout().tau_joint_nm, b.readout().tau_joint_nm);
+            let d: JointArray = std::array::from_fn(|i| ga[i] - gb[i]);
+            if n == 0 {
+                first = d;
+            }
+            if n > 0 {
+                step = step.max(
+                    d.iter()
+                        .zip(&last)
+                        .map(|(x, y)| (x - y).abs())
+                        .fold(0.0, f64::max),
+                );
+            }
+            last = d;
+        }
+        at_start.extend(first);
+        // Four time constants on: the drift has renewed itself.
+        late.extend(last.iter().zip(&first).map(|(l, f)| l - f));
+    }
+    let sd = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    // Offset and drift together: √(0.3² + 0.3²) ≈ 0.42 Nm.
+    assert!((0.25..0.65).contains(&sd(&at_start)), "{at_start:?}");
+    // The drift's change over 4 time constants: ≈ 0.3·√2 Nm.
+    assert!((0.2..0.7).contains(&sd(&late)), "{late:?}");
+    // Slow: a 1 ms step moves it by a few thousandths at most.
+    assert!(step < 0.05, "{step}");
+}

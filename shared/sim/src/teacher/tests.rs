@@ -788,3 +788,60 @@ proptest! {
         prop_assert!(ok);
     }
 }
+
+/// Pitch-error angle between two unit quaternions, rad.
+fn angle_between(a: [f64; 4], b: [f64; 4]) -> f64 {
+    let d: f64 = (0..4).map(|i| a[i] * b[i]).sum();
+    2.0 * d.abs().min(1.0).acos()
+}
+
+#[test]
+fn the_suits_artefact_follows_the_gait_and_its_drift_wanders_slowly() {
+    let base = quiet(GaitMode::Normal);
+    let with = |artefact: [f64; 3], drift: f64| TeacherParams {
+        soft_tissue_artefact_rad: artefact,
+        orientation_drift_rad: drift,
+        orientation_drift_time_s: 5.0,
+        ..base
+    };
+    // Against the same seed without errors: the difference is the error.
+    let errors = |p: TeacherParams| {
+        let mut a = Teacher::new(p).unwrap();
+        let mut b = Teacher::new(base).unwrap();
+        let mut out = Vec::new();
+        for n in 1..=40_000 {
+            let t = n as f64 * DT;
+            if let (Some(fa), Some(fb)) = (a.step(t), b.step(t)) {
+                out.push((t, [0, 3].map(|s| angle_between(fa.quat[s], fb.quat[s]))));
+            }
+        }
+        out
+    };
+    let a = 0.035;
+    let e = errors(with([a, 0.0, 0.0], 0.0));
+    let standing = e.iter().filter(|(t, _)| *t < base.standing_s);
+    assert!(standing.clone().count() > 100);
+    for (_, x) in standing {
+        assert!(x[0] < 1e-9, "no artefact while standing");
+    }
+    let walking: Vec<f64> = e
+        .iter()
+        .filter(|(t, _)| *t > 5.0)
+        .map(|(_, x)| x[0])
+        .collect();
+    let peak = walking.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        peak > 0.5 * a && peak < 1.05 * a,
+        "thigh artefact peak {peak}"
+    );
+    // Drift only: its spread is the configured SD, its change per sample small.
+    let sd = 0.017;
+    let e = errors(with([0.0; 3], sd));
+    let v: Vec<f64> = e.iter().map(|(_, x)| x[1]).collect();
+    let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    assert!(rms > 0.4 * sd && rms < 2.0 * sd, "drift rms {rms}");
+    // Per 5 ms sample an Ornstein-Uhlenbeck step of SD·√(2·dt/τ) ≈ 0.045·SD.
+    let steps: Vec<f64> = v.windows(2).map(|w| w[1] - w[0]).collect();
+    let step_rms = (steps.iter().map(|x| x * x).sum::<f64>() / steps.len() as f64).sqrt();
+    assert!(step_rms < 0.1 * sd, "drift per sample {step_rms}");
+}
