@@ -161,38 +161,69 @@ fn write_run(
         }
         None => None,
     };
-    let mut io_err = None;
-    let world = tandem_lockstep::run(config, s, |row| {
-        if io_err.is_none()
-            && let Some(w) = w.as_mut()
-            && let Err(e) = csv::write_row(w, row)
-        {
-            io_err = Some(e.to_string());
-        }
-        if io_err.is_none()
-            && let Some(r) = rec.as_mut()
-            && let Err(e) = r.write(row)
-        {
-            io_err = Some(e);
-        }
-    })?;
     let name = path
         .or(mcap)
         .map(|p| p.display().to_string())
         .unwrap_or_default();
-    if let Some(e) = io_err {
-        return Err(format!("{name}: {e}"));
-    }
-    if let Some(mut w) = w {
-        w.flush().map_err(|e| format!("{name}: {e}"))?;
-    }
-    if let (Some(r), Some(p)) = (rec, mcap) {
-        r.finish()
-            .and_then(|mut b| b.flush().map_err(|e| e.to_string()))
-            .map_err(|e| format!("{}: {e}", p.display()))?;
-    }
-    Ok(world)
+    // Recording is off the simulation's critical path: the rows go in
+    // batches to a writer thread, which formats and writes them.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<tandem_lockstep::Row>>(16);
+    std::thread::scope(|scope| {
+        let writer = scope.spawn(move || -> Result<(), String> {
+            let mut io_err = None;
+            for batch in rx {
+                for row in &batch {
+                    if io_err.is_none()
+                        && let Some(w) = w.as_mut()
+                        && let Err(e) = csv::write_row(w, row)
+                    {
+                        io_err = Some(e.to_string());
+                    }
+                    if io_err.is_none()
+                        && let Some(r) = rec.as_mut()
+                        && let Err(e) = r.write(row)
+                    {
+                        io_err = Some(e);
+                    }
+                }
+            }
+            if let Some(e) = io_err {
+                return Err(e);
+            }
+            if let Some(mut w) = w {
+                w.flush().map_err(|e| e.to_string())?;
+            }
+            if let Some(r) = rec {
+                r.finish()
+                    .and_then(|mut b| b.flush().map_err(|e| e.to_string()))?;
+            }
+            Ok(())
+        });
+        let mut batch = Vec::with_capacity(ROW_BATCH);
+        let mut sent = true;
+        let world = tandem_lockstep::run(config, s, |row| {
+            batch.push(*row);
+            if batch.len() == ROW_BATCH {
+                let full = std::mem::replace(&mut batch, Vec::with_capacity(ROW_BATCH));
+                // A writer that stopped has its error; the run goes on.
+                sent &= tx.send(full).is_ok();
+            }
+        });
+        if !batch.is_empty() && sent {
+            let _ = tx.send(batch);
+        }
+        drop(tx);
+        let written = writer
+            .join()
+            .map_err(|_| format!("{name}: the recording thread failed"))?;
+        let world = world?;
+        written.map_err(|e| format!("{name}: {e}"))?;
+        Ok(world)
+    })
 }
+
+/// Rows handed to the recording thread at once (2 s at 100 Hz).
+const ROW_BATCH: usize = 200;
 
 /// A playback run's virtual teacher: the average of a transparent run at the
 /// same speed and seed (paper: "the average of the trajectories recorded by
