@@ -222,6 +222,9 @@ fn write_run(
     })
 }
 
+/// The transparent run a playback run's virtual teacher is averaged from, s.
+pub const VIRTUAL_TEACHER_RUN_S: f64 = 60.0;
+
 /// Rows handed to the recording thread at once (2 s at 100 Hz).
 const ROW_BATCH: usize = 200;
 
@@ -239,7 +242,7 @@ fn virtual_teacher_from_run(
         experiment: Experiment::Transparency,
         speed_kmh: speed,
         profile: profile.to_string(),
-        duration_s: 60.0,
+        duration_s: VIRTUAL_TEACHER_RUN_S,
         seed,
         virtual_teacher: None,
     };

@@ -243,7 +243,20 @@ pub fn run_all(config: &Config, o: &AllOptions, out: &Path) -> Result<(), String
             out.join(dir_name(r))
         }
     })?;
-    let mut simulated = duration_s * (list.len() * seeds.len()) as f64;
+    // Simulated time of one pass over the list: each run, and the
+    // transparent run each playback run averages its virtual teacher from.
+    let pass_s: f64 = list
+        .iter()
+        .map(|r| {
+            duration_s
+                + if r.experiment == Experiment::Playback {
+                    crate::experiment::VIRTUAL_TEACHER_RUN_S
+                } else {
+                    0.0
+                }
+        })
+        .sum();
+    let mut simulated = pass_s * seeds.len() as f64;
     let results = &per_seed[0];
     let mut md = report(config, &paper, &list, results, duration_s, o.seed);
     if many {
@@ -264,7 +277,7 @@ pub fn run_all(config: &Config, o: &AllOptions, out: &Path) -> Result<(), String
                     .join(dir_name(r))
             };
             let res = run_seeds(&variant, &list, &sens, duration_s, &dir_of)?;
-            simulated += duration_s * (list.len() * sens.len()) as f64;
+            simulated += pass_s * sens.len() as f64;
             table.push((name, res));
         }
         md.push_str(&sensitivity_section(
