@@ -48,6 +48,19 @@ pub struct Assembler {
     pub counters: AssemblyCounters,
 }
 
+/// The sample period at `rate_hz`, ns, as the assembler takes it.
+pub fn period_ns(rate_hz: f64) -> u64 {
+    (1e9 / rate_hz.max(1.0)) as u64
+}
+
+/// The sequence number of a sample whose hub time is `stamp_ns`: its stamp
+/// in sample periods, rounded (what a publisher of per-sensor messages
+/// needs to know which sample the chain will call its own).
+pub fn seq_of_stamp(stamp_ns: u64, period_ns: u64) -> u64 {
+    let p = period_ns.max(1);
+    (stamp_ns + p / 2) / p
+}
+
 /// What one message did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Assembled {
@@ -66,7 +79,7 @@ impl Assembler {
     pub fn new(frame_ids: [String; 6], rate_hz: f64, max_wait_ns: u64) -> Assembler {
         Assembler {
             frame_ids,
-            period_ns: (1e9 / rate_hz.max(1.0)) as u64,
+            period_ns: period_ns(rate_hz),
             max_wait_ns,
             open: None,
             last_stamp_ns: None,
@@ -144,7 +157,7 @@ impl Assembler {
             self.counters.partial += 1;
         }
         self.last_stamp_ns = Some(o.stamp_ns);
-        let seq = (o.stamp_ns + self.period_ns / 2) / self.period_ns;
+        let seq = seq_of_stamp(o.stamp_ns, self.period_ns);
         Assembled::Sample(
             Datagram {
                 present: o.present,
@@ -199,6 +212,7 @@ mod tests {
         assert_eq!(out.len(), 3);
         assert!(out.iter().all(|d| d.present == 0x3f));
         assert_eq!(out[1].seq, out[0].seq + 1);
+        assert_eq!(out[0].seq, seq_of_stamp(1_000 * P, period_ns(200.0)));
         assert_eq!(a.counters.complete, 3);
     }
 
