@@ -26,6 +26,7 @@
 //! [`Ros1Subscription`] still returns).
 
 mod msg;
+pub mod publish;
 
 pub use msg::{IMU_DEFINITION, IMU_MD5SUM, IMU_TYPE, Imu};
 use roslibrust::ros1::{MasterClient, NodeHandle, RosMasterError, Subscriber};
