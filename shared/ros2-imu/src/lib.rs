@@ -28,6 +28,7 @@
 //!   `ros_discovery_info`): `ros2 node list` does not show it.
 
 pub mod msg;
+pub mod publish;
 
 use std::net::IpAddr;
 use std::panic::{AssertUnwindSafe, catch_unwind};
