@@ -2,7 +2,8 @@
 //! (`experiment`, `virtual-teacher`), the analysis of recordings
 //! (`analyze`, `record recover`), the paper comparison and its figures, the
 //! latency audit (which runs the pipeline through the supervisor's
-//! `tandem run`), and the tools around Z(s) (`bode`, `filter`, `gravity`).
+//! `tandem run`, and can send it the simulated teacher over the lab's
+//! transports), and the tools around Z(s) (`bode`, `filter`, `gravity`).
 pub mod analyze;
 pub mod audit;
 pub mod bode;
@@ -12,3 +13,4 @@ pub mod filter;
 pub mod gravity;
 pub mod paper;
 pub mod record;
+pub mod teacher_transport;
