@@ -1,8 +1,17 @@
-//! `tandem audit`: the latency audit of a lab PC (issue 7, architecture
+//! `tandem audit`: the latency audit of a lab PC (docs/architecture.md,
 //! "Timing"). Runs the simulated pipeline, cyclictest (the host's own
 //! wake-up floor, same priority and period as can-io) and the baselines
 //! side by side for the same duration, then writes one `.hgrm` per
 //! histogram, `summary.json`, `report.md` and a percentile plot.
+//!
+//! `--teacher udp|ros1|ros2` runs the pipeline with that `imu.source` and
+//! sends it the simulated teacher from a thread of the audit over that
+//! transport (crate::teacher_transport): the report gains the row "teacher
+//! published → TeacherAngles". All of it stays on this host: UDP to
+//! 127.0.0.1 on a free port, ROS 2 on a DDS domain of the audit's own kept
+//! on 127.0.0.1, ROS 1 on the configured master when it is reachable (on a
+//! topic of the audit's own, so a suit driver on the master is not mixed
+//! in), else on a roscore the audit starts on a free port.
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -21,6 +30,11 @@ use tandem_ipc::{Ipc, PREFIX_ENV, Pub, Sub};
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::counters::{LoopCounts, StageCounters};
 use tandem_rt::latency::{LatencyHistogram, Percentiles};
+
+use crate::teacher_transport::{
+    Endpoints, Measured, Pose, Roscore, Suit, TeacherThread, Transport, config_for, free_udp_port,
+    have_roscore, master_reachable,
+};
 
 /// The directory the services write their percentile files and counters into.
 const HGRM_DIR_ENV: &str = tandem_service::HGRM_DIR_ENV;
@@ -49,6 +63,12 @@ pub struct AuditArgs {
     /// (`tandem run --motors-disabled`) instead of the simulated exoskeleton.
     #[arg(long)]
     pub real: bool,
+    /// Where the pipeline's teacher comes from: `sim`, the simulator's
+    /// suit on shared memory; `udp`, `ros1`, `ros2`: the simulated teacher
+    /// sent by the audit over that transport through tandem-imu-bridge,
+    /// timed to TeacherAngles (docs/imu-network.md).
+    #[arg(long, value_enum, default_value_t = Transport::Sim)]
+    pub teacher: Transport,
     /// Output directory (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -493,6 +513,8 @@ pub struct AuditPlan {
     pub config_path: Option<PathBuf>,
     /// Whether cyclictest and stress-ng are usable, else why not.
     pub tools: Result<(), String>,
+    /// Where the pipeline's teacher comes from.
+    pub teacher: Transport,
 }
 
 impl AuditPlan {
@@ -528,6 +550,7 @@ impl AuditPlan {
             bins,
             config_path: config_path.map(Path::to_path_buf),
             tools,
+            teacher: a.teacher,
         })
     }
 
@@ -543,11 +566,19 @@ impl AuditPlan {
     }
 
     /// The pipeline's source in words, for the summary.
-    fn source_name(&self) -> &'static str {
-        if self.real {
+    fn source_name(&self) -> String {
+        let device = if self.real {
             "the lab's buses, motors disabled"
         } else {
             "the simulated exoskeleton"
+        };
+        if self.teacher.bridged() {
+            format!(
+                "{device}, the simulated teacher sent by the audit over {}",
+                self.teacher.name()
+            )
+        } else {
+            device.to_string()
         }
     }
 }
@@ -564,7 +595,21 @@ struct Running {
     ros1: Result<Child, String>,
     /// The e-stop's ports, opened before the services start.
     probe: Probe,
+    /// The teacher over the network (`--teacher udp|ros1|ros2`).
+    teacher: Option<NetTeacher>,
     notes: Vec<String>,
+}
+
+/// The audit's teacher over a transport: the thread that sends and times
+/// it, and the roscore it started, if it did. Dropping it stops both.
+struct NetTeacher {
+    transport: Transport,
+    /// The config `tandem run` gets: the audit's own copy pointing the
+    /// transport at this host.
+    config_path: PathBuf,
+    thread: Option<TeacherThread>,
+    /// Declared after the thread: stopped after it.
+    _roscore: Option<Roscore>,
 }
 
 /// The audit's own participant: sends the e-stop and reads its answer.
@@ -598,9 +643,22 @@ fn spawn(plan: &AuditPlan) -> Result<Running, String> {
         }
     }
 
+    // The teacher's ports, like the e-stop's, open before the services start.
+    let teacher = if plan.teacher.bridged() {
+        Some(NetTeacher::start(plan)?)
+    } else {
+        None
+    };
+    let probe = Probe::open(&plan.prefix)?;
     let mut run_cmd = Command::new(&plan.exe);
-    if let Some(p) = &plan.config_path {
-        run_cmd.arg("--config").arg(p);
+    match (&teacher, &plan.config_path) {
+        (Some(t), _) => {
+            run_cmd.arg("--config").arg(&t.config_path);
+        }
+        (None, Some(p)) => {
+            run_cmd.arg("--config").arg(p);
+        }
+        (None, None) => {}
     }
     // `tandem run`'s preflight refuses when the buses are missing; its
     // line is passed on by `collect`.
@@ -608,7 +666,6 @@ fn spawn(plan: &AuditPlan) -> Result<Running, String> {
         .args(["run", plan.source_arg(), "--duration", &format!("{secs}")])
         .env(PREFIX_ENV, &plan.prefix)
         .env(HGRM_DIR_ENV, out);
-    let probe = Probe::open(&plan.prefix)?;
     let tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
     let started = Instant::now();
     let cyclictest = match &plan.tools {
@@ -628,8 +685,129 @@ fn spawn(plan: &AuditPlan) -> Result<Running, String> {
         baselines,
         ros1,
         probe,
+        teacher,
         notes,
     })
+}
+
+/// The suit the simulator would have worn, as the audit sends it: the
+/// simulated teacher of the config's `[sim.teacher]` (standing, then
+/// walking at the simulator's default speed and gait, with its noise and
+/// dropouts), one frame per sample period.
+fn simulated_suit(config: &Config) -> Result<Suit, String> {
+    let o = tandem_sim_service::SimOptions::default();
+    let params = tandem_sim_service::teacher_params(config, o.speed_kmh, o.gait, o.seed);
+    let mut teacher = tandem_sim::teacher::Teacher::new(params)
+        .map_err(|e| format!("tandem audit --teacher: the simulated teacher: {e}"))?;
+    let frame = teacher.step(0.0).ok_or(
+        "tandem audit --teacher: the simulated teacher has no first sample; check [imu] rate_hz",
+    )?;
+    Ok(Suit {
+        ping: Pose {
+            quat: frame.quat,
+            present: 0x3f,
+        },
+        pose: Box::new(move |t_s| {
+            teacher.step(t_s).map(|f| Pose {
+                quat: f.quat,
+                present: f.present_mask,
+            })
+        }),
+    })
+}
+
+impl NetTeacher {
+    /// The config copy, the ROS 1 master if one must be started, and the
+    /// thread with its ports open.
+    fn start(plan: &AuditPlan) -> Result<NetTeacher, String> {
+        let transport = plan.teacher;
+        let (base, origin) = match &plan.config_path {
+            Some(p) => (
+                std::fs::read_to_string(p)
+                    .map_err(|e| format!("cannot read {}: {e}", p.display()))?,
+                p.display().to_string(),
+            ),
+            None => (
+                tandem_config::EMBEDDED_DEFAULT.to_string(),
+                "the embedded config".to_string(),
+            ),
+        };
+        let configured = Config::parse(&base, &origin).map_err(|e| e.to_string())?;
+        let pid = std::process::id();
+        let mut roscore = None;
+        let (ros1_master, ros1_topic) = if transport == Transport::Ros1 {
+            let uri = match configured.imu.ros1.master_uri.trim() {
+                "" => std::env::var("ROS_MASTER_URI").unwrap_or_default(),
+                u => u.to_string(),
+            };
+            if !uri.is_empty() && master_reachable(&uri) {
+                // A topic of the audit's own: a suit driver on that master is not mixed in.
+                (
+                    uri,
+                    format!(
+                        "tandem_audit_{pid}/{}",
+                        configured.imu.ros1.topic.trim_start_matches('/')
+                    ),
+                )
+            } else if have_roscore() {
+                let core = Roscore::start(&plan.out.join("ros1"))?;
+                let uri = core.uri.clone();
+                roscore = Some(core);
+                if std::env::var_os("ROS_IP").is_none()
+                    && std::env::var_os("ROS_HOSTNAME").is_none()
+                {
+                    // The master is on 127.0.0.1: so are its nodes (this
+                    // process's publisher and the bridge started below).
+                    // SAFETY: the audit has started no thread yet.
+                    unsafe { std::env::set_var("ROS_IP", "127.0.0.1") };
+                }
+                (uri, configured.imu.ros1.topic.clone())
+            } else {
+                let at = if uri.is_empty() {
+                    "no ROS master configured".to_string()
+                } else {
+                    format!("the ROS master at {uri} is not reachable")
+                };
+                return Err(format!(
+                    "tandem audit --teacher ros1: {at} and roscore is not installed: start the master, set [imu.ros1] master_uri / ROS_MASTER_URI, or apt-get install -y ros-core"
+                ));
+            }
+        } else {
+            (String::new(), configured.imu.ros1.topic.clone())
+        };
+        let endpoints = Endpoints {
+            udp: format!("127.0.0.1:{}", free_udp_port()?)
+                .parse()
+                .map_err(|e| format!("{e}"))?,
+            ros1_master,
+            ros1_topic,
+            ros2_domain: (pid % 200 + 20) as u16,
+        };
+        let config_path = plan.out.join("teacher.toml");
+        let (text, config) = config_for(
+            &base,
+            &config_path.display().to_string(),
+            transport,
+            &endpoints,
+        )?;
+        write(&config_path, &text)?;
+        let suit = simulated_suit(&config)?;
+        let thread = TeacherThread::start(
+            transport,
+            config,
+            plan.prefix.clone(),
+            plan.duration_s,
+            Duration::from_secs_f64(plan.duration_s.min(30.0)),
+            suit,
+        )
+        .map_err(|e| format!("tandem audit --teacher {}: {e}", transport.name()))?;
+        Ok(NetTeacher {
+            transport,
+            config_path,
+            thread: Some(thread),
+            _roscore: roscore,
+        })
+    }
 }
 
 impl Probe {
@@ -757,6 +935,8 @@ struct Collected {
     /// can-io's own counters (`can_io.json`), as it wrote them.
     can_io: Value,
     estop_ms: Option<f64>,
+    /// The teacher over the network and what it measured.
+    teacher: Option<(Transport, Result<Measured, String>)>,
     notes: Vec<String>,
 }
 
@@ -771,10 +951,24 @@ fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
         baselines,
         ros1,
         probe,
+        teacher,
         mut notes,
         ..
     } = r;
     drop(probe);
+    let teacher = teacher.map(|mut n| {
+        let measured = match n.thread.take() {
+            Some(t) => t.join(),
+            None => Err("not started".into()),
+        };
+        (n.transport, measured)
+    });
+    if let Some((t, Ok(m))) = &teacher {
+        write(
+            &out.join(format!("teacher_{}.hgrm", t.name())),
+            &m.ledger.hist.hgrm(),
+        )?;
+    }
     let estop_ms = estop.latency_ms();
     if estop_ms.is_none() {
         notes.push(match estop.sent_ns {
@@ -864,9 +1058,14 @@ fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
         stages,
         can_io,
         estop_ms,
+        teacher,
         notes,
     })
 }
+
+/// The teacher over the network stops sending this long before the run
+/// ends, so that its last samples are answered before the services stop.
+const TEACHER_STOP_BEFORE_END_S: f64 = 0.5;
 
 /// The progress bar, the e-stop 1 s before the end and its answer, until
 /// `tandem run` exits; Err (with run's own line) when the pipeline did not
@@ -893,6 +1092,8 @@ fn watch(
                     let _ = c.kill();
                     let _ = c.wait();
                 }
+                // Its node goes before the installation's files.
+                r.teacher.take();
                 tandem_ipc::remove_shm_files(&plan.prefix);
                 if tty {
                     println!();
@@ -907,6 +1108,11 @@ fn watch(
         }
         let t = r.started.elapsed().as_secs_f64();
         progress(tty, t, secs);
+        if t >= secs - TEACHER_STOP_BEFORE_END_S
+            && let Some(thread) = r.teacher.as_ref().and_then(|n| n.thread.as_ref())
+        {
+            thread.stop();
+        }
         if estop.sent_ns.is_none() && t >= estop_at {
             estop.sent_ns = r.probe.send_estop();
         }
@@ -1024,9 +1230,69 @@ pub struct AuditSummary {
     /// The pipeline's source in words.
     pub pipeline: String,
     pub stage_latency_us: BTreeMap<String, Dist>,
+    /// The teacher over the network (`--teacher udp|ros1|ros2`); absent
+    /// with the simulator's suit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<TeacherSummary>,
     pub tick_lateness_us: Dist,
     pub verdict: VerdictSummary,
 }
+
+/// The teacher sent by the audit over a transport: published (handed to
+/// the transport) → imu-ingest published its `TeacherAngles`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TeacherSummary {
+    /// Published → TeacherAngles published, µs; `not_run` says why not.
+    pub latency_us: Dist,
+    /// Samples sent and never answered.
+    pub lost: u64,
+    pub received: u64,
+    pub sent: u64,
+    pub transport: String,
+    /// Answers that matched no sample of the measurement.
+    pub unmatched: u64,
+    /// Answers with valid teacher angles (the standing calibration accepted).
+    pub valid: u64,
+}
+
+impl TeacherSummary {
+    pub fn of(transport: Transport, m: &Result<Measured, String>) -> TeacherSummary {
+        let transport_name = transport.name().to_string();
+        match m {
+            Ok(m) => {
+                let l = &m.ledger;
+                TeacherSummary {
+                    latency_us: Dist::of(&l.hist.percentiles()),
+                    lost: l.lost(),
+                    received: l.received,
+                    sent: l.sent,
+                    transport: transport_name,
+                    unmatched: l.unmatched,
+                    valid: l.valid,
+                }
+            }
+            Err(e) => TeacherSummary {
+                latency_us: Dist {
+                    not_run: Some(format!("teacher over {transport_name} not measured: {e}")),
+                    ..Dist::of(&Percentiles::default())
+                },
+                lost: 0,
+                received: 0,
+                sent: 0,
+                transport: transport_name,
+                unmatched: 0,
+                valid: 0,
+            },
+        }
+    }
+}
+
+/// The name of the teacher's row in the report and the plot.
+fn teacher_series(transport: Transport) -> String {
+    format!("{TEACHER_SERIES} ({})", transport.name())
+}
+
+const TEACHER_SERIES: &str = "teacher published → TeacherAngles";
 
 /// The figures and the verdicts of what the run left behind.
 fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
@@ -1045,8 +1311,9 @@ fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
         .stages
         .iter()
         // The simulator stands in for the exoskeleton: not a loop of the
-        // deployed chain, so reported but not judged.
-        .filter(|s| s.service != "sim")
+        // deployed chain, so reported but not judged; nor is the bridge,
+        // off the realtime cores by design (docs/imu-network.md).
+        .filter(|s| s.service != "sim" && s.service != "imu-bridge")
         .map(|s| hot_loop_of(&s.service, s.counters.as_ref()))
         .collect();
     let hot = hot_loop_verdict(&loops);
@@ -1085,12 +1352,13 @@ fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
         load: format!("{:?}", plan.load).to_lowercase(),
         missed_ticks: figures.missed_ticks,
         notes: c.notes.clone(),
-        pipeline: plan.source_name().into(),
+        pipeline: plan.source_name(),
         stage_latency_us: c
             .stages
             .iter()
             .map(|s| (s.service.clone(), Dist::or_not_run(&s.hist, str::to_string)))
             .collect(),
+        teacher: c.teacher.as_ref().map(|(t, m)| TeacherSummary::of(*t, m)),
         tick_lateness_us: not_run(&c.tick, "tandem tick lateness"),
         verdict: VerdictSummary {
             cadence_held: v.cadence_held,
@@ -1124,6 +1392,12 @@ fn render(plan: &AuditPlan, summary: &AuditSummary, c: Collected) -> Result<(), 
         },
     ];
     all.extend(c.baselines);
+    if let Some((t, m)) = c.teacher {
+        all.push(Series {
+            name: teacher_series(t),
+            hist: m.map(|m| m.ledger.hist),
+        });
+    }
     write(&out.join("report.md"), &report_md(summary, &all, &c.ros))?;
     if let Err(e) = plot(&out.join("percentiles.png"), &all) {
         eprintln!("tandem audit: plot not drawn: {e}");
@@ -1242,6 +1516,12 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
         }
     }
     s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` run from the cycle's state published to where can-io takes the command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
+    if let Some(t) = &summary.teacher {
+        s.push_str(&format!(
+            "\nThe teacher (`--teacher {0}`): the audit sends the simulated teacher (`[sim.teacher]`, standing then walking) over {0} from a thread of its own at `imu.rate_hz`; `{TEACHER_SERIES}` runs from the CLOCK_MONOTONIC time a sample was handed to the transport to imu-ingest's publish stamp of its TeacherAngles (through tandem-imu-bridge; a ROS sample with a sensor dropped out waits for the assembler). Sent {1}, answered {2}, lost {3}, unmatched {4}; {5} answers with valid angles (the standing calibration accepted).\n",
+            t.transport, t.sent, t.received, t.lost, t.unmatched, t.valid
+        ));
+    }
     s.push_str("\n## Stages (each service's own histogram: its publish − the cycle's scheduled start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
     for (k, d) in &summary.stage_latency_us {
         s.push_str(&format!(
@@ -1272,7 +1552,11 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
     s.push_str("\n## Ratios (p99 and max)\n\n| tandem ÷ | chain p99 | chain max | tick p99 | tick max |\n|---|---|---|---|---|\n");
     let chain = get("tandem chain latency").unwrap_or_default();
     let tick = get("tandem tick lateness").unwrap_or_default();
-    for x in all.iter().skip(2) {
+    for x in all
+        .iter()
+        .skip(2)
+        .filter(|x| !x.name.starts_with(TEACHER_SERIES))
+    {
         if let Ok(h) = &x.hist {
             let b = h.percentiles();
             s.push_str(&format!(
@@ -1589,6 +1873,102 @@ mod tests {
         let (ok, lines) = hot_loop_verdict(&[hot_loop("wecc", "garbage")]).unwrap();
         assert!(!ok && lines[1].contains("wecc_stage.json"), "{lines:?}");
         assert!(hot_loop_verdict(&[]).is_none());
+    }
+
+    fn summary(teacher: Option<TeacherSummary>) -> AuditSummary {
+        let d = Dist::of(&Percentiles::default());
+        AuditSummary {
+            baselines: BTreeMap::new(),
+            can_io: Value::Null,
+            chain_latency_us: d.clone(),
+            cyclictest_us: d.clone(),
+            deadline_misses: 0,
+            duration_s: 10.0,
+            estop_latency_ms: None,
+            hot_loops: BTreeMap::new(),
+            load: "none".into(),
+            missed_ticks: 0,
+            notes: Vec::new(),
+            pipeline: "the simulated exoskeleton".into(),
+            stage_latency_us: BTreeMap::new(),
+            teacher,
+            tick_lateness_us: d,
+            verdict: VerdictSummary {
+                cadence_held: true,
+                deadline_held: true,
+                hot_loops_clean: true,
+                lines: Vec::new(),
+            },
+        }
+    }
+
+    #[test]
+    fn the_teacher_row_is_there_only_with_a_network_teacher() {
+        // With the simulator's suit the summary keeps its keys.
+        let plain = serde_json::to_value(summary(None)).unwrap();
+        assert!(plain.get("teacher").is_none(), "{plain}");
+        let mut ledger = crate::teacher_transport::Ledger::new(0);
+        for k in 0..4u64 {
+            ledger.sent(k, 1_000 * k);
+        }
+        for k in 0..3u64 {
+            let mut h = Header::new(0, 0);
+            h.stamp(
+                tandem_contract::sample::Stage::ImuIngest,
+                1_000 * k + 250_000,
+            );
+            ledger.received(&tandem_contract::sample::TeacherAngles {
+                header: h,
+                theta_rad: [0.0; 6],
+                sample_ns: 0,
+                seq: k,
+                valid: 0x3f,
+                imu_present: 0x3f,
+                reserved: [0; 6],
+            });
+        }
+        let m = Measured {
+            transport: Transport::Udp,
+            ledger,
+            handshake_s: 0.4,
+            skipped: 0,
+        };
+        let t = TeacherSummary::of(Transport::Udp, &Ok(m));
+        assert_eq!((t.sent, t.received, t.lost, t.valid), (4, 3, 1, 3));
+        assert!((t.latency_us.p50 - 250.0).abs() < 1.0, "{t:?}");
+        let js = serde_json::to_value(summary(Some(t.clone()))).unwrap();
+        assert_eq!(js["teacher"]["transport"], "udp");
+        assert_eq!(js["teacher"]["lost"], 1);
+        let all: Vec<Series> = ["tandem tick lateness", "tandem chain latency"]
+            .into_iter()
+            .map(String::from)
+            .chain([teacher_series(Transport::Udp)])
+            .map(|name| {
+                let mut hist = LatencyHistogram::new();
+                hist.record_ns(250_000);
+                Series {
+                    name,
+                    hist: Ok(hist),
+                }
+            })
+            .collect();
+        let md = report_md(&summary(Some(t)), &all, "ROS 1 baseline not run: x");
+        assert!(
+            md.contains("| teacher published → TeacherAngles (udp) | 250."),
+            "{md}"
+        );
+        assert!(md.contains("Sent 4, answered 3, lost 1"), "{md}");
+        let ratios = md.split("## Ratios").nth(1).unwrap();
+        assert!(
+            !ratios.contains("teacher published"),
+            "not a baseline: {ratios}"
+        );
+        // Not measured: why, in the summary.
+        let t = TeacherSummary::of(Transport::Ros1, &Err("no master".into()));
+        assert_eq!(
+            t.latency_us.not_run.as_deref(),
+            Some("teacher over ros1 not measured: no master")
+        );
     }
 
     #[test]
