@@ -6,11 +6,18 @@
 //! A [`Sender`] sends six-sensor samples the way a suit does over each
 //! transport (`sim`: an `ImuSample` straight onto `tandem/imu_raw`, the
 //! simulated suit's path; `udp`: one datagram; `ros1`, `ros2`: six
-//! `sensor_msgs/Imu`, one per sensor, stamped with CLOCK_REALTIME at the
-//! send), and [`measure`] paces it at the suit's rate, reads
+//! `sensor_msgs/Imu`, one per sensor), and [`measure`] paces it at the
+//! suit's rate on CLOCK_MONOTONIC, each sample stamped (hub time, ROS
+//! header stamp) with its send time as scheduled, on CLOCK_REALTIME, as a
+//! hub stamps its sampling instant: a sender woken late still sends a
+//! sample of its own period (the ROS assembler numbers samples by their
+//! stamps). It reads
 //! `tandem/teacher_angles` back and records, per sample, imu-ingest's
 //! publish stamp ([`Stage::ImuIngest`], CLOCK_MONOTONIC) minus the
-//! CLOCK_MONOTONIC time the sample was handed to the transport.
+//! CLOCK_MONOTONIC time the sample was handed to the transport. The
+//! measuring thread (sender and reader) runs SCHED_FIFO
+//! [`MEASURE_PRIORITY`] when the process may, the transports' own threads
+//! (ROS 1's runtime, DDS's) under the caller's policy.
 //!
 //! Matching: the chain numbers samples its own way (the bridge counts from
 //! 0 at the first sample it takes, keeping gaps; the ROS assembler numbers
@@ -35,7 +42,7 @@ use tandem_contract::sample::{Header, ImuSample, Stage, TeacherAngles};
 use tandem_imu_net::assemble::{period_ns, seq_of_stamp};
 use tandem_imu_net::udp::{Datagram, encode};
 use tandem_ipc::{Pub, Sub};
-use tandem_rt::clock::{Schedule, monotonic_ns};
+use tandem_rt::clock::{Schedule, monotonic_ns, sleep_until_ns};
 use tandem_rt::latency::LatencyHistogram;
 
 /// How the teacher's samples reach `tandem/imu_raw`.
@@ -273,12 +280,20 @@ impl Sender {
         })
     }
 
-    /// Sends sample `k` (`k` + 1 per sample period) with pose `p`; the
-    /// sequence the chain's input will carry for it (the sender's own for
-    /// `sim` and `udp`, the stamp in periods of `period_ns` for ROS) and
-    /// the CLOCK_MONOTONIC time it was handed to the transport. None when
-    /// nothing went out (a ROS sample without a sensor present).
-    pub fn send(&mut self, k: u64, p: &Pose, period_ns: u64) -> Result<Option<(u64, u64)>, String> {
+    /// Sends sample `k` (`k` + 1 per sample period) with pose `p`, stamped
+    /// `stamp_ns` (CLOCK_REALTIME: the hub time of a datagram, the stamp of
+    /// a ROS message); the sequence the chain's input will carry for it
+    /// (the sender's own for `sim` and `udp`, the stamp in periods of
+    /// `period_ns` for ROS) and the CLOCK_MONOTONIC time it was handed to
+    /// the transport. None when nothing went out (a ROS sample without a
+    /// sensor present).
+    pub fn send(
+        &mut self,
+        k: u64,
+        p: &Pose,
+        stamp_ns: u64,
+        period_ns: u64,
+    ) -> Result<Option<(u64, u64)>, String> {
         let sent_ns = monotonic_ns();
         match self {
             Sender::Sim(publisher) => {
@@ -299,7 +314,7 @@ impl Sender {
                 let d = Datagram {
                     present: p.present,
                     seq: k,
-                    hub_time_ns: realtime_ns(),
+                    hub_time_ns: stamp_ns,
                     quat: p.quat,
                 };
                 socket.send_to(&encode(&d), *to).map_err(|e| {
@@ -316,9 +331,8 @@ impl Sender {
                 if p.present == 0 {
                     return Ok(None);
                 }
-                let stamp = realtime_ns();
-                publisher.publish_sample(frame_ids, stamp, &p.quat, p.present)?;
-                Ok(Some((seq_of_stamp(stamp, period_ns), sent_ns)))
+                publisher.publish_sample(frame_ids, stamp_ns, &p.quat, p.present)?;
+                Ok(Some((seq_of_stamp(stamp_ns, period_ns), sent_ns)))
             }
             Sender::Ros2 {
                 publisher,
@@ -327,9 +341,8 @@ impl Sender {
                 if p.present == 0 {
                     return Ok(None);
                 }
-                let stamp = realtime_ns();
-                publisher.publish_sample(frame_ids, stamp, &p.quat, p.present)?;
-                Ok(Some((seq_of_stamp(stamp, period_ns), sent_ns)))
+                publisher.publish_sample(frame_ids, stamp_ns, &p.quat, p.present)?;
+                Ok(Some((seq_of_stamp(stamp_ns, period_ns), sent_ns)))
             }
         }
     }
@@ -495,6 +508,9 @@ pub struct Measured {
     /// Sample periods passed without a sample: the sender woke a whole
     /// period late or more (the sent and the skipped make the duration).
     pub skipped: u64,
+    /// Whether the measuring thread ran SCHED_FIFO [`MEASURE_PRIORITY`]
+    /// (else SCHED_OTHER: the process may not).
+    pub fifo: bool,
 }
 
 /// How to measure.
@@ -515,6 +531,42 @@ pub struct Plan<'a> {
 
 /// How long after the last sample its answers may come.
 const DRAIN: Duration = Duration::from_millis(500);
+/// How often the answers are read between samples, ns (`tandem/teacher_angles`
+/// queues 4 per subscriber).
+const DRAIN_EVERY_NS: u64 = 1_000_000;
+
+/// The SCHED_FIFO priority of the measuring thread, when the process may
+/// have it: below every service of the pipeline (imu-ingest 80), above
+/// the host's other work, so that the host's load delays the sender no more
+/// than it would a hub on its own machine, and the answers are read in time.
+pub const MEASURE_PRIORITY: i32 = 50;
+
+/// The calling thread under SCHED_FIFO [`MEASURE_PRIORITY`] until dropped
+/// (then SCHED_OTHER again: threads it starts later inherit its policy).
+struct Fifo {
+    raised: bool,
+}
+
+impl Fifo {
+    fn raise() -> Fifo {
+        let param = libc::sched_param {
+            sched_priority: MEASURE_PRIORITY,
+        };
+        // SAFETY: pid 0 is the calling thread; param is a valid sched_param.
+        let raised = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+        Fifo { raised }
+    }
+}
+
+impl Drop for Fifo {
+    fn drop(&mut self) {
+        if self.raised {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: as in `raise`; back to the default policy.
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+        }
+    }
+}
 
 fn stopped(stop: Option<&AtomicBool>) -> bool {
     stop.is_some_and(|s| s.load(Ordering::Relaxed))
@@ -522,9 +574,10 @@ fn stopped(stop: Option<&AtomicBool>) -> bool {
 
 /// The first CLOCK_MONOTONIC time after `after_ns` at which CLOCK_REALTIME
 /// is `margin_ns` past a multiple of `period_ns`, given CLOCK_REALTIME −
-/// CLOCK_MONOTONIC = `offset_ns`: a sample sent up to half a period minus
-/// the margin late still rounds to its own period (ROS's sequence is the
-/// stamp in periods).
+/// CLOCK_MONOTONIC = `offset_ns`: a schedule started there stamps its
+/// samples (their scheduled times on CLOCK_REALTIME) well inside their own
+/// periods, so that ROS's sequence (the stamp in periods, rounded) is the
+/// schedule's tick.
 pub fn aligned_start(after_ns: u64, offset_ns: u64, period_ns: u64, margin_ns: u64) -> u64 {
     let p = period_ns.max(1);
     let wall = after_ns + offset_ns;
@@ -541,6 +594,9 @@ pub fn measure(
     plan: Plan<'_>,
 ) -> Result<Measured, String> {
     let period = period_ns(plan.rate_hz);
+    // The transport's own threads were started by `sender`'s opening, under
+    // the caller's policy: only this thread is raised.
+    let fifo = Fifo::raise();
     let started = Instant::now();
     let mut shake = Handshake::default();
     let mut k = 0u64;
@@ -560,7 +616,7 @@ pub fn measure(
                 sender.peer()
             ));
         }
-        if let Some((in_seq, sent_ns)) = sender.send(k, &plan.ping, period)? {
+        if let Some((in_seq, sent_ns)) = sender.send(k, &plan.ping, realtime_ns(), period)? {
             shake.ping(in_seq, sent_ns);
         }
         k += 1;
@@ -582,7 +638,9 @@ pub fn measure(
 
     let mut ledger = Ledger::new(offset);
     let offset_rt = realtime_ns().saturating_sub(monotonic_ns());
-    let start = aligned_start(monotonic_ns(), offset_rt, period, period / 20);
+    // Two periods after the last ping at least: a sample stamped within
+    // half a period of the ping's would be taken for a late message of it.
+    let start = aligned_start(monotonic_ns() + 2 * period, offset_rt, period, period / 20);
     let mut schedule = Schedule::new(start, period);
     let ticks = (plan.duration_s * plan.rate_hz).round() as u64;
     let mut skipped = 0;
@@ -595,7 +653,18 @@ pub fn measure(
     // The next period due: those a late wake-up passed are skipped.
     let mut due = 0;
     loop {
-        let wake = schedule.wait();
+        // Until it is due the answers are read every DRAIN_EVERY: a burst
+        // (the bridge catching up) must not overflow the subscriber's queue.
+        let tick_ns = start + due * period;
+        loop {
+            let now = monotonic_ns();
+            if now >= tick_ns {
+                break;
+            }
+            sleep_until_ns(tick_ns.min(now + DRAIN_EVERY_NS));
+            drain(&mut ledger);
+        }
+        let wake = schedule.woke(monotonic_ns());
         if stopped(plan.stop) {
             break;
         }
@@ -606,7 +675,12 @@ pub fn measure(
         due = wake.tick + 1;
         let t_s = (wake.tick + 1) as f64 / plan.rate_hz;
         if let Some(pose) = (plan.pose)(t_s)
-            && let Some((in_seq, sent_ns)) = sender.send(base + wake.tick, &pose, period)?
+            && let Some((in_seq, sent_ns)) = sender.send(
+                base + wake.tick,
+                &pose,
+                wake.scheduled_ns + offset_rt,
+                period,
+            )?
         {
             ledger.sent(in_seq, sent_ns);
         }
@@ -630,6 +704,7 @@ pub fn measure(
         ledger,
         handshake_s,
         skipped,
+        fifo: fifo.raised,
     })
 }
 
@@ -990,7 +1065,8 @@ mod tests {
         };
         let p = gentle_pose(3.0, 2.0);
         let before = monotonic_ns();
-        let (seq, sent) = s.send(42, &p, 5_000_000).unwrap().unwrap();
+        let stamp = realtime_ns();
+        let (seq, sent) = s.send(42, &p, stamp, 5_000_000).unwrap().unwrap();
         assert_eq!(seq, 42);
         assert!(sent >= before);
         let mut buf = [0u8; 512];
