@@ -1242,12 +1242,19 @@ pub struct AuditSummary {
 /// the transport) → imu-ingest published its `TeacherAngles`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TeacherSummary {
+    /// Samples sent with a sequence another one had already (the sender
+    /// woke more than half a period late; the chain drops the second as a
+    /// duplicate): part of `lost`.
+    pub collisions: u64,
     /// Published → TeacherAngles published, µs; `not_run` says why not.
     pub latency_us: Dist,
     /// Samples sent and never answered.
     pub lost: u64,
     pub received: u64,
     pub sent: u64,
+    /// Sample periods that passed without a sample (the sender woke a
+    /// whole period late or more).
+    pub skipped_periods: u64,
     pub transport: String,
     /// Answers that matched no sample of the measurement.
     pub unmatched: u64,
@@ -1262,16 +1269,19 @@ impl TeacherSummary {
             Ok(m) => {
                 let l = &m.ledger;
                 TeacherSummary {
+                    collisions: l.collisions,
                     latency_us: Dist::of(&l.hist.percentiles()),
                     lost: l.lost(),
                     received: l.received,
                     sent: l.sent,
+                    skipped_periods: m.skipped,
                     transport: transport_name,
                     unmatched: l.unmatched,
                     valid: l.valid,
                 }
             }
             Err(e) => TeacherSummary {
+                collisions: 0,
                 latency_us: Dist {
                     not_run: Some(format!("teacher over {transport_name} not measured: {e}")),
                     ..Dist::of(&Percentiles::default())
@@ -1279,6 +1289,7 @@ impl TeacherSummary {
                 lost: 0,
                 received: 0,
                 sent: 0,
+                skipped_periods: 0,
                 transport: transport_name,
                 unmatched: 0,
                 valid: 0,
@@ -1518,8 +1529,8 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
     s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` run from the cycle's state published to where can-io takes the command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
     if let Some(t) = &summary.teacher {
         s.push_str(&format!(
-            "\nThe teacher (`--teacher {0}`): the audit sends the simulated teacher (`[sim.teacher]`, standing then walking) over {0} from a thread of its own at `imu.rate_hz`; `{TEACHER_SERIES}` runs from the CLOCK_MONOTONIC time a sample was handed to the transport to imu-ingest's publish stamp of its TeacherAngles (through tandem-imu-bridge; a ROS sample with a sensor dropped out waits for the assembler). Sent {1}, answered {2}, lost {3}, unmatched {4}; {5} answers with valid angles (the standing calibration accepted).\n",
-            t.transport, t.sent, t.received, t.lost, t.unmatched, t.valid
+            "\nThe teacher (`--teacher {0}`): the audit sends the simulated teacher (`[sim.teacher]`, standing then walking) over {0} from a thread of its own at `imu.rate_hz`; `{TEACHER_SERIES}` runs from the CLOCK_MONOTONIC time a sample was handed to the transport to imu-ingest's publish stamp of its TeacherAngles (through tandem-imu-bridge; a ROS sample with a sensor dropped out waits for the assembler). Sent {1}, answered {2}, lost {3} (of which {6} sent more than half a period late, taken by the chain as duplicates), unmatched {4}; {7} sample periods skipped by a late sender; {5} answers with valid angles (the standing calibration accepted).\n",
+            t.transport, t.sent, t.received, t.lost, t.unmatched, t.valid, t.collisions, t.skipped_periods
         ));
     }
     s.push_str("\n## Stages (each service's own histogram: its publish − the cycle's scheduled start; can-io's is the chain)\n\n| stage | p50 | p99 | p99.9 | p99.99 | max | count |\n|---|---|---|---|---|---|---|\n");
@@ -1932,6 +1943,7 @@ mod tests {
             ledger,
             handshake_s: 0.4,
             skipped: 0,
+            fifo: false,
         };
         let t = TeacherSummary::of(Transport::Udp, &Ok(m));
         assert_eq!((t.sent, t.received, t.lost, t.valid), (4, 3, 1, 3));
@@ -1957,7 +1969,10 @@ mod tests {
             md.contains("| teacher published → TeacherAngles (udp) | 250."),
             "{md}"
         );
-        assert!(md.contains("Sent 4, answered 3, lost 1"), "{md}");
+        assert!(
+            md.contains("Sent 4, answered 3, lost 1 (of which 0"),
+            "{md}"
+        );
         let ratios = md.split("## Ratios").nth(1).unwrap();
         assert!(
             !ratios.contains("teacher published"),

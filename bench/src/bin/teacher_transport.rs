@@ -266,6 +266,7 @@ fn json(rows: &[Row], args: &Args, host: serde_json::Value) -> serde_json::Value
                     "unmatched": l.unmatched,
                     "valid": l.valid,
                     "skipped_periods": m.skipped,
+                    "sender_fifo": m.fifo,
                     "handshake_s": m.handshake_s,
                     "latency_us": {
                         "count": p.count,
