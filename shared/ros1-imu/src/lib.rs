@@ -27,6 +27,7 @@
 
 mod msg;
 pub mod probe;
+pub mod publish;
 
 pub use msg::{IMU_DEFINITION, IMU_MD5SUM, IMU_TYPE, Imu};
 use roslibrust::ros1::{MasterClient, NodeHandle, RosMasterError, Subscriber};

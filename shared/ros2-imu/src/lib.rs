@@ -29,6 +29,7 @@
 
 pub mod msg;
 pub mod probe;
+pub mod publish;
 
 use std::net::IpAddr;
 use std::panic::{AssertUnwindSafe, catch_unwind};
