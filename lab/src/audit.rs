@@ -672,7 +672,7 @@ fn spawn(plan: &AuditPlan) -> Result<Running, String> {
         Ok(()) => spawn_cyclictest(plan),
         Err(e) => Err(e.clone()),
     };
-    let baselines = ["baseline_inproc", "baseline_uds"]
+    let baselines = ["baseline_inproc", "baseline_uds", "baseline_iox"]
         .into_iter()
         .map(|name| (name, spawn_baseline(plan, name)))
         .collect();
@@ -830,10 +830,11 @@ impl Probe {
         })
     }
 
-    /// Publishes the e-stop; its send time when it went out.
-    fn send_estop(&self) -> Option<u64> {
+    /// Publishes an operator command of `kind` (stamped and numbered with
+    /// its send time); that time when it went out.
+    fn send(&self, kind: CommandKind) -> Option<u64> {
         let now = monotonic_ns();
-        let mut c = tandem_supervisor::ops::command(CommandKind::EStop, now);
+        let mut c = tandem_supervisor::ops::command(kind, now);
         c.header = Header::new(0, now);
         self.command_pub.publish(c).is_ok().then_some(now)
     }
@@ -927,7 +928,7 @@ struct Collected {
     tick: Result<LatencyHistogram, String>,
     chain: Result<LatencyHistogram, String>,
     cyclic: Result<LatencyHistogram, String>,
-    /// The baselines in the report's order (inproc, uds, ros1).
+    /// The baselines in the report's order (inproc, uds, iox, ros1).
     baselines: Vec<Series>,
     /// The ROS 1 baseline's line for the report's targets.
     ros: String,
@@ -935,6 +936,9 @@ struct Collected {
     /// can-io's own counters (`can_io.json`), as it wrote them.
     can_io: Value,
     estop_ms: Option<f64>,
+    /// can-io's e-stop published → stop frame on the bus, over the run's
+    /// e-stop trials (`estop_latency.hgrm`).
+    estop: Result<LatencyHistogram, String>,
     /// The teacher over the network and what it measured.
     teacher: Option<(Transport, Result<Measured, String>)>,
     notes: Vec<String>,
@@ -944,7 +948,7 @@ struct Collected {
 /// every child and reads back what each wrote.
 fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
     let out = &plan.out;
-    let (tandem_exit, estop) = watch(plan, &mut r)?;
+    let (tandem_exit, estop, estops_sent) = watch(plan, &mut r)?;
     let Running {
         stress,
         cyclictest,
@@ -1021,6 +1025,15 @@ fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
 
     let tick = read_hgrm(&out.join("tick_lateness.hgrm"));
     let chain = read_hgrm(&out.join("chain_latency.hgrm"));
+    let estop_hist = read_hgrm(&out.join("estop_latency.hgrm"));
+    if let Ok(h) = &estop_hist {
+        let n = h.percentiles().count;
+        if (n as usize) < estops_sent {
+            notes.push(format!(
+                "{n} of the {estops_sent} e-stops sent found can-io out of the safe state and are in the e-stop histogram (a resume refused, or an e-stop before can-io was active again)"
+            ));
+        }
+    }
     let can_io: Value = std::fs::read_to_string(out.join("can_io.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
@@ -1058,9 +1071,29 @@ fn collect(plan: &AuditPlan, mut r: Running) -> Result<Collected, String> {
         stages,
         can_io,
         estop_ms,
+        estop: estop_hist,
         teacher,
         notes,
     })
+}
+
+/// E-stops per audit: each published, can-io's stop frame timed by can-io
+/// itself (published → on the bus), then resumed for the next.
+pub const ESTOP_TRIALS: usize = 100;
+/// One e-stop trial: the e-stop, then the resume this much later, then the
+/// next e-stop as long again after it (can-io active again on the chain's
+/// next command in between), ms.
+const ESTOP_HALF_PERIOD_MS: u64 = 20;
+
+/// When the e-stop trials start, s into the run: they end 1 s before the
+/// run does. A run too short for them has the one e-stop at the end.
+pub fn estop_trials_at(duration_s: f64) -> (f64, usize) {
+    let span = ESTOP_TRIALS as f64 * 2.0 * ESTOP_HALF_PERIOD_MS as f64 / 1000.0;
+    if duration_s >= 2.0 * span + 2.0 {
+        (duration_s - 1.0 - span, ESTOP_TRIALS)
+    } else {
+        (duration_s - 1.0, 1)
+    }
 }
 
 /// The teacher over the network stops sending this long before the run
@@ -1073,11 +1106,12 @@ const TEACHER_STOP_BEFORE_END_S: f64 = 0.5;
 fn watch(
     plan: &AuditPlan,
     r: &mut Running,
-) -> Result<(std::process::ExitStatus, EstopProbe), String> {
+) -> Result<(std::process::ExitStatus, EstopProbe, usize), String> {
     let secs = plan.duration_s;
     let tty = std::io::stdout().is_terminal();
     let mut estop = EstopProbe::default();
-    let estop_at = secs - 1.0;
+    let (estop_at, trials) = estop_trials_at(secs);
+    let mut estops_sent = 0;
     let tandem_exit = loop {
         if let Some(st) = r.tandem.try_wait().map_err(|e| e.to_string())? {
             if !st.success() && r.started.elapsed().as_secs_f64() < estop_at {
@@ -1114,7 +1148,20 @@ fn watch(
             thread.stop();
         }
         if estop.sent_ns.is_none() && t >= estop_at {
-            estop.sent_ns = r.probe.send_estop();
+            // The trials: e-stop, resume, …; the last e-stop stays, and its
+            // status answer is the one `tandem estop` would print.
+            for k in 0..trials {
+                let sent = r.probe.send(CommandKind::EStop);
+                estops_sent += sent.is_some() as usize;
+                if k + 1 == trials {
+                    estop.sent_ns = sent;
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(ESTOP_HALF_PERIOD_MS));
+                r.probe.send(CommandKind::Resume);
+                std::thread::sleep(Duration::from_millis(ESTOP_HALF_PERIOD_MS));
+                r.probe.drain(&mut estop);
+            }
         }
         r.probe.drain(&mut estop);
         if t > secs + 60.0 {
@@ -1128,7 +1175,7 @@ fn watch(
     }
     // can-io's answer may have come in the last pass.
     r.probe.drain(&mut estop);
-    Ok((tandem_exit, estop))
+    Ok((tandem_exit, estop, estops_sent))
 }
 
 /// The ROS 1 relay's latencies once it exited.
@@ -1222,6 +1269,9 @@ pub struct AuditSummary {
     pub deadline_misses: u64,
     pub duration_s: f64,
     pub estop_latency_ms: Option<f64>,
+    /// E-stop published → can-io's stop frame on the bus, over the e-stop
+    /// trials (can-io's own measure, `estop_latency.hgrm`).
+    pub estop_to_bus_us: Dist,
     /// Every service's `<service>_stage.json`; null when unreadable.
     pub hot_loops: BTreeMap<String, Option<StageCounters>>,
     pub load: String,
@@ -1304,6 +1354,8 @@ fn teacher_series(transport: Transport) -> String {
 }
 
 const TEACHER_SERIES: &str = "teacher published → TeacherAngles";
+/// The e-stop trials' series in the report.
+const ESTOP_SERIES: &str = "e-stop published → stop frame on the bus";
 
 /// The figures and the verdicts of what the run left behind.
 fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
@@ -1355,6 +1407,7 @@ fn summarize(plan: &AuditPlan, config: &Config, c: &Collected) -> AuditSummary {
         deadline_misses: figures.deadline_misses,
         duration_s: plan.duration_s,
         estop_latency_ms: c.estop_ms,
+        estop_to_bus_us: not_run(&c.estop, "e-stop latency to the bus"),
         hot_loops: c
             .stages
             .iter()
@@ -1403,6 +1456,10 @@ fn render(plan: &AuditPlan, summary: &AuditSummary, c: Collected) -> Result<(), 
         },
     ];
     all.extend(c.baselines);
+    all.push(Series {
+        name: ESTOP_SERIES.into(),
+        hist: c.estop,
+    });
     if let Some((t, m)) = c.teacher {
         all.push(Series {
             name: teacher_series(t),
@@ -1526,7 +1583,7 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
             Err(e) => s.push_str(&format!("| {} | not run: {e} | | | | | |\n", x.name)),
         }
     }
-    s.push_str("\nHow each is measured: tandem's chain latency, `baseline_uds` and `baseline_ros1` run from the cycle's state published to where can-io takes the command, at the first 1 kHz tick after it arrived (so each includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
+    s.push_str("\nHow each is measured: tandem's chain latency runs from the cycle's state published to its command's duty frames handed to the bus (can-io wakes on the command's arrival and writes them at once); `baseline_iox` (the bare iceoryx2 3-hop chain: the same samples, stage steps, cores and priorities, no tandem code around the transport) and `baseline_uds` (Unix datagram sockets, with tandem's fan-out) run to where their can-io stand-in takes the command as it arrives; `baseline_ros1` to where its source takes it at the first 1 kHz tick after it arrived (it includes up to one tick of polling); `baseline_inproc` is the end of the WECC step − the cycle start, the computing floor with no IPC. The e-stop series is can-io's own measure over the audit's e-stop trials (an e-stop and a resume every 40 ms, ending 1 s before the run): the operator command's publish stamp to the stop frame handed to the bus. A late wake-up of can-io at the cycle start is in the tick lateness, not the chain; the deadline misses count commands taken more than 10 ms after the cycle's scheduled start (`cycle_latency.hgrm`), so they include it. Tick lateness and cyclictest are wake-up − scheduled time at the same period and priority. All run at the same time on the same cores. The `wecc` stage below is the chain without can-io's tick: state published → command published.\n");
     if let Some(t) = &summary.teacher {
         s.push_str(&format!(
             "\nThe teacher (`--teacher {0}`): the audit sends the simulated teacher (`[sim.teacher]`, standing then walking) over {0} from a thread of its own at `imu.rate_hz`; `{TEACHER_SERIES}` runs from the CLOCK_MONOTONIC time a sample was handed to the transport to imu-ingest's publish stamp of its TeacherAngles (through tandem-imu-bridge; a ROS sample with a sensor dropped out waits for the assembler). Sent {1}, answered {2}, lost {3} (of which {6} sent more than half a period late, taken by the chain as duplicates), unmatched {4}; {7} sample periods skipped by a late sender; {5} answers with valid angles (the standing calibration accepted).\n",
@@ -1566,7 +1623,7 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
     for x in all
         .iter()
         .skip(2)
-        .filter(|x| !x.name.starts_with(TEACHER_SERIES))
+        .filter(|x| !x.name.starts_with(TEACHER_SERIES) && x.name != ESTOP_SERIES)
     {
         if let Ok(h) = &x.hist {
             let b = h.percentiles();
@@ -1601,16 +1658,30 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
                 format!("missed by {:.1} µs", chain.p99_us - lim)
             }
         ));
-        // can-io takes a command at the tick after it arrived, so the
-        // chain above is at least one tick by construction; the wecc stage
-        // (command published − cycle start) is the chain without it.
+        // The wecc stage (command published − cycle start) is the chain
+        // up to the last hop's publish: what can-io's own part adds is the
+        // difference.
         if let Some(w) = summary.stage_latency_us.get("wecc").map(|d| d.p99) {
             s.push_str(&format!(
-                "- chain without can-io's tick (wecc stage) p99 {w:.1} µs vs 3 × cyclictest p99 + 20 = {lim:.1} µs: {}\n",
+                "- chain up to wecc's publish (wecc stage) p99 {w:.1} µs vs 3 × cyclictest p99 + 20 = {lim:.1} µs: {}\n",
                 if w <= lim {
                     "met".to_string()
                 } else {
                     format!("missed by {:.1} µs", w - lim)
+                }
+            ));
+        }
+        let e = &summary.estop_to_bus_us;
+        if e.not_run.is_none() && e.count > 0 {
+            let lim = 2.0 * c.p99_us + 50.0;
+            s.push_str(&format!(
+                "- e-stop → stop frame on the bus p99 {:.1} µs (n {}) vs 2 × cyclictest p99 + 50 = {lim:.1} µs: {}\n",
+                e.p99,
+                e.count,
+                if e.p99 <= lim {
+                    "met".to_string()
+                } else {
+                    format!("missed by {:.1} µs", e.p99 - lim)
                 }
             ));
         }
@@ -1627,7 +1698,23 @@ fn report_md(summary: &AuditSummary, all: &[Series], ros: &str) -> String {
     } else {
         s.push_str("- cyclictest not run: no host floor to compare against\n");
     }
-    for (name, what) in [("baseline_uds", "Unix-socket"), ("baseline_ros1", "ROS 1")] {
+    if let Some(b) = get("baseline_iox") {
+        let lim = 1.2 * b.p50_us;
+        s.push_str(&format!(
+            "- chain p50 {:.1} µs vs 1.2 × the bare iceoryx2 chain's p50 = {lim:.1} µs: {}\n",
+            chain.p50_us,
+            if chain.p50_us <= lim {
+                "met".to_string()
+            } else {
+                format!("missed by {:.1} µs", chain.p50_us - lim)
+            }
+        ));
+    }
+    for (name, what) in [
+        ("baseline_uds", "Unix-socket"),
+        ("baseline_iox", "bare iceoryx2"),
+        ("baseline_ros1", "ROS 1"),
+    ] {
         let Some(b) = get(name) else { continue };
         s.push_str(&format!(
             "- chain p99 {:.1} µs vs {what} baseline p99 {:.1} µs: {}\n",
@@ -1798,6 +1885,65 @@ mod tests {
     }
 
     #[test]
+    fn the_estop_trials_end_a_second_before_the_run_and_fit_in_it() {
+        // 100 trials of 40 ms: 4 s, ending 1 s before the end.
+        let (at, n) = estop_trials_at(30.0);
+        assert_eq!(n, ESTOP_TRIALS);
+        assert!((at - 25.0).abs() < 1e-9, "{at}");
+        // Too short a run for them: the one e-stop 1 s before the end.
+        assert_eq!(estop_trials_at(5.0), (4.0, 1));
+    }
+
+    #[test]
+    fn the_targets_judge_the_estop_and_the_bare_iceoryx2_chain() {
+        let mut sum = summary(None);
+        sum.estop_to_bus_us = Dist {
+            count: 100,
+            p99: 90.0,
+            ..Dist::of(&Percentiles::default())
+        };
+        let series = |name: &str, us: u64| {
+            let mut hist = LatencyHistogram::new();
+            for _ in 0..10 {
+                hist.record_ns(us * 1000);
+            }
+            Series {
+                name: name.into(),
+                hist: Ok(hist),
+            }
+        };
+        let all = vec![
+            series("tandem tick lateness", 20),
+            series("tandem chain latency", 130),
+            series("cyclictest", 25),
+            series("baseline_iox", 100),
+            series("baseline_uds", 200),
+            series(ESTOP_SERIES, 90),
+        ];
+        let md = report_md(&sum, &all, "ROS 1 baseline not run: test");
+        // 2 × 25 + 50 = 100 ≥ 90: met; 130 > 1.2 × 100: missed by 10.
+        assert!(md.contains("e-stop → stop frame on the bus p99 90.0 µs (n 100) vs 2 × cyclictest p99 + 50 = 100.0 µs: met"), "{md}");
+        assert!(md.contains("chain p50 130.0 µs vs 1.2 × the bare iceoryx2 chain's p50 = 120.0 µs: missed by 10.0 µs"), "{md}");
+        let uds = md
+            .lines()
+            .find(|l| l.contains("vs Unix-socket baseline p99"))
+            .unwrap();
+        assert!(uds.ends_with("below (met)"), "{uds}");
+        // The e-stop is no chain: not in the ratio table.
+        let ratios = md
+            .split("## Ratios")
+            .nth(1)
+            .unwrap()
+            .split("## Targets")
+            .next()
+            .unwrap();
+        assert!(
+            !ratios.contains(ESTOP_SERIES) && ratios.contains("baseline_iox"),
+            "{ratios}"
+        );
+    }
+
+    #[test]
     fn estop_latency_is_taken_from_can_ios_first_safe_status_after_the_send() {
         let status = |id: ServiceId, state: ServiceState, seq: u64, t: u64| Status {
             header: Header::new(1, t),
@@ -1896,6 +2042,7 @@ mod tests {
             deadline_misses: 0,
             duration_s: 10.0,
             estop_latency_ms: None,
+            estop_to_bus_us: d.clone(),
             hot_loops: BTreeMap::new(),
             load: "none".into(),
             missed_ticks: 0,
