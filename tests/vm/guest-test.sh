@@ -198,6 +198,8 @@ vmtest angles_rejected_rise $((${rej3:-0} - ${rej2:-0}))
 wait_state can-io active 30 || bad "after the impossible angles can-io is not active"
 vmtest angles_canio_state "$(col can-io state)"
 
+# One operator e-stop over SocketCAN for can-io's e-stop latency (reported).
+tandem estop 2>&1 | sed 's/^/  | /' || note "tandem estop did not answer"
 stop_run "$run" stop_exit
 tail -15 /tmp/can-run.log | sed 's/^/  | /'
 # can-io's exit summaries of the SocketCAN run: `p50 X µs, p99 Y µs, …, max Z µs`.
