@@ -246,8 +246,9 @@ impl CanIoLoop {
         }
     }
 
-    /// An operator command (the shell delivers each once). Acts on the
-    /// next tick: e-stop and safe-stop latch the safe state, resume clears
+    /// An operator command (the shell delivers each once, right before the
+    /// step of the same wake, which writes what it changes at once):
+    /// e-stop and safe-stop latch the safe state, resume clears
     /// the latch unless a joint is outside the ROM (then counted in
     /// [`LoopCounters::refused_resumes`]; the fault stays in `Status.faults`).
     pub fn on_operator(&mut self, c: &OperatorCommand) -> Reply {

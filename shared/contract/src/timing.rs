@@ -23,8 +23,8 @@ pub const CYCLE_S: f64 = CYCLE_NS as f64 / 1e9;
 /// The 100 Hz deadline, ns: a cycle's command taken by can-io later than
 /// this after the cycle's scheduled start missed it.
 pub const DEADLINE_NS: u64 = CYCLE_NS;
-/// The chain's budget, ns: one driver tick from the cycle's start, so the
-/// command is applied at the tick after the state.
+/// The chain's budget, ns: one driver tick from the cycle's start (can-io
+/// writes the command's duty as it arrives, between the ticks).
 pub const CHAIN_BUDGET_NS: u64 = TICK_NS;
 
 #[cfg(test)]

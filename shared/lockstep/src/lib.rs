@@ -9,7 +9,9 @@
 //! frames, the plant integrates under its drive, the controller streams
 //! telemetry; the teacher's suit delivers a 200 Hz sample when due; can-io
 //! takes the telemetry, ticks, and every 10th tick starts a 100 Hz cycle
-//! whose command it applies at the next tick (as in the realtime chain).
+//! whose command it applies at the next tick (the realtime can-io writes a
+//! command as it arrives, a fraction of a tick after the state: lockstep
+//! keeps the one-tick step, at most 1 ms later than the realtime chain).
 use tandem_canio::{CanIo, Phase};
 use tandem_config::Config;
 use tandem_contract::codes::ReferenceSource;

@@ -14,7 +14,7 @@
 //! ```
 //!
 //! Commands are delivered before the step of the same wake, so an
-//! operator's e-stop is acted on in the tick it was seen.
+//! operator's e-stop is acted on in the wake it was seen (can-io wakes on it).
 //!
 //! Each pass also bumps the loop's heartbeat (one atomic add); under a
 //! systemd unit of `Type=notify` a helper thread turns it into `READY=1`
