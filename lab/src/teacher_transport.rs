@@ -257,21 +257,7 @@ impl Sender {
                 }
             }
             Transport::Ros2 => {
-                let r = &imu.ros2;
-                let cfg = tandem_ros2_imu::Ros2Config {
-                    domain_id: r.domain_id,
-                    topic: r.topic.clone(),
-                    reliability: match r.reliability {
-                        tandem_config::Ros2Reliability::BestEffort => {
-                            tandem_ros2_imu::Reliability::BestEffort
-                        }
-                        tandem_config::Ros2Reliability::Reliable => {
-                            tandem_ros2_imu::Reliability::Reliable
-                        }
-                    },
-                    depth: r.depth,
-                    networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
-                };
+                let cfg = tandem_ros2_imu::Ros2Config::from_config(&imu.ros2);
                 Sender::Ros2 {
                     publisher: Box::new(tandem_ros2_imu::publish::advertise(&cfg)?),
                     frame_ids,

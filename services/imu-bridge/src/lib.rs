@@ -107,22 +107,7 @@ fn open_input(imu: &tandem_config::Imu) -> Result<Input, String> {
                 );
                 Box::new(Subscription::Ros1(sub))
             } else {
-                let r = &imu.ros2;
-                let cfg = tandem_ros2_imu::Ros2Config {
-                    domain_id: r.domain_id,
-                    topic: r.topic.clone(),
-                    reliability: match r.reliability {
-                        tandem_config::Ros2Reliability::BestEffort => {
-                            tandem_ros2_imu::Reliability::BestEffort
-                        }
-                        tandem_config::Ros2Reliability::Reliable => {
-                            tandem_ros2_imu::Reliability::Reliable
-                        }
-                    },
-                    depth: r.depth,
-                    // Validated by the config.
-                    networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
-                };
+                let cfg = tandem_ros2_imu::Ros2Config::from_config(&imu.ros2);
                 let sub = tandem_ros2_imu::subscribe(&cfg, send)
                     .map_err(|e| format!("imu-bridge: {e}"))?;
                 eprintln!(

@@ -788,17 +788,7 @@ fn ros1_topic_checks(config: &Config, master_uri: &str) -> Vec<Check> {
 /// (when it is the suit's) the sensors' rates.
 fn ros2_topic_checks(config: &Config) -> Vec<Check> {
     let r = &config.imu.ros2;
-    let cfg = tandem_ros2_imu::Ros2Config {
-        domain_id: r.domain_id,
-        topic: r.topic.clone(),
-        reliability: match r.reliability {
-            tandem_config::Ros2Reliability::BestEffort => tandem_ros2_imu::Reliability::BestEffort,
-            tandem_config::Ros2Reliability::Reliable => tandem_ros2_imu::Reliability::Reliable,
-        },
-        depth: r.depth,
-        // Validated by the config.
-        networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
-    };
+    let cfg = tandem_ros2_imu::Ros2Config::from_config(r);
     let probe = tandem_ros2_imu::probe::probe(&cfg, DDS_DISCOVERY, RATE_WINDOW);
     let topic = check_ros2_topic(r.domain_id, probe.as_ref().map_err(String::as_str));
     match probe {

@@ -91,6 +91,21 @@ impl Default for Ros2Config {
 }
 
 impl Ros2Config {
+    /// The config's `[imu.ros2]` (its addresses were validated when the
+    /// config was loaded).
+    pub fn from_config(r: &tandem_config::ImuRos2) -> Ros2Config {
+        Ros2Config {
+            domain_id: r.domain_id,
+            topic: r.topic.clone(),
+            reliability: match r.reliability {
+                tandem_config::Ros2Reliability::BestEffort => Reliability::BestEffort,
+                tandem_config::Ros2Reliability::Reliable => Reliability::Reliable,
+            },
+            depth: r.depth,
+            networks: r.networks.iter().filter_map(|a| a.parse().ok()).collect(),
+        }
+    }
+
     /// The DDS topic name of [`Ros2Config::topic`] (`mcs_imu` → `rt/mcs_imu`).
     pub fn dds_topic(&self) -> Result<String, String> {
         let name = self.topic.trim_start_matches('/');
@@ -187,6 +202,81 @@ const WAKE: Token = Token(2);
 
 type ImuReader = DataReader<msg::Imu, CDRDeserializerAdapter<msg::Imu>>;
 
+/// A participant in the config's domain with the suit's topic: what the
+/// reader ([`subscribe`]) and the writer ([`publish::advertise`]) share, so
+/// that their QoS match.
+pub(crate) struct Joined {
+    pub participant: DomainParticipant,
+    pub topic: rustdds::Topic,
+    pub qos: rustdds::QosPolicies,
+    pub dds_topic: String,
+}
+
+impl Joined {
+    /// Joins `cfg.domain_id` (only on `cfg.networks` when given) and makes
+    /// the topic `rt/<topic>` of [`IMU_TYPE_NAME`] with the config's
+    /// reliability, KEEP_LAST `depth` and volatile durability; `peer` names
+    /// the other side in the domain id's fix ("suit driver's", "subscriber's").
+    pub(crate) fn new(cfg: &Ros2Config, peer: &str) -> Result<Joined, String> {
+        let dds_topic = cfg.dds_topic()?;
+        if cfg.domain_id > MAX_DOMAIN_ID {
+            return Err(format!(
+                "ROS 2 domain id {} is out of range: set it to the {peer} ROS_DOMAIN_ID (0–{MAX_DOMAIN_ID})",
+                cfg.domain_id
+            ));
+        }
+        if cfg.depth == 0 || cfg.depth > i32::MAX as u32 {
+            return Err(format!(
+                "ROS 2 depth {} is out of range: set it to at least 1 (e.g. 64: six sensors share the topic)",
+                cfg.depth
+            ));
+        }
+        let mut builder = DomainParticipantBuilder::new(cfg.domain_id);
+        if !cfg.networks.is_empty() {
+            builder = builder.with_only_networks(cfg.networks.iter().copied());
+        }
+        let participant = builder.build().map_err(|e| {
+            format!(
+                "cannot join DDS domain {} ({e}): check that the network addresses {:?} are this host's and that UDP ports 7400+ are free",
+                cfg.domain_id, cfg.networks
+            )
+        })?;
+        let qos = QosPolicyBuilder::new()
+            .reliability(match cfg.reliability {
+                Reliability::BestEffort => policy::Reliability::BestEffort,
+                Reliability::Reliable => policy::Reliability::Reliable {
+                    max_blocking_time: rustdds::Duration::ZERO,
+                },
+            })
+            .history(History::KeepLast {
+                depth: cfg.depth as i32,
+            })
+            .durability(policy::Durability::Volatile)
+            .build();
+        let topic = participant
+            .create_topic(
+                dds_topic.clone(),
+                IMU_TYPE_NAME.to_string(),
+                &qos,
+                TopicKind::NoKey,
+            )
+            .map_err(|e| dds_fail(&dds_topic, "topic", &e))?;
+        Ok(Joined {
+            participant,
+            topic,
+            qos,
+            dds_topic,
+        })
+    }
+}
+
+/// The one line of an internal DDS failure creating `what` for `dds_topic`.
+pub(crate) fn dds_fail(dds_topic: &str, what: &str, e: &dyn std::fmt::Display) -> String {
+    format!(
+        "cannot create the DDS {what} for {dds_topic} ({e}): an internal DDS failure; restart the process"
+    )
+}
+
 /// Joins DDS domain `cfg.domain_id` and calls `on_message` (on the
 /// subscription's own thread) for every `sensor_msgs/msg/Imu` received on
 /// `cfg.topic`, until the returned subscription is dropped.
@@ -194,54 +284,13 @@ pub fn subscribe(
     cfg: &Ros2Config,
     on_message: impl FnMut(ImuMessage) + Send + 'static,
 ) -> Result<Ros2Subscription, String> {
-    let dds_topic = cfg.dds_topic()?;
-    if cfg.domain_id > MAX_DOMAIN_ID {
-        return Err(format!(
-            "ROS 2 domain id {} is out of range: set it to the suit driver's ROS_DOMAIN_ID (0–{MAX_DOMAIN_ID})",
-            cfg.domain_id
-        ));
-    }
-    if cfg.depth == 0 || cfg.depth > i32::MAX as u32 {
-        return Err(format!(
-            "ROS 2 depth {} is out of range: set it to at least 1 (e.g. 64: six sensors share the topic)",
-            cfg.depth
-        ));
-    }
-    let mut builder = DomainParticipantBuilder::new(cfg.domain_id);
-    if !cfg.networks.is_empty() {
-        builder = builder.with_only_networks(cfg.networks.iter().copied());
-    }
-    let participant = builder.build().map_err(|e| {
-        format!(
-            "cannot join DDS domain {} ({e}): check that the network addresses {:?} are this host's and that UDP ports 7400+ are free",
-            cfg.domain_id, cfg.networks
-        )
-    })?;
-    let qos = QosPolicyBuilder::new()
-        .reliability(match cfg.reliability {
-            Reliability::BestEffort => policy::Reliability::BestEffort,
-            Reliability::Reliable => policy::Reliability::Reliable {
-                max_blocking_time: rustdds::Duration::ZERO,
-            },
-        })
-        .history(History::KeepLast {
-            depth: cfg.depth as i32,
-        })
-        .durability(policy::Durability::Volatile)
-        .build();
-    let dds_fail = |what: &str, e: &dyn std::fmt::Display| {
-        format!(
-            "cannot create the DDS {what} for {dds_topic} ({e}): an internal DDS failure; restart the process"
-        )
-    };
-    let topic = participant
-        .create_topic(
-            dds_topic.clone(),
-            IMU_TYPE_NAME.to_string(),
-            &qos,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| dds_fail("topic", &e))?;
+    let Joined {
+        participant,
+        topic,
+        qos,
+        dds_topic,
+    } = Joined::new(cfg, "suit driver's")?;
+    let dds_fail = |what: &str, e: &dyn std::fmt::Display| dds_fail(&dds_topic, what, e);
     let subscriber = participant
         .create_subscriber(&qos)
         .map_err(|e| dds_fail("subscriber", &e))?;

@@ -12,14 +12,10 @@
 //! sends on the caller's thread.
 
 use rustdds::no_key::DataWriter;
-use rustdds::policy::{self, History};
-use rustdds::{
-    CDRSerializerAdapter, DataWriterStatus, DomainParticipant, DomainParticipantBuilder,
-    QosPolicyBuilder, StatusEvented, TopicKind,
-};
+use rustdds::{CDRSerializerAdapter, DataWriterStatus, DomainParticipant, StatusEvented};
 
 use crate::msg::{Header, Imu, Quaternion, Time};
-use crate::{IMU_TYPE_NAME, MAX_DOMAIN_ID, Reliability, Ros2Config};
+use crate::{Joined, Ros2Config, dds_fail};
 
 type ImuWriter = DataWriter<Imu, CDRSerializerAdapter<Imu>>;
 
@@ -55,55 +51,14 @@ pub fn imu_message(frame_id: &str, stamp_ns: u64, orientation_wxyz: [f64; 4]) ->
 /// match later: see [`Ros2Publisher::matched`]), or the one-line error why
 /// it could not.
 pub fn advertise(cfg: &Ros2Config) -> Result<Ros2Publisher, String> {
-    let dds_topic = cfg.dds_topic()?;
-    if cfg.domain_id > MAX_DOMAIN_ID {
-        return Err(format!(
-            "ROS 2 domain id {} is out of range: set it to the subscriber's ROS_DOMAIN_ID (0–{MAX_DOMAIN_ID})",
-            cfg.domain_id
-        ));
-    }
-    if cfg.depth == 0 || cfg.depth > i32::MAX as u32 {
-        return Err(format!(
-            "ROS 2 depth {} is out of range: set it to at least 1 (e.g. 64: six sensors share the topic)",
-            cfg.depth
-        ));
-    }
-    let mut builder = DomainParticipantBuilder::new(cfg.domain_id);
-    if !cfg.networks.is_empty() {
-        builder = builder.with_only_networks(cfg.networks.iter().copied());
-    }
-    let participant = builder.build().map_err(|e| {
-        format!(
-            "cannot join DDS domain {} ({e}): check that the network addresses {:?} are this host's and that UDP ports 7400+ are free",
-            cfg.domain_id, cfg.networks
-        )
-    })?;
-    // The reader's QoS (crate::subscribe), so that the two match.
-    let qos = QosPolicyBuilder::new()
-        .reliability(match cfg.reliability {
-            Reliability::BestEffort => policy::Reliability::BestEffort,
-            Reliability::Reliable => policy::Reliability::Reliable {
-                max_blocking_time: rustdds::Duration::ZERO,
-            },
-        })
-        .history(History::KeepLast {
-            depth: cfg.depth as i32,
-        })
-        .durability(policy::Durability::Volatile)
-        .build();
-    let dds_fail = |what: &str, e: &dyn std::fmt::Display| {
-        format!(
-            "cannot create the DDS {what} for {dds_topic} ({e}): an internal DDS failure; restart the process"
-        )
-    };
-    let topic = participant
-        .create_topic(
-            dds_topic.clone(),
-            IMU_TYPE_NAME.to_string(),
-            &qos,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| dds_fail("topic", &e))?;
+    // The reader's participant, topic and QoS (crate::subscribe), so that the two match.
+    let Joined {
+        participant,
+        topic,
+        qos,
+        dds_topic,
+    } = Joined::new(cfg, "subscriber's")?;
+    let dds_fail = |what: &str, e: &dyn std::fmt::Display| dds_fail(&dds_topic, what, e);
     let publisher = participant
         .create_publisher(&qos)
         .map_err(|e| dds_fail("publisher", &e))?;
