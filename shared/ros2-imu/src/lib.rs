@@ -440,3 +440,32 @@ fn monotonic_ns() -> u64 {
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_configs_ros2_section_becomes_the_readers_and_writers_config() {
+        let mut r = tandem_config::Config::embedded().imu.ros2;
+        r.domain_id = 17;
+        r.topic = "suit/mcs_imu".into();
+        r.reliability = tandem_config::Ros2Reliability::Reliable;
+        r.depth = 12;
+        r.networks = vec!["127.0.0.1".into(), "::1".into()];
+        let c = Ros2Config::from_config(&r);
+        assert_eq!(
+            c,
+            Ros2Config {
+                domain_id: 17,
+                topic: "suit/mcs_imu".into(),
+                reliability: Reliability::Reliable,
+                depth: 12,
+                networks: vec!["127.0.0.1".parse().unwrap(), "::1".parse().unwrap()],
+            }
+        );
+        assert_eq!(c.dds_topic().unwrap(), "rt/suit/mcs_imu");
+        let d = Ros2Config::from_config(&tandem_config::Config::embedded().imu.ros2);
+        assert_eq!(d, Ros2Config::default(), "the defaults agree");
+    }
+}
