@@ -175,8 +175,22 @@ pub fn serve<S: Service>() -> ExitCode {
 }
 
 fn run<S: Service>() -> Result<(), String> {
-    let (mut shell, options) = Shell::start_placed(S::NAME, S::ID, S::OPTIONS, S::REALTIME)?;
-    let mut service = S::create(&shell, &options)?;
+    // A stop asked for while starting (the supervisor stopping the run
+    // right after a restart) interrupts iceoryx2's calls: that is the
+    // requested stop, not a failure.
+    let (mut shell, options) = match Shell::start_placed(S::NAME, S::ID, S::OPTIONS, S::REALTIME) {
+        Ok(started) => started,
+        Err(e) if crate::stop_requested() => return stopped_while_starting(S::NAME, &e),
+        Err(e) => return Err(e),
+    };
+    let mut service = match S::create(&shell, &options) {
+        Ok(service) => service,
+        Err(e) if shell.stopping() => {
+            shell.finish();
+            return stopped_while_starting(S::NAME, &e);
+        }
+        Err(e) => return Err(e),
+    };
     service.start(monotonic_ns());
     // systemd's READY=1 and WATCHDOG=1, from a helper thread (crate::notify).
     let beat = crate::notify::Heartbeat::new();
@@ -201,6 +215,12 @@ fn run<S: Service>() -> Result<(), String> {
     service.fill_status(shell.status_mut());
     shell.finish();
     stopped
+}
+
+/// A stop signal arrived before the service was up: one line, clean exit.
+fn stopped_while_starting(name: &str, why: &str) -> Result<(), String> {
+    eprintln!("{name}: stopped while starting (what was under way: {why})");
+    Ok(())
 }
 
 /// [`ServiceState::Active`] when a step published something: the chain
