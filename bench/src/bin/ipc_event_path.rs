@@ -1,5 +1,5 @@
 //! Where the time of one iceoryx2 hop goes, as tandem's topics use it, and
-//! what another event implementation changes (issue 7, the event path).
+//! what another event implementation changes (the event path of docs/architecture.md, "Timing").
 //!
 //! Two parts, each run for iceoryx2's default `ipc::Service` (event: a Unix
 //! datagram socket per listener) and for [`SemService`] (the same service
