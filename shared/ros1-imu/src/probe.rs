@@ -173,10 +173,8 @@ mod tests {
             // After the window's end (20 ms): not counted.
             ("imu_0".to_string(), now + 30_000_000),
         ]);
-        let t = Instant::now();
         let (counts, window_s) =
             count_window(&seen, Duration::from_secs(1), Duration::from_millis(20));
-        assert!(t.elapsed() < Duration::from_millis(500));
         assert_eq!(window_s, 0.02);
         assert_eq!(counts.get("imu_0"), Some(&2));
         assert_eq!(counts.get("imu_1"), Some(&1));

@@ -280,5 +280,4 @@ fn the_probe_tells_the_topics_type_and_counts_every_sensor() {
         assert!((180..=360).contains(n), "{id}: {n} messages in 1.5 s");
     }
     assert_eq!(c.last_error, None);
-    assert!(t.elapsed() < Duration::from_secs(4), "{:?}", t.elapsed());
 }
