@@ -135,7 +135,9 @@ impl Fixture {
             prefix,
             dir,
             root,
-            env: Mutex::new(Vec::new()),
+            // Many pipelines run at once in the tests: no console (and its
+            // port) unless a test asks for one (`set_env("TANDEM_CONSOLE", "on")`).
+            env: Mutex::new(vec![("TANDEM_CONSOLE".into(), "off".into())]),
             children: Mutex::new(Vec::new()),
             torn_down: Mutex::new(false),
         });

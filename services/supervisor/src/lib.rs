@@ -4,6 +4,7 @@
 //! check (`doctor`). Nothing here simulates, records or plots: the lab's
 //! tools (crate `tandem-lab`) sit above this crate and use it.
 pub mod calibrate;
+pub mod console;
 pub mod doctor;
 pub mod hang;
 pub mod ops;

@@ -690,18 +690,29 @@ pub fn set_answer(req: &Request, a: &Answer) -> String {
 
 /// `tandem set ...`.
 pub fn set(config: &Config, s: &SetCommand) -> Result<(), String> {
+    set_line(config, s).map(|l| println!("{l}"))
+}
+
+/// Validates, sends and confirms a `set`: its answer line, or the refusal
+/// in one line (what `tandem set` prints; the console shows the same).
+pub fn set_line(config: &Config, s: &SetCommand) -> Result<String, String> {
     let req = build_set(config, s)?;
     let a = send(req.command, req.target, Wait::Ack).map_err(|e| format!("set: {e}"))?;
     if let Some(r) = refusal(&req.command, req.target, &a.ack) {
         return Err(format!("set: {r}"));
     }
-    println!("{}", set_answer(&req, &a));
-    Ok(())
+    Ok(set_answer(&req, &a))
 }
 
 /// `tandem estop` (and `safe-stop`): can-io to its safe state, latched;
 /// prints the measured time from the send to can-io's status showing safe.
 pub fn estop(kind: CommandKind) -> Result<(), String> {
+    estop_line(kind).map(|l| println!("{l}"))
+}
+
+/// Sends an e-stop (or safe-stop) to can-io and waits for it to report
+/// safe: the confirmation line, or why it may not be safe.
+pub fn estop_line(kind: CommandKind) -> Result<String, String> {
     let k = kind.name();
     let c = command(kind, 0);
     let a = send(c, ServiceId::CanIo, Wait::State(ServiceState::Safe))
@@ -711,12 +722,11 @@ pub fn estop(kind: CommandKind) -> Result<(), String> {
             "{k}: {r} — can-io may not be safe: use the hardware e-stop"
         ));
     }
-    println!(
+    Ok(format!(
         "can-io: safe ({}) {:.2} ms after the {k} was sent (send → can-io status showing safe); `tandem resume` clears it",
         fault_names(a.after.last_safe_reason),
         a.latency_ns as f64 / 1e6,
-    );
-    Ok(())
+    ))
 }
 
 /// How long `tandem resume` watches can-io leave the safe state after its ack.
@@ -724,6 +734,12 @@ pub const RESUME_SETTLE: Duration = Duration::from_millis(300);
 
 /// `tandem resume`.
 pub fn resume() -> Result<(), String> {
+    resume_line().map(|l| println!("{l}"))
+}
+
+/// Sends a resume to can-io and watches it leave the safe state: the
+/// success line, or what keeps it safe.
+pub fn resume_line() -> Result<String, String> {
     let c = command(CommandKind::Resume, 0);
     let a = send(
         c,
@@ -734,7 +750,7 @@ pub fn resume() -> Result<(), String> {
     if let Some(r) = refusal(&c, ServiceId::CanIo, &a.ack) {
         return Err(format!("resume: {r}"));
     }
-    resume_answer(&a.after).map(|l| println!("{l}"))
+    resume_answer(&a.after)
 }
 
 /// What a resume achieved, from can-io's status after it was done: the

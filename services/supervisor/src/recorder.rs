@@ -7,6 +7,56 @@ use std::path::PathBuf;
 /// after SIGTERM before it is killed (the file is then recoverable).
 pub const RECORDER_STOP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 
+/// Starts a process beside the chain (`bin args [--config config]`) in its
+/// own process group (Ctrl-C reaches only the supervisor), stopped by
+/// SIGTERM if its parent dies.
+pub fn spawn_aux(
+    bin: &std::path::Path,
+    args: &[&std::ffi::OsStr],
+    config: Option<&std::path::Path>,
+) -> Result<std::process::Child, String> {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = std::process::Command::new(bin);
+    cmd.args(args);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    cmd.process_group(0);
+    // SAFETY: prctl is async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    cmd.spawn()
+        .map_err(|e| format!("cannot start {}: {e}", bin.display()))
+}
+
+/// SIGTERM to `child`, then up to `timeout` for it to exit (then SIGKILL):
+/// how it ended, or None when it had to be killed.
+pub fn stop_aux(
+    child: &mut std::process::Child,
+    timeout: std::time::Duration,
+) -> Option<std::process::ExitStatus> {
+    // SAFETY: signalling our own child by its pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        match child.try_wait() {
+            Ok(Some(st)) => return Some(st),
+            Ok(None) if std::time::Instant::now() < until => {
+                std::thread::sleep(std::time::Duration::from_millis(10))
+            }
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return None;
+            }
+        }
+    }
+}
+
 /// The recorder started by `tandem run --record FILE`. Supervised, but not
 /// part of the control chain: its death is reported, never answered with
 /// a safe stop, and it is not restarted (a new process would need a new
@@ -42,23 +92,8 @@ impl RecorderChild {
         config: Option<&std::path::Path>,
         file: &std::path::Path,
     ) -> Result<(RecorderChild, String), String> {
-        use std::os::unix::process::CommandExt;
-        let mut cmd = std::process::Command::new(bin);
-        cmd.arg("--out").arg(file);
-        if let Some(c) = config {
-            cmd.arg("--config").arg(c);
-        }
-        cmd.process_group(0);
-        // SAFETY: prctl is async-signal-safe.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
-        let child = cmd
-            .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+        let out = [std::ffi::OsStr::new("--out"), file.as_os_str()];
+        let child = spawn_aux(bin, &out, config)?;
         let msg = format!(
             "started recorder (pid {}) into {}",
             child.id(),
@@ -93,34 +128,20 @@ impl RecorderChild {
                 self.file.display()
             );
         };
-        // SAFETY: signalling our own child by its pid.
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
-        let until = std::time::Instant::now() + RECORDER_STOP_TIMEOUT;
-        loop {
-            match child.try_wait() {
-                Ok(Some(st)) if st.success() => {
-                    return format!("recorder stopped; {} is complete", self.file.display());
-                }
-                Ok(Some(st)) => {
-                    return format!(
-                        "recorder stopped ({}); if {} is incomplete, `tandem record recover` saves it",
-                        crate::run::describe_exit(&st),
-                        self.file.display()
-                    );
-                }
-                Ok(None) if std::time::Instant::now() < until => {
-                    std::thread::sleep(std::time::Duration::from_millis(10))
-                }
-                _ => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return format!(
-                        "recorder did not finish within {} s of SIGTERM: killed; recover {} with `tandem record recover`",
-                        RECORDER_STOP_TIMEOUT.as_secs(),
-                        self.file.display()
-                    );
-                }
+        match stop_aux(&mut child, RECORDER_STOP_TIMEOUT) {
+            Some(st) if st.success() => {
+                format!("recorder stopped; {} is complete", self.file.display())
             }
+            Some(st) => format!(
+                "recorder stopped ({}); if {} is incomplete, `tandem record recover` saves it",
+                crate::run::describe_exit(&st),
+                self.file.display()
+            ),
+            None => format!(
+                "recorder did not finish within {} s of SIGTERM: killed; recover {} with `tandem record recover`",
+                RECORDER_STOP_TIMEOUT.as_secs(),
+                self.file.display()
+            ),
         }
     }
 }

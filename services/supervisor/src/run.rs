@@ -94,6 +94,13 @@ pub struct RunArgs {
     /// Record every topic into this MCAP file (`tandem-recorder`; its death is not a safety event).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Start the operator console (`tandem-console`, docs/console.md): on by
+    /// default with --sim, opt-in on the real buses.
+    #[arg(long, conflicts_with = "no_console")]
+    pub console: bool,
+    /// No console, also with --sim.
+    #[arg(long)]
+    pub no_console: bool,
 }
 
 /// `--bus`: the names of [`BusBackend`]'s one table, listed in the help.
@@ -388,6 +395,10 @@ pub struct RunPlan {
     pub record: Option<PathBuf>,
     /// Whether the simulator stands in for the device (`--sim`).
     pub sim: bool,
+    /// Start the console; `explicit`: asked for with `--console` (a missing
+    /// binary is then an error, else a warning).
+    pub console: bool,
+    pub console_explicit: bool,
 }
 
 impl RunPlan {
@@ -430,6 +441,13 @@ impl RunPlan {
             motors_disabled: a.motors_disabled,
             record: a.record.clone(),
             sim: a.sim,
+            console: crate::console::wanted(
+                a.sim,
+                a.console,
+                a.no_console,
+                std::env::var(crate::console::CONSOLE_ENV).ok().as_deref(),
+            ),
+            console_explicit: a.console,
         })
     }
 }
@@ -441,6 +459,8 @@ struct Ready {
     services: Vec<Service>,
     /// The recorder's binary when `--record` was given.
     recorder_bin: Option<PathBuf>,
+    /// The console's binary when the run starts it.
+    console_bin: Option<PathBuf>,
 }
 
 /// Before anything starts: the buses are up, no other run holds the
@@ -490,11 +510,21 @@ fn preflight(config: &Config, plan: &RunPlan) -> Result<Ready, String> {
         Some(f) => Some(crate::recorder::RecorderChild::check(&dir, f)?),
         None => None,
     };
+    let console_bin = match (plan.console, crate::console::ConsoleChild::check(&dir)) {
+        (false, _) => None,
+        (true, Ok(b)) => Some(b),
+        (true, Err(e)) if plan.console_explicit => return Err(e),
+        (true, Err(e)) => {
+            eprintln!("tandem run: warning: no console: {e}");
+            None
+        }
+    };
     Ok(Ready {
         prefix,
         lock,
         services,
         recorder_bin,
+        console_bin,
     })
 }
 
@@ -541,6 +571,7 @@ struct Running {
     profile: String,
     deadline: Option<Instant>,
     recorder: Option<crate::recorder::RecorderChild>,
+    console: Option<crate::console::ConsoleChild>,
     prefix: String,
     /// Held until the run has tidied up.
     _lock: RunLock,
@@ -569,6 +600,7 @@ fn spawn(config: &Config, plan: &RunPlan, ready: Ready) -> Result<Running, Strin
             .duration_s
             .map(|d| started + Duration::from_secs_f64(d)),
         recorder: None,
+        console: None,
         prefix: ready.prefix,
         _lock: ready.lock,
     };
@@ -584,6 +616,18 @@ fn spawn(config: &Config, plan: &RunPlan, ready: Ready) -> Result<Running, Strin
             break;
         }
         r.start_one(i)?;
+    }
+    // The console last: it shows (and with --sim requests) what runs.
+    if let Some(bin) = &ready.console_bin
+        && !tandem_service::stop_requested()
+    {
+        match crate::console::ConsoleChild::start(bin, plan.config_path.as_deref(), plan.sim) {
+            Ok((c, msg)) => {
+                r.sup.say(&msg);
+                r.console = Some(c);
+            }
+            Err(e) => r.sup.say(&format!("no console: {e}")),
+        }
     }
     Ok(r)
 }
@@ -689,6 +733,10 @@ impl Running {
         let ports = &self.ports;
         if let Some(msg) = self.recorder.as_mut().and_then(|r| r.poll()) {
             self.sup.say(&msg);
+        }
+        if let Some(msg) = self.console.as_mut().and_then(|c| c.poll()) {
+            self.sup.say(&msg);
+            self.console = None;
         }
         while let Some(c) = ports.cmd_sub.next() {
             match CommandKind::from_u8(c.kind) {
@@ -847,6 +895,10 @@ impl Running {
     /// the prefix's shared memory when no process of it is left.
     fn stop(mut self) -> Result<(), String> {
         let clean = stop_all(&mut self.sup);
+        if let Some(c) = self.console.take() {
+            let msg = c.stop();
+            self.sup.say(&msg);
+        }
         // Last, so the recording holds the safe stop of every service.
         if let Some(r) = self.recorder.take() {
             let msg = r.stop();

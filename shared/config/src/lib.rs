@@ -635,6 +635,84 @@ pub struct Realtime {
     pub services: BTreeMap<String, ServiceSched>,
 }
 
+/// `[console]`: the operator console (`tandem-console`, docs/console.md).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConsoleSection {
+    /// Address of the page, `host:port` (default `127.0.0.1:8080`; port 0
+    /// takes a free one, printed at start).
+    #[serde(default = "default_console_bind")]
+    pub bind: String,
+    /// The bearer token a client must send (`Authorization: Bearer …` or
+    /// `?token=`); empty = none. Required on a non-loopback bind.
+    #[serde(default)]
+    pub token: String,
+    /// PEM certificate chain and private key: the page is served over TLS
+    /// when both are set. Required on a non-loopback bind.
+    #[serde(default)]
+    pub tls_cert: String,
+    #[serde(default)]
+    pub tls_key: String,
+    /// Address of the Foxglove WebSocket server (`foxglove.sdk.v1`);
+    /// empty = off.
+    #[serde(default = "default_foxglove_bind")]
+    pub foxglove_bind: String,
+    /// Per topic (`tandem/joint_state`, …): forward every n-th sample to
+    /// Foxglove (default 1, every sample).
+    #[serde(default)]
+    pub foxglove_decimate: BTreeMap<String, u32>,
+    /// Where recordings started from the page are written.
+    #[serde(default = "default_console_record_dir")]
+    pub record_dir: String,
+    /// What `tandem run --sim` requests once the pipeline is up, so the
+    /// page shows the interaction: a mode (`transparent`, `imu`,
+    /// `playback`) and a profile of `[profiles]`. On real buses the run
+    /// stays transparent whatever is set here.
+    #[serde(default = "default_console_sim_mode")]
+    pub sim_mode: String,
+    #[serde(default = "default_console_sim_profile")]
+    pub sim_profile: String,
+    /// Page connections served at once (stream and requests).
+    #[serde(default = "default_console_max_clients")]
+    pub max_clients: u32,
+}
+
+fn default_console_bind() -> String {
+    "127.0.0.1:8080".into()
+}
+fn default_foxglove_bind() -> String {
+    "127.0.0.1:8765".into()
+}
+fn default_console_record_dir() -> String {
+    ".".into()
+}
+fn default_console_sim_mode() -> String {
+    "imu".into()
+}
+fn default_console_sim_profile() -> String {
+    "Z_soft".into()
+}
+fn default_console_max_clients() -> u32 {
+    16
+}
+
+impl Default for ConsoleSection {
+    fn default() -> Self {
+        ConsoleSection {
+            bind: default_console_bind(),
+            token: String::new(),
+            tls_cert: String::new(),
+            tls_key: String::new(),
+            foxglove_bind: default_foxglove_bind(),
+            foxglove_decimate: BTreeMap::new(),
+            record_dir: default_console_record_dir(),
+            sim_mode: default_console_sim_mode(),
+            sim_profile: default_console_sim_profile(),
+            max_clients: default_console_max_clients(),
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -653,6 +731,9 @@ pub struct Config {
     pub supervisor: Supervisor,
     pub realtime: Realtime,
     pub audit: Audit,
+    /// `[console]` (default: [`ConsoleSection::default`]).
+    #[serde(default)]
+    pub console: ConsoleSection,
 }
 
 /// Process names the scheduling plan may name.
@@ -667,6 +748,7 @@ pub const SERVICE_NAMES: &[&str] = &[
     "supervisor",
     "controller",
     "imu-bridge",
+    "console",
 ];
 
 impl Config {

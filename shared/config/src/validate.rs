@@ -5,9 +5,9 @@ use std::collections::BTreeMap;
 use tandem_contract::JointKind;
 
 use crate::{
-    Audit, Can, Config, EnvelopeSection, Exoskeleton, ImpedanceSection, Imu, ImuSourceKind,
-    Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Sim, Supervisor,
-    WaitMode, WeccSection,
+    Audit, Can, Config, ConsoleSection, EnvelopeSection, Exoskeleton, ImpedanceSection, Imu,
+    ImuSourceKind, Patient, Profile, Realtime, RomDeg, SERVICE_NAMES, Safety, SelectorSection, Sim,
+    Supervisor, WaitMode, WeccSection,
 };
 
 /// A refusal: the dotted key and the problem with its fix.
@@ -34,7 +34,64 @@ impl Config {
         self.sim.validate()?;
         self.supervisor.validate()?;
         self.audit.validate()?;
+        self.console.validate(self)?;
         self.realtime.validate()
+    }
+}
+
+impl ConsoleSection {
+    /// The form of `[console]`; whether a non-loopback bind has its token
+    /// and certificate the console checks when it starts (so one config
+    /// serves the loopback page and the lab's network).
+    fn validate(&self, config: &Config) -> Result<(), Invalid> {
+        let addr = |key: &str, v: &str| -> Result<(), Invalid> {
+            v.parse::<std::net::SocketAddr>().map(|_| ()).map_err(|_| {
+                (
+                    key.to_string(),
+                    format!("`{v}` is not an address; give host:port with a numeric host, e.g. \"127.0.0.1:8080\" (or \"0.0.0.0:8080\" for the lab's network)"),
+                )
+            })
+        };
+        addr("console.bind", &self.bind)?;
+        if !self.foxglove_bind.is_empty() {
+            addr("console.foxglove_bind", &self.foxglove_bind)?;
+        }
+        if self.tls_cert.is_empty() != self.tls_key.is_empty() {
+            return Err((
+                if self.tls_cert.is_empty() { "console.tls_cert" } else { "console.tls_key" }.to_string(),
+                "TLS needs both tls_cert and tls_key (PEM files); set both, or neither for plain HTTP on loopback".to_string(),
+            ));
+        }
+        for (topic, n) in &self.foxglove_decimate {
+            if *n == 0 {
+                return Err((
+                    format!("console.foxglove_decimate.{topic}"),
+                    "0 forwards nothing; give 1 (every sample) or more (every n-th)".to_string(),
+                ));
+            }
+        }
+        one_of(
+            "console.sim_mode",
+            &self.sim_mode,
+            &["transparent", "imu", "playback"],
+        )?;
+        if !config.profiles.contains_key(&self.sim_profile) {
+            return Err((
+                "console.sim_profile".to_string(),
+                format!(
+                    "unknown profile `{}`; choose one of [profiles]: {}",
+                    self.sim_profile,
+                    config.profile_names().join(", ")
+                ),
+            ));
+        }
+        if !(1..=256).contains(&self.max_clients) {
+            return Err((
+                "console.max_clients".to_string(),
+                format!("{} is out of range; allowed 1..256", self.max_clients),
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -201,6 +201,8 @@ wire_enum! {
         Controller = 9 => "controller",
         /// The teacher's suit from the lab's network onto `tandem/imu_raw`.
         ImuBridge = 10 => "imu-bridge",
+        /// The operator console: the live page and the Foxglove stream.
+        Console = 11 => "console",
     }
 }
 
