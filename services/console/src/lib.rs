@@ -27,9 +27,13 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::sample::{DriveCommand, InteractionTorque, JointState, Status, TeacherAngles};
+use tandem_contract::sample::{
+    CanBatch, DriveCommand, ImuSample, InteractionTorque, JointState, OperatorCommand, Reference,
+    Status, TeacherAngles,
+};
 use tandem_contract::topic;
 use tandem_ipc::{IpcError, Sub};
+use tandem_record::pipeline::Sample;
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
 use tandem_service::{ExtraArgs, Service, Shell};
@@ -45,9 +49,14 @@ const POLL: Duration = Duration::from_millis(2);
 struct Ports {
     state: Sub<JointState>,
     teacher: Sub<TeacherAngles>,
+    reference: Sub<Reference>,
     torque: Sub<InteractionTorque>,
     command: Sub<DriveCommand>,
+    operator: Sub<OperatorCommand>,
     status: Sub<Status>,
+    imu: Sub<ImuSample>,
+    to_device: Sub<CanBatch>,
+    to_host: Sub<CanBatch>,
 }
 
 impl Ports {
@@ -55,9 +64,14 @@ impl Ports {
         Ok(Ports {
             state: ipc.subscriber(&topic::JOINT_STATE)?,
             teacher: ipc.subscriber(&topic::TEACHER_ANGLES)?,
+            reference: ipc.subscriber(&topic::REFERENCE)?,
             torque: ipc.subscriber(&topic::INTERACTION_TORQUE)?,
             command: ipc.subscriber(&topic::DRIVE_COMMAND)?,
+            operator: ipc.subscriber(&topic::OPERATOR_COMMAND)?,
             status: ipc.subscriber(&topic::STATUS)?,
+            imu: ipc.subscriber(&topic::IMU_RAW)?,
+            to_device: ipc.subscriber(&topic::SIM_CAN_TO_DEVICE)?,
+            to_host: ipc.subscriber(&topic::SIM_CAN_TO_HOST)?,
         })
     }
 }
@@ -204,47 +218,39 @@ impl Service for Console {
         std::thread::sleep(POLL);
     }
 
-    /// Every new sample of the plotted topics and every status into the model.
+    /// Every new sample of the plotted topics and every status into the
+    /// model; every sample of every topic to the Foxglove stream.
     fn step(&mut self, _now_ns: u64, _latency: &mut LatencyHistogram) -> Option<ServiceState> {
-        let p = &self.ports;
+        let (p, fox) = (&self.ports, &self.foxglove);
+        let offer = |s: Sample| {
+            if let Some(f) = fox {
+                f.offer(s);
+            }
+        };
         let mut n = 0;
         {
             let mut m = self.app.model();
-            while let Some(s) = p.state.next() {
-                m.student(&s);
-                if let Some(f) = &self.foxglove {
-                    f.state(&s);
-                }
-                n += 1;
+            macro_rules! drain {
+                ($sub:expr, $variant:ident, $model:expr) => {
+                    while let Some(s) = $sub.next() {
+                        #[allow(clippy::redundant_closure_call)]
+                        ($model)(&mut m, &s);
+                        offer(Sample::$variant(s));
+                        n += 1;
+                    }
+                };
             }
-            while let Some(s) = p.teacher.next() {
-                m.teacher(&s);
-                if let Some(f) = &self.foxglove {
-                    f.teacher(&s);
-                }
-                n += 1;
-            }
-            while let Some(s) = p.torque.next() {
-                m.torque(&s);
-                if let Some(f) = &self.foxglove {
-                    f.torque(&s);
-                }
-                n += 1;
-            }
-            while let Some(s) = p.command.next() {
-                m.stance(&s);
-                if let Some(f) = &self.foxglove {
-                    f.command(&s);
-                }
-                n += 1;
-            }
-            while let Some(s) = p.status.next() {
-                if let Some(f) = &self.foxglove {
-                    f.status(&s);
-                }
-                m.status(s);
-                n += 1;
-            }
+            drain!(p.state, State, |m: &mut model::Model, s| m.student(s));
+            drain!(p.teacher, Teacher, |m: &mut model::Model, s| m.teacher(s));
+            drain!(p.torque, Torque, |m: &mut model::Model, s| m.torque(s));
+            drain!(p.command, Command, |m: &mut model::Model, s| m.stance(s));
+            drain!(p.status, Status, |m: &mut model::Model, s: &Status| m
+                .status(*s));
+            drain!(p.reference, Reference, |_: &mut model::Model, _| {});
+            drain!(p.operator, Operator, |_: &mut model::Model, _| {});
+            drain!(p.imu, Imu, |_: &mut model::Model, _| {});
+            drain!(p.to_device, CanToDevice, |_: &mut model::Model, _| {});
+            drain!(p.to_host, CanToHost, |_: &mut model::Model, _| {});
         }
         self.received += n;
         if n > 0

@@ -110,7 +110,8 @@ pub enum Kind {
 /// A channel table: topic and fields of each channel, in channel order.
 pub type Channels = [(&'static str, &'static [(&'static str, Kind)])];
 
-fn schema(fields: &[(&str, Kind)]) -> Value {
+/// The JSON Schema of a channel's messages (encoding `jsonschema`).
+pub fn schema(fields: &[(&str, Kind)]) -> Value {
     let num = json!({"type": "number"});
     let obj = |keys: &[&str]| {
         let props: Map<String, Value> = keys.iter().map(|k| (k.to_string(), num.clone())).collect();
