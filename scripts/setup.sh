@@ -10,6 +10,9 @@ TANDEM_APT_PACKAGES=(pkg-config libssl-dev libfontconfig1-dev libfreetype-dev fo
 # install without recommends): the teacher-over-ROS-1 tests need it, and
 # the audit's ROS 1 baseline uses it.
 TANDEM_ROS1_PACKAGES=(ros-core python3-rospy python3-std-msgs python3-sensor-msgs)
+# Debian's Chromium and its WebDriver: the console's real-browser test
+# (tests/console_browser.py, headless, driven by Selenium).
+TANDEM_BROWSER_PACKAGES=(chromium chromium-driver)
 
 tandem_missing_apt() {
     local missing=()
@@ -50,21 +53,26 @@ TANDEM_APT_OPTS=--no-install-recommends tandem_apt_install "${TANDEM_ROS1_PACKAG
     echo "error: cannot install ROS 1 from Debian: run apt-get install -y --no-install-recommends ${TANDEM_ROS1_PACKAGES[*]} as root (Debian bookworm has them)" >&2
     exit 1
 }
+TANDEM_APT_OPTS=--no-install-recommends tandem_apt_install "${TANDEM_BROWSER_PACKAGES[@]}" || {
+    echo "error: cannot install the browser for the console's test: run apt-get install -y --no-install-recommends ${TANDEM_BROWSER_PACKAGES[*]} as root" >&2
+    exit 1
+}
 
 # Python packages: the iceoryx2 bindings for the Python plug-in controller,
-# the mcap reader the recording test opens our files with, and Cyclone DDS,
-# the independent ROS 2 publisher of shared/ros2-imu's tests.
+# the mcap reader the recording test opens our files with, Cyclone DDS,
+# the independent ROS 2 publisher of shared/ros2-imu's tests, and Selenium,
+# which drives the browser of the console's test.
 # Installed for python3 when it accepts packages, else into .venv (Debian's
 # python3 is "externally managed"); TANDEM_PYTHON names the interpreter.
-if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2, mcap, cyclonedds' >/dev/null 2>&1; then
+if [ -x .venv/bin/python ] && .venv/bin/python -c 'import iceoryx2, mcap, cyclonedds, selenium' >/dev/null 2>&1; then
     export TANDEM_PYTHON="$PWD/.venv/bin/python"
-elif ! python3 -c 'import iceoryx2, mcap, cyclonedds' >/dev/null 2>&1; then
+elif ! python3 -c 'import iceoryx2, mcap, cyclonedds, selenium' >/dev/null 2>&1; then
     command -v python3 >/dev/null || tandem_apt_install python3
-    echo "setup: installing Python packages (services/controller-py/requirements.txt, cyclonedds)" >&2
-    if ! python3 -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1 2>/dev/null; then
+    echo "setup: installing Python packages (services/controller-py/requirements.txt, cyclonedds, selenium)" >&2
+    if ! python3 -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1 selenium==4.35.0 2>/dev/null; then
         tandem_apt_install python3-venv python3-pip
         python3 -m venv .venv
-        .venv/bin/python -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1
+        .venv/bin/python -m pip install -q -r services/controller-py/requirements.txt cyclonedds==11.0.1 selenium==4.35.0
         export TANDEM_PYTHON="$PWD/.venv/bin/python"
     fi
 fi

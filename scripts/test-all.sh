@@ -21,6 +21,8 @@ export TANDEM_REQUIRE_PY_MCAP=1
 # ROS 1 (roscore, rospy) and Cyclone DDS were installed by setup too: the
 # teacher-from-the-network tests run on the real transports, never skip.
 export TANDEM_REQUIRE_ROS1=1 TANDEM_REQUIRE_ROS2=1
+# So were Chromium, its driver and Selenium: the console's browser test runs.
+export TANDEM_REQUIRE_BROWSER=1
 
 echo "== cargo fmt"
 cargo fmt --all -- --check
