@@ -3,6 +3,8 @@
 foxglove.sdk.v1), standard library only, for the console's tests.
 
   foxglove_client.py HOST:PORT CHANNEL [PARAM VALUE]
+  foxglove_client.py HOST:PORT --stall SECONDS
+
 
 Connects, reads serverInfo and the advertised channels, subscribes CHANNEL,
 decodes its messages (binary opcode 0x01: subscription id u32 LE, log time
@@ -11,7 +13,9 @@ JSON Schema (the keywords the schemas use: type, properties, items; any
 other keyword is refused, so a schema this checker cannot judge fails).
 With PARAM VALUE it gets the parameters, sets PARAM to VALUE (a number, or
 a string for mode/profile) and reports what the server answered.
-Prints one JSON line of results; exit 0 when every check held.
+With --stall it subscribes every channel and then reads nothing for
+SECONDS (a viewer that hangs). Prints one JSON line of results; exit 0
+when every check held.
 """
 import base64
 import json
@@ -126,7 +130,24 @@ def check(value, schema, path="$"):
     return errors
 
 
+def stall(host, port, seconds):
+    ws = WebSocket(host, port)
+    channels = []
+    while not channels:
+        op, data = ws.recv()
+        if op == 0x1 and json.loads(data).get("op") == "advertise":
+            channels = [c["id"] for c in json.loads(data)["channels"]]
+    subs = [{"id": i + 1, "channelId": c} for i, c in enumerate(channels)]
+    ws.send_json({"op": "subscribe", "subscriptions": subs})
+    time.sleep(seconds)
+    print(json.dumps({"stalled_s": seconds, "subscribed": len(subs)}))
+    return 0
+
+
 def main():
+    if len(sys.argv) == 4 and sys.argv[2] == "--stall":
+        host, port = sys.argv[1].rsplit(":", 1)
+        return stall(host, int(port), float(sys.argv[3]))
     if len(sys.argv) not in (3, 5):
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2

@@ -35,6 +35,7 @@ mod watchdog;
 
 pub use fixture::{DEFAULT_DEADLINE, Fixture, GRACE, Proc};
 pub use observer::Observer;
+pub mod console;
 pub mod ros1;
 pub mod teacher;
 
@@ -42,6 +43,14 @@ pub mod teacher;
 /// command must be stamped with it: a service ignores commands sent
 /// before it started).
 pub use tandem_rt::clock::monotonic_ns;
+
+/// The workspace's root directory.
+pub fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ sits in the workspace")
+        .to_path_buf()
+}
 
 /// Path of a workspace binary built by `cargo build --workspace --bins`
 /// (the test command does this first), in the same profile as the tests.

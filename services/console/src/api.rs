@@ -97,7 +97,7 @@ impl App {
     pub fn console_json(&self) -> String {
         let rec = lock(&self.recording);
         let c = &self.counters;
-        json!({
+        let json = json!({
             "drops": {
                 "stream": c.stream_dropped.load(Ordering::Relaxed),
                 "foxglove": c.foxglove_dropped.load(Ordering::Relaxed),
@@ -109,10 +109,10 @@ impl App {
                 "file": rec.as_ref().map(|r| r.file.clone()),
             },
         })
-        .to_string()
-        .trim_start_matches('{')
-        .trim_end_matches('}')
-        .to_string()
+        .to_string();
+        // The members without the object's own braces (spliced into the
+        // status event).
+        json[1..json.len() - 1].to_string()
     }
 
     /// Offers `event` to every stream; a full queue drops it (counted), a
@@ -586,6 +586,16 @@ mod tests {
             let e = v["error"].as_str().unwrap();
             assert!(e.contains(says) && !e.contains('\n'), "{body}: {e}");
         }
+    }
+
+    #[test]
+    fn the_status_event_is_json_with_the_consoles_own_counters() {
+        let a = app();
+        let r = route(&a, &get("/api/status"));
+        let v: Value = serde_json::from_slice(&r.body).expect("JSON");
+        assert_eq!(v["drops"]["stream"], 0);
+        assert_eq!(v["recording"]["active"], false);
+        assert!(v["recording"]["file"].is_null());
     }
 
     #[test]

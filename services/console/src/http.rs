@@ -275,6 +275,25 @@ pub struct Server {
     open: Arc<Mutex<Vec<(u64, TcpStream)>>>,
 }
 
+/// The kernel's send buffer of a connection, bytes: a page that stops
+/// reading holds at most this much, and its queue in the console fills (and
+/// counts drops) within a second instead of after megabytes.
+pub const SEND_BUFFER: i32 = 64 * 1024;
+
+fn small_send_buffer(s: &TcpStream) {
+    use std::os::fd::AsRawFd;
+    // SAFETY: setsockopt on an open socket with a pointer to a live int.
+    unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&SEND_BUFFER as *const i32).cast(),
+            std::mem::size_of::<i32>() as libc::socklen_t,
+        );
+    }
+}
+
 /// The rustls config of `cert`/`key` (PEM files).
 pub fn tls_config(cert: &str, key: &str) -> Result<Arc<rustls::ServerConfig>, String> {
     use rustls::pki_types::pem::PemObject;
@@ -340,6 +359,7 @@ impl Server {
                     let _ = tcp.set_nonblocking(false);
                     let _ = tcp.set_nodelay(true);
                     let _ = tcp.set_read_timeout(Some(REQUEST_TIMEOUT));
+                    small_send_buffer(&tcp);
                     if active.load(Ordering::Relaxed) >= max_clients {
                         let mut t = tcp;
                         let r = Response::error(503, &format!("the console serves {max_clients} connections at once; close another page or raise [console] max_clients"));
