@@ -46,8 +46,9 @@ run() {
     fi
 }
 
-services="can-io imu-ingest trajectory impedance wecc sim controller-pd"
-binaries="tandem"
+services="can-io imu-ingest trajectory impedance wecc sim controller-pd console"
+# The recorder has no unit: `tandem run --record` and the console start it.
+binaries="tandem tandem-recorder"
 for s in $services; do
     binaries="$binaries tandem-$s"
 done

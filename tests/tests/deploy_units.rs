@@ -107,7 +107,7 @@ fn every_service_binary_the_installer_ships_has_a_unit() {
             "install.sh installs tandem-{s} but deploy/systemd has no tandem-{s}.service: {names:?}"
         );
     }
-    assert_eq!(names.len(), 7, "{names:?}");
+    assert_eq!(names.len(), 8, "{names:?}");
 }
 
 #[test]
@@ -193,6 +193,13 @@ fn a_failed_service_other_than_can_io_latches_can_io_safe() {
         let post = u.all("Service", "ExecStopPost");
         if u.name == "tandem-can-io.service" {
             assert!(post.is_empty(), "can-io cannot safe-stop itself: {post:?}");
+        } else if u.name == "tandem-console.service" {
+            // The console is beside the chain: it only subscribes and
+            // sends operator commands; its failure stops nothing.
+            assert!(
+                post.is_empty(),
+                "a failed console must not stop the motors: {post:?}"
+            );
         } else {
             assert!(
                 post.iter()

@@ -30,6 +30,10 @@ const NOT_IN_REALTIME: &[&str] = &[
     // The network stays off the realtime cores: the suit's bridge is its
     // own process.
     "tandem-imu-bridge",
+    // The operator's console and its web servers: beside the chain.
+    "tandem-console",
+    "foxglove",
+    "rustls",
 ];
 
 /// A dependency graph by crate: each crate's normal dependencies.

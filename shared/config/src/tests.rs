@@ -541,6 +541,34 @@ const OUT_OF_RANGE: &[(&str, &str, &str, &str, &str)] = &[
         "120",
         "within [0, 99]",
     ),
+    (
+        "bind = \"127.0.0.1:8080\"",
+        "bind = \"localhost:8080\"",
+        "console.bind",
+        "localhost:8080",
+        "numeric host",
+    ),
+    (
+        "sim_profile = \"Z_soft\"",
+        "sim_profile = \"Z_gentle\"",
+        "console.sim_profile",
+        "Z_gentle",
+        "choose one of [profiles]",
+    ),
+    (
+        "sim_mode = \"imu\"",
+        "sim_mode = \"follow\"",
+        "console.sim_mode",
+        "follow",
+        "transparent, imu, playback",
+    ),
+    (
+        "max_clients = 16",
+        "max_clients = 0",
+        "console.max_clients",
+        "0",
+        "allowed 1..256",
+    ),
 ];
 
 #[test]
@@ -554,6 +582,21 @@ fn every_out_of_range_value_is_refused_with_key_value_and_fix() {
         assert!(s.contains(fix), "names the fix `{fix}`: {s}");
         assert!(e.line.is_some(), "points at a line: {s}");
     }
+}
+
+#[test]
+fn a_config_without_a_console_section_takes_the_loopback_defaults() {
+    let start = EMBEDDED_DEFAULT
+        .find("\n[console]")
+        .expect("[console] in the default");
+    let end = EMBEDDED_DEFAULT[start + 1..]
+        .find("\n[")
+        .map_or(EMBEDDED_DEFAULT.len(), |e| start + 1 + e);
+    let text = format!("{}{}", &EMBEDDED_DEFAULT[..start], &EMBEDDED_DEFAULT[end..]);
+    let c = Config::parse(&text, "test.toml").expect("valid without [console]");
+    assert_eq!(c.console, ConsoleSection::default());
+    assert_eq!(c.console.bind, "127.0.0.1:8080");
+    assert!(c.console.token.is_empty());
 }
 
 #[test]
