@@ -662,8 +662,11 @@ fn spawn(plan: &AuditPlan) -> Result<Running, String> {
     }
     // `tandem run`'s preflight refuses when the buses are missing; its
     // line is passed on by `collect`.
+    // The pipeline alone: the operator console (on by default with --sim)
+    // would be load the audit does not describe.
     run_cmd
-        .args(["run", plan.source_arg(), "--duration", &format!("{secs}")])
+        .args(["run", plan.source_arg(), "--no-console"])
+        .args(["--duration", &format!("{secs}")])
         .env(PREFIX_ENV, &plan.prefix)
         .env(HGRM_DIR_ENV, out);
     let tandem = spawn_logged(run_cmd, &out.join("run.log"))?;
