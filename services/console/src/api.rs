@@ -62,6 +62,10 @@ pub struct App {
     clients: Mutex<Vec<SyncSender<Arc<String>>>>,
     recording: Mutex<Option<Recording>>,
     pub stopping: AtomicBool,
+    /// A command was answered: the next frame carries a status event too,
+    /// so the page shows its effect (can-io safe after an e-stop) within a
+    /// frame, not at the next 200 ms status.
+    status_now: AtomicBool,
     /// Directory of the console's binary (the recorder sits beside it).
     pub bin_dir: std::path::PathBuf,
 }
@@ -85,6 +89,7 @@ impl App {
             clients: Mutex::new(Vec::new()),
             recording: Mutex::new(None),
             stopping: AtomicBool::new(false),
+            status_now: AtomicBool::new(false),
             bin_dir,
         }
     }
@@ -145,7 +150,7 @@ impl App {
                 self.broadcast(Arc::new(format!("data: {buf}\n\n")));
             }
             n += 1;
-            if n.is_multiple_of(STATUS_EVERY) {
+            if n.is_multiple_of(STATUS_EVERY) || self.status_now.swap(false, Ordering::Relaxed) {
                 let console = self.console_json();
                 let status = self.model().status_json(now_ns(), &console);
                 self.broadcast(Arc::new(format!("event: status\ndata: {status}\n\n")));
@@ -285,10 +290,16 @@ pub fn route(app: &App, req: &Request) -> Response {
             )
         }
         ("GET", "/api/impedance_curve") => impedance_curve(req),
-        ("POST", "/api/command") => match command(app, req) {
-            Ok(message) => Response::json(200, json!({"ok": true, "message": message}).to_string()),
-            Err(e) => Response::error(422, &e),
-        },
+        ("POST", "/api/command") => {
+            let answer = command(app, req);
+            app.status_now.store(true, Ordering::Relaxed);
+            match answer {
+                Ok(message) => {
+                    Response::json(200, json!({"ok": true, "message": message}).to_string())
+                }
+                Err(e) => Response::error(422, &e),
+            }
+        }
         (_, "/api/command") => Response::error(405, "send commands with POST"),
         _ => Response::error(404, &format!("no API {path}; see docs/console.md")),
     }

@@ -167,7 +167,12 @@ impl Service for Console {
         };
         // SAFETY: sysconf with a constant name.
         let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
-        let cpus = tandem_recorder::recorder_cpus(&config, online);
+        // Its own CPU when the plan names one ([realtime.services.console]),
+        // else the recorder's rule: the CPUs no realtime service uses.
+        let cpus = match config.realtime.services.get("console") {
+            Some(s) if s.cpu < online => Some(vec![s.cpu]),
+            _ => tandem_recorder::recorder_cpus(&config, online),
+        };
         eprintln!(
             "{}",
             tandem_recorder::apply_off_realtime(cpus.as_deref()).replace("recorder", "console")
