@@ -6,7 +6,7 @@
 //! for the researcher, both from this one process.
 //!
 //! Why it cannot stall the pipeline: it runs SCHED_OTHER off the realtime
-//! cores (the recorder's placement); it only subscribes, and every topic
+//! cores (its plan entry's CPU, else the recorder's rule); it only subscribes, and every topic
 //! overwrites a slow subscriber's oldest sample (iceoryx2 safe overflow),
 //! so a console that falls behind loses samples (counted), the publishers
 //! never wait. Inside, the service loop copies samples into bounded rings
