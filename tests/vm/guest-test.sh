@@ -91,16 +91,17 @@ CFG=/tmp/tandem-vcan.toml
 # milliseconds at a time (can-io's tick lateness p99 ≈ 17 ms, max ≈ 250 ms
 # measured here; stage maxima up to 390 ms on the PREEMPT_RT guest), so the
 # 20 ms telemetry watchdog fired now and then with no fault on the wire, and
-# the supervisor's 300 ms hang detection took a stalled service (wecc, seen) for a hung one
-# (can-io latched service_hung, the SocketCAN checks then failed). Their own
+# the supervisor's 300 ms hang detection (and its 2 s startup grace) took a
+# stalled or slowly starting service for a hung one (can-io latched
+# service_hung, the SocketCAN checks then failed; 3 s was still too short once). Their own
 # behaviour is unit- and e2e-tested elsewhere; here a flap would only blur
 # which fault the checks see.
 sed -e 's/^name = "can0"$/name = "vcan0"/' -e 's/^name = "can1"$/name = "vcan1"/' \
     -e 's/^telemetry_timeout_ms = .*/telemetry_timeout_ms = 300.0/' \
     -e 's/^command_watchdog_cycles = .*/command_watchdog_cycles = 30/' \
-    -e 's/^hang_timeout_ms = .*/hang_timeout_ms = 3000/' \
+    -e 's/^hang_timeout_ms = .*/hang_timeout_ms = 10000/' \
     /etc/tandem/tandem.toml > "$CFG"
-if [ "$(grep -c -e '^name = "vcan[01]"$' -e '^telemetry_timeout_ms = 300.0$' -e '^command_watchdog_cycles = 30$' -e '^hang_timeout_ms = 3000$' "$CFG")" != 5 ]; then
+if [ "$(grep -c -e '^name = "vcan[01]"$' -e '^telemetry_timeout_ms = 300.0$' -e '^command_watchdog_cycles = 30$' -e '^hang_timeout_ms = 10000$' "$CFG")" != 5 ]; then
     bad "deploy/config/tandem.toml changed shape: expected [[can.bus]] names can0/can1, the [safety] watchdog keys and [supervisor] hang_timeout_ms"
 fi
 export TANDEM_IPC_PREFIX=vmshm_

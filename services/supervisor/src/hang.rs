@@ -8,7 +8,8 @@
 //! (docs/services.md, "Hangs").
 //!
 //! Before its first status a service has the startup grace instead (the
-//! time the run gives a new service to publish its first status).
+//! time the run gives a new service to publish its first status, or the
+//! hang timeout when that is longer).
 use std::time::{Duration, Instant};
 
 use tandem_contract::codes::ServiceId;

@@ -58,8 +58,16 @@ pub const STOP_ORDER: [ServiceId; 7] = [
 /// How long a service may take to stop after SIGTERM before it is killed.
 pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 /// How long the supervisor waits for a new service's first status: also
-/// the startup grace of the hang detection.
+/// the startup grace of the hang detection ([`startup_grace`]).
 pub const FIRST_STATUS_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How long a new service may take to its first status before it is hung:
+/// [`FIRST_STATUS_TIMEOUT`], or the hang timeout when that is longer (a
+/// host slow enough to need a long hang timeout also starts processes
+/// slowly).
+pub fn startup_grace(hang_timeout: Duration) -> Duration {
+    FIRST_STATUS_TIMEOUT.max(hang_timeout)
+}
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Teacher {
@@ -807,7 +815,7 @@ impl Running {
             Some(_) => None,
             None => match liveness
                 .as_ref()
-                .and_then(|l| l.check(Instant::now(), timeout, FIRST_STATUS_TIMEOUT))
+                .and_then(|l| l.check(Instant::now(), timeout, startup_grace(timeout)))
             {
                 Some(h) => Some(h),
                 None => return,
@@ -1018,6 +1026,18 @@ fn stop_all(sup: &mut Supervisor) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_hang_timeout_lengthens_the_startup_grace_too() {
+        assert_eq!(
+            startup_grace(Duration::from_millis(300)),
+            FIRST_STATUS_TIMEOUT
+        );
+        assert_eq!(
+            startup_grace(Duration::from_secs(10)),
+            Duration::from_secs(10)
+        );
+    }
     use tandem_contract::codes::{ServiceState, fault};
 
     #[test]
