@@ -11,7 +11,7 @@ const fmt = (v, digits) => (v == null ? "—" : typeof v === "number" && digits 
 const esc = (s) => String(s).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
 const DEG = 180 / Math.PI;
 const TOKEN_KEY = "tandem.console.token";
-const REDRAW_MS = 30;      // plots are redrawn at most ~30 times a second
+const REDRAW_MS = 15;      // redrawn on each display refresh that follows new data: the 50 Hz stream's rate
 const STALE_MS = 3000;     // no event for this long: the stream is shown as stalled
 const RETRY_MS = 2000;     // wait before asking again after a refused request
 const MAX_POINTS = 20000;  // per buffer, whatever rate the server sends at
