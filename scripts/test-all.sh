@@ -6,14 +6,14 @@ cd "$(dirname "$0")/.."
 source scripts/setup.sh
 # A fresh checkout builds once: incremental state would only cost disk.
 export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
-# A cold run (debug, tests, release, benchmarks, fuzz, VM kernels) needs about
-# 25 GiB in the target directory; the linker dies with a bus error when the
-# disk fills, so say it before building.
+# A cold run from a fresh clone filled the target directory to 5.6 GiB by the
+# VM test (measured; the benchmark and fuzz builds add some more); the
+# linker dies with a bus error when the disk fills, so say it before building.
 tandem_target=${CARGO_TARGET_DIR:-target}
 mkdir -p "$tandem_target"
 tandem_free_gib=$(( $(df -Pk "$tandem_target" | awk 'NR==2 {print $4}') / 1048576 ))
-if [ "$tandem_free_gib" -lt "${TANDEM_MIN_FREE_GIB:-25}" ]; then
-    echo "error: only ${tandem_free_gib} GiB free for $tandem_target; the full test run needs about 25 GiB: free disk space (e.g. cargo clean in other checkouts) or set CARGO_TARGET_DIR to a larger disk" >&2
+if [ "$tandem_free_gib" -lt "${TANDEM_MIN_FREE_GIB:-12}" ]; then
+    echo "error: only ${tandem_free_gib} GiB free for $tandem_target; a cold test run needs several GiB there (5.6 GiB measured by the VM test) plus room for the packages: free disk space (e.g. cargo clean in other checkouts) or set CARGO_TARGET_DIR to a larger disk" >&2
     exit 1
 fi
 # The Python packages were installed by setup: a missing one is a failure, not a skip.
