@@ -36,8 +36,6 @@ pub struct Counters {
     pub stream_dropped: AtomicU64,
     /// Messages the Foxglove server dropped for slow clients.
     pub foxglove_dropped: AtomicU64,
-    /// Connections open now (pages, streams, requests).
-    pub connections: AtomicUsize,
     /// Streams open now.
     pub streams: AtomicUsize,
     /// Requests refused (unauthorised, malformed, unknown).
@@ -108,6 +106,7 @@ impl App {
                 "foxglove": c.foxglove_dropped.load(Ordering::Relaxed),
                 "missed": self.model().missed.iter().sum::<u64>(),
                 "clients": c.streams.load(Ordering::Relaxed),
+                "refused_requests": c.refused.load(Ordering::Relaxed),
             },
             "recording": {
                 "active": rec.is_some(),
@@ -179,17 +178,12 @@ fn token_ok(expected: &str, given: Option<&str>) -> bool {
 /// Serves one connection: reads its request and answers it (a stream
 /// keeps the connection until the page leaves or the console stops).
 pub fn serve_connection(app: &App, mut conn: Conn, peer: SocketAddr) {
-    app.counters.connections.fetch_add(1, Ordering::Relaxed);
     let req = match read_request(&mut conn, peer) {
         Ok(r) => r,
-        Err(ReadError::Gone) => {
-            app.counters.connections.fetch_sub(1, Ordering::Relaxed);
-            return;
-        }
+        Err(ReadError::Gone) => return,
         Err(ReadError::Bad(status, why)) => {
             app.counters.refused.fetch_add(1, Ordering::Relaxed);
             let _ = write_response(&mut conn, &Response::error(status, &why));
-            app.counters.connections.fetch_sub(1, Ordering::Relaxed);
             return;
         }
     };
@@ -202,7 +196,6 @@ pub fn serve_connection(app: &App, mut conn: Conn, peer: SocketAddr) {
         }
         let _ = write_response(&mut conn, &r);
     }
-    app.counters.connections.fetch_sub(1, Ordering::Relaxed);
 }
 
 fn authorised(app: &App, req: &Request) -> bool {
@@ -605,6 +598,7 @@ mod tests {
         let r = route(&a, &get("/api/status"));
         let v: Value = serde_json::from_slice(&r.body).expect("JSON");
         assert_eq!(v["drops"]["stream"], 0);
+        assert_eq!(v["drops"]["refused_requests"], 0);
         assert_eq!(v["recording"]["active"], false);
         assert!(v["recording"]["file"].is_null());
     }

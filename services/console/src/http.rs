@@ -327,9 +327,10 @@ impl Server {
         addr: SocketAddr,
         tls: Option<Arc<rustls::ServerConfig>>,
         max_clients: usize,
-        active: Arc<AtomicUsize>,
         handler: Handler,
     ) -> Result<Server, String> {
+        // Connections being served now.
+        let active = Arc::new(AtomicUsize::new(0));
         let listener = TcpListener::bind(addr).map_err(|e| {
             format!("tandem-console: cannot listen on {addr} ({e}); free the port or set another [console] bind")
         })?;

@@ -27,12 +27,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use tandem_contract::codes::{ServiceId, ServiceState};
-use tandem_contract::sample::{
-    CanBatch, DriveCommand, ImuSample, InteractionTorque, JointState, OperatorCommand, Reference,
-    Status, TeacherAngles,
-};
-use tandem_contract::topic;
-use tandem_ipc::{IpcError, Sub};
+use tandem_contract::sample::Status;
 use tandem_record::pipeline::Sample;
 use tandem_rt::clock::monotonic_ns;
 use tandem_rt::latency::LatencyHistogram;
@@ -41,40 +36,11 @@ use tandem_supervisor::ops::{self, SetCommand};
 
 use crate::api::App;
 use crate::http::Server;
+use tandem_recorder::Ports;
 
 /// How long the intake sleeps between polls of the topics (the smallest
 /// queue, 4 samples of a 200 Hz topic, lasts 20 ms).
 const POLL: Duration = Duration::from_millis(2);
-
-struct Ports {
-    state: Sub<JointState>,
-    teacher: Sub<TeacherAngles>,
-    reference: Sub<Reference>,
-    torque: Sub<InteractionTorque>,
-    command: Sub<DriveCommand>,
-    operator: Sub<OperatorCommand>,
-    status: Sub<Status>,
-    imu: Sub<ImuSample>,
-    to_device: Sub<CanBatch>,
-    to_host: Sub<CanBatch>,
-}
-
-impl Ports {
-    fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
-        Ok(Ports {
-            state: ipc.subscriber(&topic::JOINT_STATE)?,
-            teacher: ipc.subscriber(&topic::TEACHER_ANGLES)?,
-            reference: ipc.subscriber(&topic::REFERENCE)?,
-            torque: ipc.subscriber(&topic::INTERACTION_TORQUE)?,
-            command: ipc.subscriber(&topic::DRIVE_COMMAND)?,
-            operator: ipc.subscriber(&topic::OPERATOR_COMMAND)?,
-            status: ipc.subscriber(&topic::STATUS)?,
-            imu: ipc.subscriber(&topic::IMU_RAW)?,
-            to_device: ipc.subscriber(&topic::SIM_CAN_TO_DEVICE)?,
-            to_host: ipc.subscriber(&topic::SIM_CAN_TO_HOST)?,
-        })
-    }
-}
 
 /// `tandem-console [--config FILE] [--sim true]`.
 pub struct Console {
@@ -184,8 +150,7 @@ impl Service for Console {
         let a = app.clone();
         let handler: http::Handler =
             Arc::new(move |conn, peer| api::serve_connection(&a, conn, peer));
-        let active = Arc::new(std::sync::atomic::AtomicUsize::new(0));
-        let server = Server::start(addr, tls, max, active, handler)?;
+        let server = Server::start(addr, tls, max, handler)?;
         let a = app.clone();
         let producer = std::thread::Builder::new()
             .name("console-frames".into())

@@ -20,7 +20,7 @@
 //! SCHED_FIFO service, off their CPUs where the host has a free one.
 mod service;
 
-pub use service::Recorder;
+pub use service::{Ports, Recorder};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::time::Duration;
 

@@ -31,22 +31,22 @@ const POLL: Duration = Duration::from_millis(1);
 
 type Writer = McapWriter<BufWriter<File>>;
 
-/// A subscriber of every recorded topic.
-struct Ports {
-    state: Sub<JointState>,
-    teacher: Sub<TeacherAngles>,
-    reference: Sub<Reference>,
-    torque: Sub<InteractionTorque>,
-    command: Sub<DriveCommand>,
-    operator: Sub<OperatorCommand>,
-    status: Sub<Status>,
-    imu: Sub<ImuSample>,
-    to_device: Sub<CanBatch>,
-    to_host: Sub<CanBatch>,
+/// A subscriber of every recorded topic (the console opens the same).
+pub struct Ports {
+    pub state: Sub<JointState>,
+    pub teacher: Sub<TeacherAngles>,
+    pub reference: Sub<Reference>,
+    pub torque: Sub<InteractionTorque>,
+    pub command: Sub<DriveCommand>,
+    pub operator: Sub<OperatorCommand>,
+    pub status: Sub<Status>,
+    pub imu: Sub<ImuSample>,
+    pub to_device: Sub<CanBatch>,
+    pub to_host: Sub<CanBatch>,
 }
 
 impl Ports {
-    fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
+    pub fn open(ipc: &tandem_ipc::Ipc) -> Result<Ports, IpcError> {
         Ok(Ports {
             state: ipc.subscriber(&topic::JOINT_STATE)?,
             teacher: ipc.subscriber(&topic::TEACHER_ANGLES)?,
